@@ -32,6 +32,9 @@ def command(
     chunk_size: Annotated[Optional[int], typer.Option("--chunk-size", help="Points decoded at a time [default: 1000000].", show_default=False)] = None,
     tmp_dir: Annotated[Optional[Path], typer.Option("--tmp-dir", help="Where tiles spill to disk [default: inside SITE].", show_default=False)] = None,
     cog: Annotated[bool, typer.Option("--cog", help="Write a Cloud-Optimized GeoTIFF.")] = False,
+    exact_transform: Annotated[
+        bool, typer.Option("--exact-transform", help="Reproject every point with pyproj (default: control points interpolated, checked to 0.1 mm).")
+    ] = False,
     config: ConfigOpt = None,
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
@@ -54,7 +57,7 @@ def command(
         raise SitemapError(f"--workers must be >= 1, got {workers}")
     if chunk_size is not None and chunk_size < 1:
         raise SitemapError(f"--chunk-size must be >= 1, got {chunk_size}")
-    cfg = load_model(RasterConfig, config, section="rasterize", resolution=resolution, crs=crs, chunk_points=chunk_size)
+    cfg = load_model(RasterConfig, config, section="rasterize", resolution=resolution, crs=crs, chunk_points=chunk_size, transform_tolerance=0.0 if exact_transform else None)
     profile = MachineProfile.load(machine)
     box = parse_bounds(bounds) if bounds is not None else None
     sd = SiteDir.open(site)

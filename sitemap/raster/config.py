@@ -76,6 +76,10 @@ class RasterConfig(BaseModel):
     crs: str | None = None  # EPSG code or WKT; default: UTM zone of the site / the cloud's own projected CRS
     tile_cells: int = Field(512, ge=16, le=2896)  # processing tile edge (cells); the halo spans as many tiles as it needs
     chunk_points: int = Field(1_000_000, ge=1)  # points decoded at a time
+    # ECEF -> grid CRS: pyproj on a lattice of control points, interpolated and checked
+    # to this bound per 16 m cube (exact where exceeded; GDAL's approximate transformer,
+    # gdalwarp -et); 0 = exact pyproj transform of every point. 0.1 mm, 1/10 of the LAS scale.
+    transform_tolerance: float = Field(1e-4, ge=0)  # m
     top: TopSurfaceConfig = Field(default_factory=TopSurfaceConfig)
     ground: GroundConfig = Field(default_factory=GroundConfig)
     fill: FillConfig = Field(default_factory=FillConfig)

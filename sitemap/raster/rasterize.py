@@ -36,7 +36,7 @@ from sitemap.raster.config import RasterConfig
 from sitemap.raster.gridding import CELL_BANDS, cell_statistics, empty_statistics
 from sitemap.raster import readpass
 from sitemap.raster.readpass import ReadJob
-from sitemap.raster.source import Reprojector, choose_grid_crs, crs_units, open_cloud, parse_user_crs
+from sitemap.raster.source import APPROX_CUBE_M, Reprojector, choose_grid_crs, crs_units, open_cloud, parse_user_crs
 from sitemap.raster.tiles import Z_BIAS, Z_STEPS, CellBounds, cell_slices, load_tile
 
 BANDS = (
@@ -244,42 +244,45 @@ def lone_cells(elev: np.ndarray, sparse: np.ndarray, gap: float) -> np.ndarray:
 
 
 # -- orchestration ---------------------------------------------------------------------
-def _run(tasks: list, workers: int, scheduler: Any, progress: Progress | None, label: str) -> list:
-    """Compute dask delayed ``tasks`` locally (threads) or on a distributed client."""
-    import dask
-
-    total = len(tasks)
+def _run(func: Callable, tiles: list, params: TileParams, workers: int, scheduler: Any, progress: Progress | None, label: str) -> list:
+    """``func(tile, params)`` for every tile: a dask graph of one task a tile, run on
+    dask's local threaded (or synchronous) scheduler, or as futures on a distributed
+    client. The local graph goes straight to ``dask.threaded.get``: ``dask.compute``
+    would import dask.distributed (~0.2 s) only to find that no client is running."""
+    total = len(tiles)
     if progress:
         progress(label, 0, total)
-    if not tasks:
+    if not tiles:
         return []
+    keys = [f"{label}-{t[0]}-{t[1]}" for t in tiles]
     if scheduler is not None:
         from distributed import as_completed
 
-        futures = scheduler.compute(tasks)
-        index = {f.key: k for k, f in enumerate(futures)}
+        futures = [scheduler.submit(func, t, params, key=k, pure=False) for t, k in zip(tiles, keys)]
+        index = {f.key: n for n, f in enumerate(futures)}
         results: list[Any] = [None] * total
         for done, fut in enumerate(as_completed(futures), start=1):
             results[index[fut.key]] = fut.result()
             if progress:
                 progress(label, done, total)
         return results
+    import dask.local
+    import dask.threaded
     from dask.callbacks import Callback
 
-    keys = {t.key for t in tasks}
     count = [0]
 
     class _Tick(Callback):
         def _posttask(self, key, result, dsk, state, id):  # noqa: A002 - dask's signature
-            if key in keys:
-                count[0] += 1
-                if progress:
-                    progress(label, count[0], total)
+            count[0] += 1
+            if progress:
+                progress(label, count[0], total)
 
+    graph = {k: (func, t, params) for t, k in zip(tiles, keys)}
     with _Tick():
         if workers <= 1:
-            return list(dask.compute(*tasks, scheduler="synchronous"))
-        return list(dask.compute(*tasks, scheduler="threads", num_workers=workers))
+            return list(dask.local.get_sync(graph, keys))
+        return list(dask.threaded.get(graph, keys, num_workers=workers))
 
 
 def _bounds_cells(bounds: tuple[float, float, float, float], res: float) -> CellBounds:
@@ -302,7 +305,6 @@ def rasterize(
 ) -> RasterResult:
     """Rasterize the LAS/LAZ at ``path``; ``bounds`` (grid CRS units) crops; ``scheduler``
     is a ``distributed.Client`` (its workers must see ``tmp_dir``)."""
-    import dask
     import laspy
 
     cfg = config or RasterConfig()
@@ -318,7 +320,7 @@ def rasterize(
     units = crs_units(grid_crs)
     res = cfg.resolution / units.horizontal_m  # grid resolution in CRS units
     unit_m = units.vertical_m
-    reproject = Reprojector(src_crs, grid_crs)
+    reproject = Reprojector(src_crs, grid_crs, cfg.transform_tolerance)
     if bounds is not None:
         xmin, ymin, xmax, ymax = bounds
         if not (xmax > xmin and ymax > ymin):
@@ -342,7 +344,7 @@ def rasterize(
                 raise SitemapError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
 
         # Pass 1: decode, reproject and bin the points into tile files, in parallel parts.
-        job = ReadJob(str(source.path), src_crs, grid_crs, res, T, cfg.chunk_points, str(work), bounds)
+        job = ReadJob(str(source.path), src_crs, grid_crs, res, T, cfg.chunk_points, str(work), bounds, reproject.tolerance * units.vertical_m)
         try:
             spill = readpass.read_all(job, source.point_count, workers, client, (lambda n: progress("read", n, source.point_count)) if progress else None)
         except (laspy.errors.LaspyException, OSError, ValueError) as exc:
@@ -364,8 +366,7 @@ def rasterize(
         # Pass 2: cells of every tile holding points.
         t1 = time.perf_counter()
         a_tiles = sorted(spill.tiles)
-        a_tasks = [dask.delayed(cells_task, pure=False)(t, params, dask_key_name=f"cells-{t[0]}-{t[1]}") for t in a_tiles]
-        _run(a_tasks, workers, client, progress, "cells")
+        _run(cells_task, a_tiles, params, workers, client, progress, "cells")
         timings["cells_s"] = time.perf_counter() - t1
 
         # Pass 3: bands of every grid tile within reach of data (hole filling can reach one tile over).
@@ -374,8 +375,7 @@ def rasterize(
         tj0, tj1 = cb.j_min // T, cb.j_max // T
         near = {(a + dx, b + dy) for a, b in a_tiles for dx in (-1, 0, 1) for dy in (-1, 0, 1)}
         b_tiles = sorted(t for t in near if ti0 <= t[0] <= ti1 and tj0 <= t[1] <= tj1)
-        b_tasks = [dask.delayed(bands_task, pure=False)(t, params, dask_key_name=f"bands-{t[0]}-{t[1]}") for t in b_tiles]
-        summaries = _run(b_tasks, workers, client, progress, "bands")
+        summaries = _run(bands_task, b_tiles, params, workers, client, progress, "bands")
         timings["bands_s"] = time.perf_counter() - t2
 
         # Assemble the grid.
@@ -426,6 +426,19 @@ def rasterize(
             "heights": vdesc,
             "reprojected": not reproject.identity,
             "transform": reproject.description,
+            "approximate_transform": (
+                {
+                    "tolerance_m": cfg.transform_tolerance,
+                    "cube_m": APPROX_CUBE_M,
+                    "points": spill.approx_points,
+                    "exact_fallback_points": spill.approx_exact_points,
+                    "cubes": spill.approx_cubes,
+                    "cubes_failed": spill.approx_cubes_failed,
+                    "max_check_error_m": spill.approx_max_check_error * units.vertical_m,
+                }
+                if reproject.approximate
+                else None
+            ),
         },
         "resolution": {"metres": cfg.resolution, "crs_units": res},
         "extent": dict(zip(("xmin", "ymin", "xmax", "ymax"), grid.bounds)),

@@ -22,13 +22,14 @@ from __future__ import annotations
 import multiprocessing
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pyproj import CRS
 
+from sitemap.raster.approx import ApproxStats
 from sitemap.raster.tiles import CellBounds, bin_points
 
 
@@ -44,6 +45,7 @@ class ReadJob:
     chunk_points: int
     directory: str
     bounds: tuple[float, float, float, float] | None = None
+    transform_tolerance: float = 0.0  # m; > 0: checked approximate transform (sitemap.raster.approx)
 
 
 @dataclass
@@ -61,10 +63,18 @@ class ReadSummary:
     tiles: dict[tuple[int, int], int] = field(default_factory=dict)  # points per tile
     chunks: int = 0
     parts: int = 0
+    approx_points: int = 0  # points through the approximate transform
+    approx_exact_points: int = 0  # of which transformed exactly (their cube failed its check)
+    approx_cubes: int = 0
+    approx_cubes_failed: int = 0
+    approx_max_check_error: float = 0.0
+
+    _SUMS = ("read", "non_finite", "outside", "height_out_of_range", "points", "chunks", "parts", "approx_points", "approx_exact_points", "approx_cubes", "approx_cubes_failed")
 
     def merge(self, other: ReadSummary) -> None:
-        for name in ("read", "non_finite", "outside", "height_out_of_range", "points", "chunks", "parts"):
+        for name in self._SUMS:
             setattr(self, name, getattr(self, name) + getattr(other, name))
+        self.approx_max_check_error = max(self.approx_max_check_error, other.approx_max_check_error)
         self.z_min, self.z_max = min(self.z_min, other.z_min), max(self.z_max, other.z_max)
         if other.bounds is not None:
             self.bounds = other.bounds.union(self.bounds)
@@ -87,10 +97,11 @@ def read_part(job: ReadJob, part: int, start: int, stop: int, parallel_decode: b
     """Read points [start, stop) of ``job.path`` into this part's tile files."""
     from sitemap.raster.source import Reprojector, xyz_reader
 
-    key = (job.src_crs.to_wkt(), job.grid_crs.to_wkt())
+    key = (job.src_crs.to_wkt(), job.grid_crs.to_wkt(), job.transform_tolerance)
     reproject = _REPROJECTORS.get(key)
     if reproject is None:  # one per process (its Transformers are per thread)
-        reproject = _REPROJECTORS[key] = Reprojector(job.src_crs, job.grid_crs)
+        reproject = _REPROJECTORS[key] = Reprojector(job.src_crs, job.grid_crs, job.transform_tolerance)
+    before = replace(reproject.approx_stats() or ApproxStats())
     out = ReadSummary(parts=1)
     handles: dict[tuple[int, int], Any] = {}
     try:
@@ -125,6 +136,13 @@ def read_part(job: ReadJob, part: int, start: int, stop: int, parallel_decode: b
     finally:
         for fh in handles.values():
             fh.close()
+    after = reproject.approx_stats()
+    if after is not None:
+        out.approx_points = after.points - before.points
+        out.approx_exact_points = after.exact_points - before.exact_points
+        out.approx_cubes = after.cubes - before.cubes
+        out.approx_cubes_failed = after.cubes_failed - before.cubes_failed
+        out.approx_max_check_error = after.max_check_error
     return out
 
 

@@ -1,4 +1,11 @@
-"""terrain.png: hillshade of the top surface with traversability overlaid and a scale bar."""
+"""terrain.png: hillshade of the top surface with traversability overlaid and a scale bar.
+
+Drawn with NumPy + Pillow rather than matplotlib: importing pyplot and laying out a
+figure cost ~0.6 s, as much as gridding a million points, for a picture that is one
+pixel per cell plus a legend. The hillshade is the usual one (gdaldem / matplotlib
+``LightSource``: sun at azimuth 315 deg, 45 deg up, gradients by central
+differences); it is a few lines of NumPy, so no library is pulled in for it.
+"""
 
 from __future__ import annotations
 
@@ -10,16 +17,33 @@ from sitemap.grid import SiteGrid
 from sitemap.io.atomic import atomic_path
 
 MAX_PIXELS = 2000  # longest side of the picture; larger grids are decimated
+MIN_PIXELS = 800  # smaller grids are enlarged (nearest neighbour) to about this
+GREEN, RED, GREY = (44, 160, 44), (214, 39, 40), (221, 221, 221)
+ALPHA = 0.35  # overlay opacity
+
+
+def hillshade(z: np.ndarray, res: float, azimuth: float = 315.0, altitude: float = 45.0) -> np.ndarray:
+    """Illumination 0..1 of the surface ``z`` (rows north to south, cell ``res``); NaN stays NaN."""
+    dzdr, dzdc = np.gradient(z, res)
+    # Rows run south, so the northward slope is -dz/drow.
+    az, alt = np.radians(90.0 - azimuth), np.radians(altitude)
+    dx, dy = dzdc, -dzdr
+    norm = np.sqrt(1.0 + dx * dx + dy * dy)
+    shade = (np.sin(alt) - np.cos(alt) * (dx * np.cos(az) + dy * np.sin(az))) / norm
+    return np.clip(shade, 0.0, 1.0)
+
+
+def _nice_length(width_m: float) -> float:
+    """A round length (1, 2 or 5 x 10^k m) no longer than a quarter of ``width_m``."""
+    nice = 10 ** np.floor(np.log10(max(width_m / 5, 1e-3)))
+    for f in (5, 2, 1):
+        if f * nice <= width_m / 4:
+            return float(f * nice)
+    return float(nice)
 
 
 def render_terrain(grid: SiteGrid, path: str | Path, unit_name: str = "metre", metres_per_unit: float = 1.0, title: str | None = None) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import LightSource, ListedColormap
-    from matplotlib.patches import Patch
-    from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+    from PIL import Image, ImageDraw, ImageFont
 
     elev = np.asarray(grid["elevation"], dtype=np.float64)
     trav = np.asarray(grid["traversable"])
@@ -27,41 +51,48 @@ def render_terrain(grid: SiteGrid, path: str | Path, unit_name: str = "metre", m
     elev, trav = elev[::step, ::step], trav[::step, ::step]
     res = grid.resolution * step
     known = np.isfinite(elev)
-    filled = np.where(known, elev, np.nanmin(elev) if known.any() else 0.0)
-    shade = LightSource(azdeg=315, altdeg=45).hillshade(filled, vert_exag=1.0, dx=res, dy=res)
-    shade = np.where(known, shade, np.nan)
+    base = np.where(known, elev, np.nanmin(elev) if known.any() else 0.0)
+    shade = hillshade(base, res)
 
-    rows, cols = elev.shape
-    fig_w = 8.0
-    fig_h = max(3.0, min(12.0, fig_w * rows / max(cols, 1)))
-    fig, ax = plt.subplots(figsize=(fig_w, fig_h), dpi=150)
+    grey = (shade[..., None] * 255.0) * np.ones(3)
+    colour = np.where((trav > 0)[..., None], np.array(GREEN, float), np.array(RED, float))
+    rgb = np.where(known[..., None], (1 - ALPHA) * grey + ALPHA * colour, np.array(GREY, float))
+    img = Image.fromarray(np.clip(np.rint(rgb), 0, 255).astype(np.uint8), "RGB")
+    zoom = max(1, -(-MIN_PIXELS // max(1, max(elev.shape))))
+    if zoom > 1:
+        img = img.resize((img.width * zoom, img.height * zoom), Image.Resampling.NEAREST)
+    px_per_unit = zoom / res  # picture pixels per CRS unit
+
+    font = ImageFont.load_default(size=14)
+    margin_top, margin_bottom = 26, 30
+    canvas = Image.new("RGB", (img.width, img.height + margin_top + margin_bottom), "white")
+    canvas.paste(img, (0, margin_top))
+    draw = ImageDraw.Draw(canvas)
     x0, y1 = grid.transform.c, grid.transform.f
-    extent = (0.0, cols * res, 0.0, rows * res)
-    ax.imshow(shade, cmap="gray", vmin=0, vmax=1, extent=extent, interpolation="nearest")
-    overlay = np.where(~known, np.nan, trav)
-    ax.imshow(overlay, cmap=ListedColormap(["#d62728", "#2ca02c"]), vmin=0, vmax=1, alpha=0.35, extent=extent, interpolation="nearest")
-    ax.set_facecolor("#dddddd")
-    ax.set_xlabel(f"easting - {x0:.0f} [{unit_name}]")
-    ax.set_ylabel(f"northing - {y1 - rows * res:.0f} [{unit_name}]")
-    ax.set_title(title or f"terrain ({grid.crs.name})", fontsize=9)
+    rows = elev.shape[0]
+    draw.text((6, 5), title or f"terrain ({grid.crs.name})", fill="black", font=font)
 
-    # Scale bar: a round length near a fifth of the width, labelled in metres.
-    width_m = cols * res * metres_per_unit
-    nice = 10 ** np.floor(np.log10(max(width_m / 5, 1e-3)))
-    for f in (5, 2, 1):
-        if f * nice <= width_m / 4:
-            nice *= f
-            break
-    bar = AnchoredSizeBar(ax.transData, nice / metres_per_unit, f"{nice:g} m", "lower right", pad=0.5, color="black", frameon=True, size_vertical=res * 2)
-    ax.add_artist(bar)
-    ax.legend(
-        handles=[Patch(color="#2ca02c", alpha=0.6, label="traversable"), Patch(color="#d62728", alpha=0.6, label="not traversable"), Patch(color="#dddddd", label="no data")],
-        loc="upper right",
-        fontsize=7,
-    )
-    fig.tight_layout()
+    # Scale bar (lower left, under the picture), labelled in metres.
+    width_m = elev.shape[1] * res * metres_per_unit
+    bar_m = _nice_length(width_m)
+    bar_px = max(1, int(round(bar_m / metres_per_unit * px_per_unit)))
+    yb = margin_top + img.height + 8
+    draw.rectangle((8, yb, 8 + bar_px, yb + 6), fill="black")
+    draw.text((14 + bar_px, yb - 4), f"{bar_m:g} m", fill="black", font=font)
+    origin = f"origin (lower left) {x0:.1f}, {y1 - rows * res:.1f} [{unit_name}]"
+    # Legend (lower right).
+    x = canvas.width - 8
+    for label, colour_ in (("no data", GREY), ("not traversable", RED), ("traversable", GREEN)):
+        w = int(draw.textlength(label, font=font))
+        x -= w
+        draw.text((x, yb - 4), label, fill="black", font=font)
+        x -= 16
+        draw.rectangle((x, yb - 2, x + 11, yb + 9), fill=colour_, outline="black")
+        x -= 12
+    ow = int(draw.textlength(origin, font=font))
+    if 8 + bar_px + 70 + ow < x:
+        draw.text((x - ow - 10, yb - 4), origin, fill="dimgray", font=font)
     path = Path(path)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+        canvas.save(tmp, format="PNG", compress_level=3)  # level 3: a quarter of the time of the default 6, ~10 % larger
     return path

@@ -174,15 +174,20 @@ def _centroid_lonlat(source: CloudSource, src: CRS) -> tuple[float, float]:
     return float(lon), float(lat)
 
 
+APPROX_CUBE_M = 16.0  # lattice of the approximate transform (a power of two: exact cube offsets)
+
+
 class Reprojector:
     """Source CRS -> grid CRS for N points, heights in the grid's vertical unit.
 
     One pyproj Transformer per thread (they are not thread-safe). 3-D transforms for
     geocentric/geographic sources (z becomes ellipsoidal height); for a projected
-    source z keeps its datum and is only rescaled between units.
+    source z keeps its datum and is only rescaled between units. ``tolerance_m`` > 0:
+    :meth:`in_place` on geocentric input uses the checked approximation of
+    :mod:`sitemap.raster.approx` (the call form stays exact).
     """
 
-    def __init__(self, src: CRS, grid: CRS) -> None:
+    def __init__(self, src: CRS, grid: CRS, tolerance_m: float = 0.0) -> None:
         self.src, self.grid = src, grid
         self.identity = src == grid
         self.three_d = src.is_geocentric or (src.is_geographic and len(src.axis_info) == 3)
@@ -193,12 +198,38 @@ class Reprojector:
             src_v = 1.0 if src.is_geographic else crs_units(src).vertical_m
             self.z_scale = src_v / crs_units(grid).vertical_m
         self._local = threading.local()
+        # GDAL-style approximation (sitemap.raster.approx) for geocentric input, the
+        # stage's own map.laz: 16 m cubes in ECEF metres, checked to the tolerance.
+        self.tolerance = tolerance_m / crs_units(grid).vertical_m if tolerance_m > 0 and src.is_geocentric and not self.identity else 0.0
+
+    @property
+    def approximate(self) -> bool:
+        return self.tolerance > 0
 
     @property
     def description(self) -> str:
         if self.identity:
             return "none (points already in the grid CRS)"
-        return self._transformer().description
+        text = self._transformer().description
+        if self.approximate:
+            text += f"; interpolated trilinearly in {APPROX_CUBE_M:g} m cubes of control points, checked against it to {self.tolerance:g} {crs_units(self.grid).vertical_name} per cube (exact where exceeded)"
+        return text
+
+    def _approx(self):
+        a = getattr(self._local, "approx", None)
+        if a is None:
+            from sitemap.raster.approx import ApproxTransform
+
+            a = self._local.approx = ApproxTransform(self._exact, (APPROX_CUBE_M,) * 3, self.tolerance)
+        return a
+
+    def _exact(self, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        gx, gy, gz = self._transformer().transform(x, y, z)
+        return np.asarray(gx, np.float64), np.asarray(gy, np.float64), np.asarray(gz, np.float64)
+
+    def approx_stats(self):
+        """The approximation's counters of this thread (None on the exact path)."""
+        return getattr(self._local, "approx", None).stats if self.approximate and getattr(self._local, "approx", None) is not None else None
 
     def _transformer(self) -> Transformer:
         t = getattr(self._local, "t", None)
@@ -220,6 +251,8 @@ class Reprojector:
         """Like calling it, but overwrites the (float64, contiguous) inputs instead of allocating."""
         if self.identity:
             return x, y, z
+        if self.approximate:
+            return self._approx()(x, y, z)
         if self.three_d:
             self._transformer().transform(x, y, z, inplace=True)
         else:

@@ -1,0 +1,165 @@
+"""Approximate reprojection of point clouds, the way GDAL's approximate transformer does it.
+
+``gdalwarp -et`` evaluates the exact transform at a few control points, interpolates
+linearly between them and checks the interpolation against the exact transform at a
+midpoint; where the error exceeds the threshold it falls back to exact points. Here the
+same for scattered 3-D points: the source space is cut into a fixed lattice of cubes
+(``spacing`` source units, a power of two so cube indices and offsets are exact); per
+chunk, pyproj transforms the corners of every cube the chunk touches and the centre of
+each cube (the check point: for a smooth map the trilinear interpolation error is
+largest at the centre, where the quadratic terms peak at ``spacing**2 / 8`` times the
+second derivative; third-order terms are ~``spacing / R`` smaller), and every point is
+interpolated trilinearly in its cube. A cube whose check point misses the exact result
+by more than ``tolerance`` (any output axis) has its points transformed exactly.
+
+Why: the exact ECEF -> UTM transform (geodetic inversion plus the Poder/Engsager
+Transverse Mercator series) costs as much CPU as decoding the LAZ. The map is smooth at
+the scale of a cube (Earth's curvature: ~``spacing**2 / (4 R)`` = 20 um for 16 m cubes,
+checked, not assumed), so the interpolation is ~50x below the LAS millimetre scale.
+
+Everything depends only on the point and the fixed lattice (control points sit at
+absolute multiples of ``spacing``), never on the chunk, so results are identical
+whatever the chunking. No library does this for scattered points: PROJ and GDAL offer
+it only inside gdalwarp's scanline loop.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+Exact = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+# Corner offsets (di, dj, dk) in the order of the trilinear coefficients below.
+_CORNERS = [(di, dj, dk) for di in (0, 1) for dj in (0, 1) for dk in (0, 1)]
+
+
+MAX_BOX_CUBES = 4_000_000  # lattice cubes in a chunk's bounding box; beyond: exact transform
+
+
+def power_of_two(length: float) -> float:
+    """The power of two nearest (geometrically) to ``length``."""
+    return float(2.0 ** round(np.log2(length)))
+
+
+@dataclass
+class ApproxStats:
+    points: int = 0  # points transformed
+    exact_points: int = 0  # of which by the exact fallback
+    cubes: int = 0  # lattice cubes checked
+    cubes_failed: int = 0  # cubes whose check point exceeded the tolerance
+    max_check_error: float = 0.0  # largest interpolation error seen at a check point (output units)
+
+
+class ApproxTransform:
+    """Trilinear interpolation of ``exact`` on a lattice of ``spacing`` cubes, checked per cube.
+
+    ``exact(x, y, z) -> (X, Y, Z)`` is the exact transform (new arrays); ``spacing`` is
+    per source axis (source units, powers of two); ``tolerance`` in output units (all
+    three axes). A chunk whose bounding box spans more than ``MAX_BOX_CUBES`` cubes is
+    transformed exactly.
+    """
+
+    def __init__(self, exact: Exact, spacing: tuple[float, float, float], tolerance: float) -> None:
+        self.exact = exact
+        self.spacing = np.asarray(spacing, dtype=np.float64)
+        self.tolerance = float(tolerance)
+        self.stats = ApproxStats()
+
+    def __call__(self, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Transform float64 arrays in place (returned for convenience). Non-finite points go the exact way."""
+        n = x.size
+        self.stats.points += n
+        if n == 0:
+            return x, y, z
+        sx, sy, sz = self.spacing
+        fx, fy, fz = x / sx, y / sy, z / sz  # exact: the spacings are powers of two
+        ok = np.isfinite(fx) & np.isfinite(fy) & np.isfinite(fz)
+        all_ok = bool(ok.all())
+        if not all_ok:
+            fx, fy, fz = np.where(ok, fx, 0.0), np.where(ok, fy, 0.0), np.where(ok, fz, 0.0)
+        i, j, k = np.floor(fx), np.floor(fy), np.floor(fz)
+        i0, j0, k0 = i.min(), j.min(), k.min()
+        ni, nj, nk = int(i.max() - i0) + 1, int(j.max() - j0) + 1, int(k.max() - k0) + 1
+        if ni * nj * nk > MAX_BOX_CUBES:  # a chunk spread over a huge region: not worth a lattice
+            return self._exact_in_place(x, y, z, np.ones(n, dtype=bool))
+        fx -= i
+        fy -= j
+        fz -= k
+        cell = ((i - i0) * nj + (j - j0)) * nk + (k - k0)
+        cell = cell.astype(np.intp)
+        occupied = np.flatnonzero(np.bincount(cell, minlength=ni * nj * nk))
+        coef, bad = self._cubes(i0, j0, k0, nj, nk, ni * nj * nk, occupied)
+        self.stats.cubes += int(occupied.size)
+        self.stats.cubes_failed += int(bad[occupied].sum())
+        fallback = bad[cell] if bad.any() else None
+        if not all_ok:
+            fallback = ~ok if fallback is None else (fallback | ~ok)
+        if fallback is not None and not fallback.any():
+            fallback = None
+        src = (x[fallback], y[fallback], z[fallback]) if fallback is not None else None
+        fxy, fxz, fyz = fx * fy, fx * fz, fy * fz
+        fxyz = fxy * fz
+        mono = (fx, fy, fz, fxy, fxz, fyz, fxyz)
+        for out, c in zip((x, y, z), coef):
+            # f = c0 + c1 fx + c2 fy + c3 fz + c4 fx fy + c5 fx fz + c6 fy fz + c7 fx fy fz
+            np.take(c[0], cell, out=out)
+            for m, cm in zip(mono, c[1:]):
+                out += np.take(cm, cell) * m
+        if src is not None:
+            gx, gy, gz = self.exact(*src)
+            x[fallback], y[fallback], z[fallback] = gx, gy, gz
+            self.stats.exact_points += int(np.count_nonzero(fallback))
+        return x, y, z
+
+    # -- helpers -------------------------------------------------------------------------
+    def _exact_in_place(self, x, y, z, mask):
+        """Overwrite the points under ``mask`` with their exact transform."""
+        gx, gy, gz = self.exact(x[mask], y[mask], z[mask])
+        x[mask], y[mask], z[mask] = gx, gy, gz
+        self.stats.exact_points += int(np.count_nonzero(mask))
+        return x, y, z
+
+    def _cubes(self, i0: float, j0: float, k0: float, nj: int, nk: int, n_box: int, occupied: np.ndarray):
+        """Trilinear coefficients (3 outputs x 8 x ``n_box`` cubes, NaN where not
+        occupied) of the occupied cubes of the box, and whether a cube's check point
+        (its centre) misses the exact transform by more than the tolerance."""
+        s = self.spacing
+        ci = (occupied // (nj * nk) + i0, occupied // nk % nj + j0, occupied % nk + k0)
+        # Corners of every occupied cube (shared corners are transformed once per cube:
+        # the values are the same, and a chunk occupies few cubes), then the centres.
+        pts = [np.concatenate([(ci[a] + d[a]) * s[a] for d in _CORNERS] + [(ci[a] + 0.5) * s[a]]) for a in range(3)]
+        vals = self.exact(*pts)
+        m = occupied.size
+        coef = []
+        err = np.zeros(m)
+        for v in vals:
+            v = np.asarray(v, dtype=np.float64)
+            c = {d: v[q * m : (q + 1) * m] for q, d in enumerate(_CORNERS)}
+            truth = v[8 * m :]
+            c000, c100, c010, c001 = c[0, 0, 0], c[1, 0, 0], c[0, 1, 0], c[0, 0, 1]
+            c110, c101, c011, c111 = c[1, 1, 0], c[1, 0, 1], c[0, 1, 1], c[1, 1, 1]
+            a = (
+                c000,
+                c100 - c000,
+                c010 - c000,
+                c001 - c000,
+                c110 - c100 - c010 + c000,
+                c101 - c100 - c001 + c000,
+                c011 - c010 - c001 + c000,
+                c111 - c110 - c101 - c011 + c100 + c010 + c001 - c000,
+            )
+            mid = a[0] + 0.5 * (a[1] + a[2] + a[3]) + 0.25 * (a[4] + a[5] + a[6]) + 0.125 * a[7]
+            with np.errstate(invalid="ignore"):
+                err = np.fmax(err, np.abs(mid - truth))
+            full = np.full((8, n_box), np.nan)
+            full[:, occupied] = a
+            coef.append(full)
+        finite = np.all([np.isfinite(a[0, occupied]) for a in coef], axis=0) & np.isfinite(err)
+        bad = np.zeros(n_box, dtype=bool)
+        bad[occupied] = ~finite | (err > self.tolerance)
+        if finite.any():
+            self.stats.max_check_error = max(self.stats.max_check_error, float(err[finite].max()))
+        return coef, bad
