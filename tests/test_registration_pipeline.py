@@ -91,24 +91,54 @@ def test_gps_faults_paper(tmp_path):
     assert rms(map_distance(res, truth)) <= 0.05
 
 
+# The directory and its bags decode to bit-identical sweeps and fixes (float32 x, y, z that
+# are exact, float64 times, the same stamps), so with deterministic odometry the trajectories
+# must agree exactly. KISS-ICP is deterministic only on one thread (its multithreaded ICP sums
+# in a scheduling-dependent order, and a last-bit difference can flip its convergence test,
+# 1e-4 in the step's twist, i.e. up to 0.006 deg a sweep), and its thread count is a static
+# tbb::global_control set by the first KISS-ICP registration created in a process, so
+# ``max_num_threads: 1`` is ignored once another test of this process has run KISS-ICP on
+# all cores. (That was the flaky 0.017 deg.) Hence a fresh interpreter for these runs.
+_SAME_TRAJECTORY = """
+import sys
+from pathlib import Path
+import numpy as np
+from sitemap.io.bagwrite import write_bag
+from sitemap.io.survey import open_survey
+from sitemap.registration import RegisterConfig, register
+src, out = Path(sys.argv[1]), Path(sys.argv[2])
+cfg = RegisterConfig.model_validate({"odometry": {"max_num_threads": 1}, "loops": {"enabled": False}, "mapping": {"voxel_m": 0.2}})
+res = {}
+for kind in ("directory", "ros1", "ros2-sqlite3", "ros2-mcap"):
+    path = src if kind == "directory" else write_bag(open_survey(src), out / ("s.bag" if kind == "ros1" else "s_" + kind), kind)
+    t = register(open_survey(path), cfg).trajectory
+    res[kind + "_times"], res[kind + "_poses"] = t.times, t.poses
+np.savez(out / "trajectories.npz", **res)
+"""
+
+
 @pytest.fixture(scope="module")
-def small_survey(tmp_path_factory) -> Path:
-    d = tmp_path_factory.mktemp("small") / "survey"
-    make_survey(d, SynthConfig(duration_s=5.0, sweep_period_s=0.5, beams=64, columns=512, design_kml=False))
-    return d
+def trajectories(tmp_path_factory) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Trajectories of one small survey read as a directory and as each kind of bag."""
+    import subprocess
+    import sys
+
+    d = tmp_path_factory.mktemp("small")
+    make_survey(d / "survey", SynthConfig(duration_s=5.0, sweep_period_s=0.5, beams=64, columns=512, design_kml=False))
+    subprocess.run([sys.executable, "-c", _SAME_TRAJECTORY, str(d / "survey"), str(d)], check=True)
+    z = np.load(d / "trajectories.npz")
+    return {k: (z[k + "_times"], z[k + "_poses"]) for k in ("directory", "ros1", "ros2-sqlite3", "ros2-mcap")}
 
 
 @pytest.mark.parametrize("kind", ["ros1", "ros2-sqlite3", "ros2-mcap"])
-def test_directory_and_bags_give_the_same_trajectory(small_survey, tmp_path, kind):
-    from sitemap.io.bagwrite import write_bag
-
-    # One KISS-ICP thread: its parallel reductions are otherwise not bit-reproducible run to run.
-    cfg = RegisterConfig.model_validate({"odometry": {"max_num_threads": 1}, "loops": {"enabled": False}, "mapping": {"voxel_m": 0.2}})
-    ref = register(open_survey(small_survey), cfg)
-    out = tmp_path / ("s.bag" if kind == "ros1" else "s_bag")
-    bag = write_bag(open_survey(small_survey), out, kind)
-    got = register(open_survey(bag), cfg)
-    assert np.allclose(got.trajectory.times, ref.trajectory.times, atol=1e-6, rtol=0)
-    assert np.abs(got.trajectory.positions - ref.trajectory.positions).max() < 0.001
-    dR = np.einsum("nji,njk->nik", got.trajectory.poses[:, :3, :3], ref.trajectory.poses[:, :3, :3])
-    assert np.degrees(np.arccos(np.clip((np.trace(dR, axis1=1, axis2=2) - 1) / 2, -1, 1))).max() < 0.01
+def test_directory_and_bags_give_the_same_trajectory(trajectories, kind):
+    ref_t, ref = trajectories["directory"]
+    got_t, got = trajectories[kind]
+    assert len(ref) == 11
+    assert np.allclose(got_t, ref_t, atol=1e-6, rtol=0)
+    assert np.abs(got[:, :3, 3] - ref[:, :3, 3]).max() < 0.001  # the issue's requirement: 1 mm
+    # Identical input, deterministic odometry: the same poses to rounding, not merely 0.01 deg.
+    # (||R1 - R2|| is the rotation angle in radians for small angles, sqrt(2) x; arccos of the
+    # trace would lose half the digits.)
+    assert np.linalg.norm(got[:, :3, :3] - ref[:, :3, :3], axis=(1, 2)).max() < 1e-9
+    assert np.abs(got[:, :3, 3] - ref[:, :3, 3]).max() < 1e-9
