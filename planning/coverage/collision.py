@@ -21,6 +21,7 @@ from planning.workspace import footprint_half_extents
 from sitemap.machine import MachineProfile
 
 DUG_TOL = 1e-3  # m
+_AFTER = 1 << 40  # pose numbers of appended candidates: after any earlier pose
 
 
 class Blocker:
@@ -120,7 +121,11 @@ class DigOrderCheck:
         self.tree = cKDTree(np.column_stack([self.px, self.py])) if len(self.px) else None
         hl, hw = footprint_half_extents(machine, margin=False)
         self.hl, self.hw = max(hl - shrink, 0.0), max(hw - shrink, 0.0)
-        self.reach = max((z.r_max for z in machine.zones if z.dig), default=machine.r_max)
+        self.reach_m = max((z.r_max for z in machine.zones if z.dig), default=machine.r_max)
+        self._reach_cache: dict[tuple[int, int, int], np.ndarray] = {}
+        self._under_cache: dict[tuple[int, int, int], np.ndarray] = {}
+        self._scratch = np.zeros(len(self.px), dtype=np.int64)
+        self._mark = np.zeros(len(self.px), dtype=bool)
 
     def violations(self, poses: np.ndarray) -> np.ndarray:
         """Boolean per pose (N × 3: x, y, yaw in order): stands on ground dug before it."""
@@ -128,35 +133,96 @@ class DigOrderCheck:
 
     def conflicts(self, poses: np.ndarray) -> tuple[np.ndarray, dict[int, set[int]]]:
         """(violations, {pose: the earlier poses that last reach the ground under it})."""
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        if self.tree is None or len(poses) == 0:
+            return np.zeros(len(poses), dtype=bool), {}
+        return self.stands_on_dug(poses, self.reach(poses))
+
+    def _key(self, x: float, y: float, yaw: float) -> tuple[int, int, int]:
+        return (round(x * 1000), round(y * 1000), round(yaw * 1e6))
+
+    def reached(self, x: float, y: float, yaw: float) -> np.ndarray:
+        """Indices of the grid points the pose's dig zones reach (cached: the repair
+        tests the same stands in many combinations)."""
         from planning.workspace import points_in_dig_zones
 
+        key = self._key(x, y, yaw)
+        hit = self._reach_cache.get(key)
+        if hit is None:
+            idx = np.asarray(self.tree.query_ball_point((x, y), self.reach_m), dtype=np.int64)
+            hit = idx[points_in_dig_zones(self.machine, x, y, yaw, self.px[idx], self.py[idx])] if len(idx) else idx
+            self._reach_cache[key] = hit
+        return hit
+
+    def under(self, x: float, y: float, yaw: float) -> np.ndarray:
+        """Indices of the grid points under the pose's (shrunk) footprint (cached)."""
+        key = self._key(x, y, yaw)
+        hit = self._under_cache.get(key)
+        if hit is None:
+            idx = np.asarray(self.tree.query_ball_point((x, y), math.hypot(self.hl, self.hw)), dtype=np.int64)
+            if len(idx):
+                dx, dy = self.px[idx] - x, self.py[idx] - y
+                u = dx * math.cos(yaw) + dy * math.sin(yaw)
+                v = -dx * math.sin(yaw) + dy * math.cos(yaw)
+                idx = idx[(np.abs(u) <= self.hl) & (np.abs(v) <= self.hw)]
+            hit = idx
+            self._under_cache[key] = hit
+        return hit
+
+    def reach(self, poses: np.ndarray, last: np.ndarray | None = None, offset: int = 0) -> np.ndarray:
+        """Per grid point, the index of the last pose whose dig zones reach it (−1: none).
+
+        ``last``/``offset``: continue an earlier sequence (``poses`` are numbered from
+        ``offset``), so a fixed prefix is swept once and candidates are appended to it.
+        """
+        last = np.full(len(self.px), -1, dtype=np.int64) if last is None else last.copy()
+        if self.tree is None:
+            return last
+        for i, (x, y, yaw) in enumerate(np.asarray(poses, dtype=np.float64).reshape(-1, 3)):
+            last[self.reached(x, y, yaw)] = offset + i
+        return last
+
+    def stands_on_dug(self, poses: np.ndarray, last: np.ndarray, offset: int = 0) -> tuple[np.ndarray, dict[int, set[int]]]:
+        """Which of ``poses`` (numbered from ``offset``) stand on ground whose last reach is an earlier pose."""
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
         bad = np.zeros(len(poses), dtype=bool)
         who: dict[int, set[int]] = {}
-        if self.tree is None or len(poses) == 0:
+        if self.tree is None:
             return bad, who
-        last = np.full(len(self.px), -1, dtype=np.int64)
-        for i, (x, y, yaw) in enumerate(poses):
-            idx = np.asarray(self.tree.query_ball_point((x, y), self.reach), dtype=np.int64)
-            if len(idx):
-                hit = points_in_dig_zones(self.machine, x, y, yaw, self.px[idx], self.py[idx])
-                last[idx[hit]] = i
-        r = math.hypot(self.hl, self.hw)
-        for i, (x, y, yaw) in enumerate(poses):
-            idx = np.asarray(self.tree.query_ball_point((x, y), r), dtype=np.int64)
+        for k, (x, y, yaw) in enumerate(poses):
+            i = offset + k
+            idx = self.under(x, y, yaw)
             if not len(idx):
                 continue
-            done = idx[(last[idx] >= 0) & (last[idx] < i)]
-            if not len(done):
-                continue
-            dx, dy = self.px[done] - x, self.py[done] - y
-            u = dx * math.cos(yaw) + dy * math.sin(yaw)
-            v = -dx * math.sin(yaw) + dy * math.cos(yaw)
-            under = (np.abs(u) <= self.hl) & (np.abs(v) <= self.hw)
-            if under.any():
-                bad[i] = True
-                who[i] = set(last[done[under]].tolist())
+            li = last[idx]
+            done = (li >= 0) & (li < i)
+            if done.any():
+                bad[k] = True
+                who[i] = set(li[done].tolist())
         return bad, who
+
+    def appended_violations(self, last: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        """Which of ``poses``, appended to the sequence whose reach is ``last``, stand on
+        ground only poses before them reach - without copying ``last`` (cheap per candidate)."""
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        n = len(poses)
+        bad = np.zeros(n, dtype=bool)
+        if self.tree is None or n == 0:
+            return bad
+        reach = [self.reached(*p) for p in poses]
+        # Scratch arrays over the whole grid, reset after use: no copy of ``last``.
+        sc, mark = self._scratch, self._mark
+        for i, r in enumerate(reach):
+            sc[r] = _AFTER + i  # appended poses come after every earlier one
+            mark[r] = True
+        for i, p in enumerate(poses):
+            u = self.under(*p)
+            if len(u):
+                li = np.where(mark[u], sc[u], last[u])
+                bad[i] = bool(((li >= 0) & (li < _AFTER + i)).any())
+        for r in reach:
+            mark[r] = False
+        return bad
 
 
 def footprint_overlaps(machine: MachineProfile, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, region: BaseGeometry, margin: bool = True) -> np.ndarray:

@@ -27,7 +27,7 @@ from shapely.ops import unary_union
 from planning.config import PlannerConfig
 from planning.coverage import PlanningInfeasible
 from planning.coverage.collision import DUG_TOL, Blocker, DigOrderCheck, Footprints
-from planning.coverage.corner_dp import DPResult, Pattern, RunEval, Weights, build_patterns, corner_dp, evaluate_runs, pattern_poses
+from planning.coverage.corner_dp import DPResult, Pattern, RunEval, Weights, _assemble, build_patterns, corner_dp, evaluate_runs, pattern_poses
 from planning.coverage.decomposition import boustrophedon_cells, cell_corners, merge_small_cells
 from planning.coverage.dumping import DumpReach
 from planning.coverage.geometry import robust
@@ -126,14 +126,15 @@ def _needs_shift(hit) -> bool:
     return lanes.n_lanes == 1 or any(not ev.feasible or ev.trimmed for pair in evals for ev in pair)
 
 
-def evaluate_theta(ctx: AreaContext, theta: float) -> ThetaPlan:
-    """Steps 2-5 and 7 for one orientation."""
+def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = None) -> ThetaPlan:
+    """Steps 2-5 and 7 for one orientation (``order``: visit the cells in this order
+    instead of the spanning tree's post-order - the dug-ground repair's reordering)."""
     cfg = ctx.config
     cells = merge_small_cells(boustrophedon_cells(ctx.polygon, theta), cfg.min_cell_area_m2)
     corners = [cell_corners(c, theta) for c in cells]
     g = quotient_graph(cells, corners)
     tree, root = min_branch_spanning_tree(g, cfg.milp_max_cells, cfg.milp_time_limit_s, cfg.milp_max_edges)
-    order = post_order(tree, root)
+    order = post_order(tree, root) if order is None else list(order)
     candidates: list[list[Pattern]] = []
     blockers_after: list[list[Blocker]] = []
     dug = Blocker(None)
@@ -199,20 +200,56 @@ def _score(ctx: AreaContext, tp: ThetaPlan) -> None:
     }
 
 
-def verify_dig_order(ctx: AreaContext, tp: ThetaPlan, rounds: int) -> bool:
-    """Make the θ plan pass the exact dug-ground test (:class:`DigOrderCheck`).
+def verify_dig_order(ctx: AreaContext, tp: ThetaPlan, rounds: int, max_reorders: int = 12) -> ThetaPlan | None:
+    """The θ plan made to pass the exact dug-ground test (:class:`DigOrderCheck`), or None.
 
     The DP checks stands against whole cells dug before; the exact test also sees
-    ground an earlier stand can reach beyond its own cell. A pattern with a stand on
-    such ground is ruled out and the DP re-run, up to ``rounds`` times.
+    ground an earlier stand reaches beyond its own cell - typically into a cell
+    visited later, under the end of one of its lanes (streets between buildings:
+    many cells, each reaching into its neighbours). In turn:
+
+    1. forward repair (:func:`repair_dig_order`): other patterns or shortened lane
+       ends for the first offending cell, given the patterns before it;
+    2. if a cell has no such pattern, it is visited just before the cell whose stands
+       reach under it (that cell's stands then see it as dug and keep off it), and
+       the θ plan is rebuilt in that order - up to ``max_reorders`` times;
+    3. the pattern with a stand on such ground is ruled out and the DP re-run, up to
+       ``rounds`` times.
     """
+    if not tp.feasible:
+        return None
+    seen = {tuple(tp.order)}
+    best = tp
+    for _ in range(max_reorders + 1):
+        fail = repair_dig_order(ctx, tp)
+        if fail is None:
+            return tp
+        k, j = fail
+        import os
+        if os.environ.get("DBG"): print("reorder", k, j, tp.order[:12])
+        if j >= k:
+            break
+        nxt = None
+        for order in _reorders(tp.order, k, j):
+            if tuple(order) in seen:
+                continue
+            seen.add(tuple(order))
+            cand = evaluate_theta(ctx, tp.theta, order)
+            if os.environ.get("DBG"): print("reordered feasible", cand.feasible, cand.dp.failure)
+            if cand.feasible:
+                nxt = cand
+                break
+        if nxt is None:
+            break
+        tp = nxt
+    tp = best
     for r in range(rounds + 1):
         if not tp.feasible:
-            return False
+            return None
         poses, owner = pattern_poses(tp.patterns)
         bad, who = ctx.dig_check.conflicts(poses)
         if not bad.any():
-            return True
+            return tp
         # Rule out the pattern that stands on the ground and, every other round, the one
         # that reaches it first: either change can resolve the conflict.
         blame = set(owner[bad].tolist())
@@ -224,7 +261,167 @@ def verify_dig_order(ctx: AreaContext, tp: ThetaPlan, rounds: int) -> bool:
             p.reason = ("dug ground", p.runs[0].run.lane if p.runs else 0)
         tp.dp = corner_dp(tp.candidates, tp.blockers_after, ctx.weights)
         _score(ctx, tp)
-    return False
+    return None
+
+
+def _reorders(order: list[int], k: int, j: int) -> list[list[int]]:
+    """Visiting orders that put the cell at position ``k`` before the one at ``j`` (< k):
+    ``k`` moved just before ``j``, or ``j`` moved just after ``k``."""
+    a = list(order)
+    a.insert(j, a.pop(k))
+    b = list(order)
+    b.insert(k, b.pop(j))
+    return [a, b]
+
+
+def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64) -> tuple[int, int] | None:
+    """Forward repair of the DP's plan against the exact dug-ground test.
+
+    The earliest cell with a stand on ground reached only by earlier stands keeps the
+    patterns chosen before it and may only use patterns that, appended to that
+    prefix, stand on no such ground (another subroutine, start corner, flipped or
+    shifted lanes, lane ends shortened); the DP re-runs for that cell and the rest.
+    If it has none, the patterns of the cells whose stands reach under it are varied
+    (one cell at a time, up to ``max_backtrack`` patterns each): two neighbouring
+    strips whose lanes both end against a wall usually need the first one's lane
+    shifted away from the second. Repeats for the next offending cell. The DP's value
+    of a pattern cannot include this test: which ground is reached depends on the
+    patterns chosen before.
+
+    Returns None when the plan passes, else (position of the cell that could not be
+    repaired, earliest position of the cells whose stands reach under it); on failure
+    ``tp`` keeps the DP's original plan.
+    """
+    check = ctx.dig_check
+    original = tp.dp
+    allowed = [list(c) for c in tp.candidates]
+    m = len(allowed)
+    fail = (0, 0)
+    for _ in range(2 * m):
+        if not tp.feasible:
+            break
+        poses, owner = pattern_poses(tp.patterns)
+        bad, who = check.conflicts(poses)
+        if not bad.any():
+            tp.dp.feasible_start_corners = original.feasible_start_corners
+            return None
+        k = int(owner[int(np.argmax(bad))])
+        blamed = sorted({int(owner[j]) for i, js in who.items() if owner[i] == k for j in js} - {k})
+        prefix = list(tp.patterns[:k])
+        n0 = int((owner < k).sum())
+        ok = _passing(ctx, tp, check.reach(poses[:n0]), n0, allowed[k], k)
+        for b in reversed(blamed):
+            if ok:
+                break
+            nb = int((owner < b).sum())
+            last_b = check.reach(poses[:nb])
+            tried = 0
+            for pb in _distinct(allowed[b]):
+                if pb is prefix[b]:
+                    continue
+                if tried >= max_backtrack:
+                    break
+                tried += 1
+                alt = prefix[:b] + [pb] + prefix[b + 1 :]
+                tail, _ = pattern_poses(alt[b:])
+                if check.appended_violations(last_b, tail).any():
+                    continue
+                ok = _passing(ctx, tp, check.reach(tail, last_b, nb), nb + len(tail), allowed[k], k)
+                if ok:
+                    prefix = alt
+                    allowed[b] = [pb]
+        if not ok:
+            fail = (k, blamed[0] if blamed else k)
+            break
+        allowed[k] = ok
+        fixed = [[q] for q in prefix] + allowed[k:]
+        dp = corner_dp(fixed, tp.blockers_after, ctx.weights)
+        if not math.isfinite(dp.cost):
+            break
+        tp.dp = dp
+        _score(ctx, tp)
+    tp.dp = original
+    _score(ctx, tp)
+    return fail
+
+
+def _distinct(patterns: list[Pattern]) -> list[Pattern]:
+    """Feasible patterns with distinct stands, cheapest first."""
+    seen: set[bytes] = set()
+    out = []
+    for p in sorted((p for p in patterns if p.feasible), key=lambda p: p.cost):
+        key = np.round(pattern_poses([p])[0], 3).tobytes()
+        if key not in seen:
+            seen.add(key)
+            out.append(p)
+    return out
+
+
+def _passing(ctx: AreaContext, tp: ThetaPlan, last: np.ndarray, n0: int, cands: list[Pattern], k: int) -> list[Pattern]:
+    """The patterns of ``cands`` that stand on no ground only the ``n0`` stands before
+    reach (``last``: :meth:`DigOrderCheck.reach` of them), as they are or with their
+    lane ends shortened."""
+    check = ctx.dig_check
+    ok = []
+    for p in cands:
+        if not p.feasible:
+            continue
+        if not check.appended_violations(last, pattern_poses([p])[0]).any():
+            ok.append(p)
+    if not ok:
+        # Shorten lane ends that stand on such ground: the ground there is dug from
+        # the earlier stands that reach it, so the end stand is not needed to dig it.
+        before = tp.blockers_after[k - 1][0] if k > 0 else Blocker(None)
+        for p in cands:
+            if p.feasible:
+                q = _trim_ends(ctx, p, last, n0, before)
+                if q is not None:
+                    ok.append(q)
+    return ok
+
+
+def _trim_ends(ctx: AreaContext, p: Pattern, last: np.ndarray, offset: int, dug_before: Blocker, max_drops: int = 12) -> Pattern | None:
+    """``p`` with the end stands of its lanes that stand on ground only earlier stands
+    reach dropped (first or last stand of a lane, repeatedly), or None if a stand in
+    the middle of a lane does, a lane would lose every stand or dumping fails."""
+    us = [np.asarray(r.u) for r in p.runs]
+    check = ctx.dig_check
+    for _ in range(max_drops + 1):
+        runs = [_with_stands(ctx, r, u, dug_before) for r, u in zip(p.runs, us)]
+        if any(not r.feasible for r in runs):
+            return None
+        q = _assemble(p.cell, p.subroutine, p.alpha, runs, p.flipped, p.corner, ctx.weights)
+        bad = check.appended_violations(last, pattern_poses([q])[0])
+        if not bad.any():
+            return q if q is not p else None
+        start = 0
+        for j, u in enumerate(us):
+            b = bad[start : start + len(u)]
+            start += len(u)
+            if not b.any():
+                continue
+            if len(u) < 2:
+                return None
+            if b[-1]:
+                us[j] = u[:-1]
+            elif b[0]:
+                us[j] = u[1:]
+            else:
+                return None
+    return None
+
+
+def _with_stands(ctx: AreaContext, ev: RunEval, u: np.ndarray, dug_before: Blocker) -> RunEval:
+    """The run ``ev`` with only the stands ``u`` (covered area and dumping recomputed)."""
+    if len(u) == len(ev.u):
+        return ev
+    out = RunEval(run=ev.run, alpha=ev.alpha, u=u)
+    out.covered = ev.run.covered(float(u[0]), float(u[-1]))
+    if ctx.dump is not None and ctx.dump.active:
+        out.dump = ctx.dump.check(ev.alpha, u, ev.run.v, ev.run.yaw, ev.run.direction, ctx.footprints, [ctx.static, dug_before])
+        if not out.dump.feasible:
+            out.feasible, out.reason = False, "dumping"
+    return out
 
 
 def candidate_thetas(ctx: AreaContext) -> list[float]:
@@ -249,8 +446,9 @@ def optimise_orientation(ctx: AreaContext, thetas: list[float] | None = None) ->
         if feasible:
             ranked = sorted(feasible, key=lambda t: (t.J, t.theta))
             for tp in ranked:
-                if verify_dig_order(ctx, tp, cfg.verify_max_rounds):
-                    return tp
+                ok = verify_dig_order(ctx, tp, cfg.verify_max_rounds)
+                if ok is not None:
+                    return ok
         return optimise_orientation(ctx)
     tried: list[ThetaPlan] = [evaluate_theta(ctx, t) for t in candidate_thetas(ctx)]
     feasible = [t for t in tried if t.feasible]
@@ -274,9 +472,10 @@ def optimise_orientation(ctx: AreaContext, thetas: list[float] | None = None) ->
     ranked = sorted(feasible, key=lambda t: (t.J, t.theta))
     top = [t.theta for t in ranked[:3]]
     for tp in ranked[: cfg.verify_max_thetas]:
-        if verify_dig_order(ctx, tp, cfg.verify_max_rounds):
-            tp.ranked_thetas = top
-            return tp
+        ok = verify_dig_order(ctx, tp, cfg.verify_max_rounds)
+        if ok is not None:
+            ok.ranked_thetas = top
+            return ok
     best = evaluate_theta(ctx, ranked[0].theta)
     best.ranked_thetas = top
     poses, _ = pattern_poses(best.patterns)
