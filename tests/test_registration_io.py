@@ -124,3 +124,43 @@ def test_outlier_removal_drops_isolated_points():
     keep = remove_outliers(np.vstack([plane, stray]), 20, 2.0)
     assert not keep[-30:].any()
     assert keep[:-30].mean() > 0.97
+
+
+def test_outlier_removal_on_a_coarser_grid_drops_isolated_points():
+    rng = np.random.default_rng(4)
+    plane = np.column_stack([rng.uniform(0, 10, 40000), rng.uniform(0, 10, 40000), rng.normal(0, 0.005, 40000)])
+    stray = rng.uniform(0, 10, size=(30, 3)) + np.array([0, 0, 3.0])
+    pts = np.vstack([plane, stray])
+    keep = remove_outliers(pts, 12, 2.0, grid_m=0.1, weights=rng.integers(1, 5, len(pts)))
+    assert not keep[-30:].any()
+    assert keep[:-30].mean() > 0.97
+
+
+def test_sweep_cache_gives_back_the_sweeps_within_the_range_limits():
+    from sitemap.registration.sweepcache import SweepCache
+    from sitemap.types import Sweep
+
+    rng = np.random.default_rng(5)
+    sweeps = []
+    for i in range(5):
+        pts = rng.normal(0, 40, size=(1000 + i, 3))
+        times = None if i == 2 else rng.uniform(0, 0.1, len(pts))
+        sweeps.append(Sweep(time=100.0 + i, points=pts, times=times, source=f"s{i}", index=2 * i))
+    with SweepCache(min_range=1.0, max_range=60.0) as cache:
+        for s in sweeps:
+            cache.put(s)
+        got = list(cache.sweeps())
+        assert [g.index for g in got] == [0, 2, 4, 6, 8]
+        assert [g.index for g in cache.sweeps([2, 3, 8])] == [2, 8]
+    for s, g in zip(sweeps, got, strict=True):
+        r = np.linalg.norm(s.points, axis=1)
+        inside = (r > 1.0) & (r < 60.0)
+        # every point inside the limits comes back (a margin of 1 cm beyond them too), in order
+        assert inside.sum() <= len(g.points) <= ((r > 0.99) & (r < 60.01)).sum()
+        kept = (r >= 0.99) & (r <= 60.01)
+        assert np.abs(g.points - s.points[kept]).max() < 1e-5  # float32 at <= 60 m: 4 um
+        assert g.time == s.time and g.source == s.source and g.points.dtype == np.float64
+        if s.times is None:
+            assert g.times is None
+        else:
+            assert np.abs(g.times - s.times[kept]).max() < 1e-8

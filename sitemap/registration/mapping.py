@@ -7,7 +7,8 @@ frame's origin. (open3d's ``voxel_down_sample`` anchors its grid at each cloud's
 own min bound and keeps no counts, so merging chunk by chunk with it would re-bin
 earlier centroids and weight them wrongly; the running sums give the exact
 centroid of every point that fell in a voxel.) Memory is the map itself (40
-bytes a voxel) plus one chunk.
+bytes a voxel) plus one chunk. Keys are computed per sweep as it arrives (arrays that
+fit in the cache: the chunk-sized arithmetic was memory-bound).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ class VoxelMap:
         self.sums = np.empty((0, 3), np.float64)
         self.counts = np.empty(0, np.int64)
         self._buf: list[np.ndarray] = []
+        self._keys: list[np.ndarray] = []
         self._nbuf = 0
 
     def __len__(self) -> int:
@@ -36,26 +38,33 @@ class VoxelMap:
 
     def add(self, points: np.ndarray) -> None:
         if len(points):
-            self._buf.append(np.asarray(points, dtype=np.float64))
-            self._nbuf += len(points)
+            pts = np.asarray(points, dtype=np.float64)
+            self._keys.append(self._key(pts))
+            self._buf.append(pts)
+            self._nbuf += len(pts)
         if self._nbuf >= self.chunk_points:
             self.flush()
 
     def _key(self, pts: np.ndarray) -> np.ndarray:
-        idx = np.floor(pts / self.voxel).astype(np.int64)
-        if idx.size and (idx.min() < -_HALF or idx.max() >= _HALF):
+        idx = np.floor(pts / self.voxel)
+        lo, hi = idx.min(), idx.max()
+        if lo < -_HALF or hi >= _HALF:
             raise ValueError(f"point farther than {_HALF * self.voxel:.0f} m from the map origin")
         idx += _HALF
-        return (idx[:, 0] << (2 * _BITS)) | (idx[:, 1] << _BITS) | idx[:, 2]
+        k = idx.astype(np.int64)
+        return (k[:, 0] << (2 * _BITS)) | (k[:, 1] << _BITS) | k[:, 2]
 
     def flush(self) -> None:
         if not self._buf:
             return
         pts = np.concatenate(self._buf)
-        self._buf, self._nbuf = [], 0
-        uk, inv = np.unique(self._key(pts), return_inverse=True)
+        keys = np.concatenate(self._keys)
+        self._buf, self._keys, self._nbuf = [], [], 0
+        uk, inv = np.unique(keys, return_inverse=True)
+        del keys
         sums = np.column_stack([np.bincount(inv, weights=pts[:, a], minlength=len(uk)) for a in range(3)])
         counts = np.bincount(inv, minlength=len(uk)).astype(np.int64)
+        del pts, inv
         pos = np.searchsorted(self.keys, uk)
         found = np.zeros(len(uk), bool)
         if len(self.keys):
@@ -72,15 +81,36 @@ class VoxelMap:
         return self.sums / self.counts[:, None]
 
 
-def remove_outliers(points: np.ndarray, neighbors: int, std_ratio: float) -> np.ndarray:
-    """open3d statistical outlier removal; returns the kept-point mask."""
+def remove_outliers(points: np.ndarray, neighbors: int, std_ratio: float, grid_m: float | None = None, weights: np.ndarray | None = None) -> np.ndarray:
+    """open3d statistical outlier removal; returns the kept-point mask.
+
+    ``grid_m``: run it on the centroids of this coarser grid instead (weighted by
+    ``weights``, e.g. the voxels' point counts) and drop the points of the cells it
+    drops. open3d's cost is its k-d tree over all points (it hardly depends on
+    ``neighbors``); at twice the map voxel there are about a third as many cells, and a
+    point isolated at the map's scale is isolated at that one too.
+    """
     import open3d as o3d
 
     keep = np.ones(len(points), bool)
     if neighbors <= 1 or len(points) <= neighbors:
         return keep
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    inv = None
+    if grid_m is not None:
+        cell = np.floor(points * (1.0 / grid_m)).astype(np.int64)
+        cell -= cell.min(axis=0)
+        span = cell.max(axis=0) + 1
+        _, inv = np.unique((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2], return_inverse=True)
+        del cell
+        w = np.ones(len(points)) if weights is None else np.asarray(weights, dtype=np.float64)
+        n = np.bincount(inv, weights=w)
+        cells = np.column_stack([np.bincount(inv, weights=w * points[:, a]) for a in range(3)]) / n[:, None]
+        if len(cells) <= neighbors:
+            return keep
+    else:
+        cells = points
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cells))
     _, idx = pc.remove_statistical_outlier(nb_neighbors=neighbors, std_ratio=std_ratio)
-    keep[:] = False
-    keep[np.asarray(idx, dtype=np.int64)] = True
-    return keep
+    kept = np.zeros(len(cells), bool)
+    kept[np.asarray(idx, dtype=np.int64)] = True
+    return kept if inv is None else kept[inv]

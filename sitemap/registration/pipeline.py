@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -28,6 +29,7 @@ from sitemap.registration.graph import KeyframeGraph, odometry_breaks, solve
 from sitemap.registration.loops import Submap, close_loops
 from sitemap.registration.mapping import VoxelMap, remove_outliers
 from sitemap.registration.odometry import Odometry, deskew, reference_offset, to_sweep_times
+from sitemap.registration.sweepcache import SweepCache
 from sitemap.types import Trajectory
 
 ProgressFn = Callable[[str, int, int], None]
@@ -98,20 +100,26 @@ def register(survey, config: RegisterConfig | None = None, progress: ProgressFn 
     frame = anchor_frame(survey.gps)
     meas = measurements(survey.gps, frame, survey.config.time_offset_s, cfg.gps)
     odo = Odometry(cfg.odometry, survey.config.min_range_m, survey.config.max_range_m)
-    run = odometry_pass(survey, odo, cfg, progress, meas)
-    timings["odometry"] = time.perf_counter() - t0
+    with contextlib.ExitStack() as stack:
+        cache = stack.enter_context(SweepCache(survey.config.min_range_m, survey.config.max_range_m)) if cfg.mapping.cache_sweeps else None
+        run = odometry_pass(survey, odo, cfg, progress, meas, cache)
+        timings["odometry"] = time.perf_counter() - t0
 
-    geo = georeference(survey, run, frame, meas, cfg, progress, timings)
-    poses = to_sweep_times(run.times, geo.poses, run.sweep_times)
-    traj_enu = Trajectory(run.sweep_times, poses, frame="ENU")
-    traj = Trajectory(run.sweep_times, frame.pose_enu_to_ecef(poses), frame="ECEF")
+        geo = georeference(survey, run, frame, meas, cfg, progress, timings)
+        poses = to_sweep_times(run.times, geo.poses, run.sweep_times)
+        traj_enu = Trajectory(run.sweep_times, poses, frame="ENU")
+        traj = Trajectory(run.sweep_times, frame.pose_enu_to_ecef(poses), frame="ECEF")
 
-    t3 = time.perf_counter()
-    cent, n_voxels = map_pass(survey, odo, run, poses, cfg, progress)
-    timings["mapping"] = time.perf_counter() - t3
+        t3 = time.perf_counter()
+        cent, counts = map_pass(survey, odo, run, poses, cfg, progress, cache)
+        n_voxels = len(cent)
+        timings["mapping"] = time.perf_counter() - t3
     t4 = time.perf_counter()
-    keep = remove_outliers(cent, cfg.mapping.outlier_neighbors, cfg.mapping.outlier_std_ratio)
+    m = cfg.mapping
+    keep = remove_outliers(cent, m.outlier_neighbors, m.outlier_std_ratio, m.outlier_grid_m, counts)
+    del counts
     map_ecef = frame.enu_to_ecef(cent[keep])
+    del cent, keep
     timings["outlier_removal"] = time.perf_counter() - t4
     timings["total"] = time.perf_counter() - t0
 
@@ -179,8 +187,18 @@ def georeference(
     return Georeferenced(frame, meas, graph, X, poses, active, rounds, breaks, attempts)
 
 
-def odometry_pass(survey, odo: Odometry, cfg: RegisterConfig, progress: ProgressFn = _no_progress, meas: GpsMeasurements | None = None) -> OdometryRun:  # noqa: ANN001
-    """First pass: KISS-ICP over the streamed sweeps (GPS, when given, only to reseed failed steps)."""
+def odometry_pass(
+    survey,  # noqa: ANN001 - Survey
+    odo: Odometry,
+    cfg: RegisterConfig,
+    progress: ProgressFn = _no_progress,
+    meas: GpsMeasurements | None = None,
+    cache: SweepCache | None = None,
+) -> OdometryRun:
+    """First pass: KISS-ICP over the streamed sweeps (GPS, when given, only to reseed failed steps).
+
+    ``cache``: the used sweeps the mapping pass will read (every ``mapping.sweep_step``-th) go there.
+    """
 
     n = len(survey)
     limit = cfg.max_bad_fraction * n
@@ -223,6 +241,8 @@ def odometry_pass(survey, odo: Odometry, cfg: RegisterConfig, progress: Progress
                 path += float(np.linalg.norm(step.pose[:3, 3] - poses[-1][:3, 3]))
             prev_gps = gps_now
             reseeded += int(step.reseeded)
+            if cache is not None and sweep.index % cfg.mapping.sweep_step == 0:
+                cache.put(sweep)
             times.append(step.time)
             sweep_times.append(sweep.time)
             poses.append(step.pose)
@@ -296,16 +316,27 @@ def _too_many_bad(survey, dropped: list[dict[str, str]], n: int, frac: float) ->
     )
 
 
-def map_pass(survey, odo: Odometry, run: OdometryRun, enu_poses: np.ndarray, cfg: RegisterConfig, progress: ProgressFn = _no_progress) -> tuple[np.ndarray, int]:  # noqa: ANN001
-    """Second pass: deskew each sweep with the final trajectory, into the running voxel map (ENU centroids).
+def map_pass(
+    survey,  # noqa: ANN001 - Survey
+    odo: Odometry,
+    run: OdometryRun,
+    enu_poses: np.ndarray,
+    cfg: RegisterConfig,
+    progress: ProgressFn = _no_progress,
+    cache: SweepCache | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Second pass: deskew each sweep with the final trajectory, into the running voxel map.
 
-    ``enu_poses``: the pose of every used sweep at its ``Sweep.time``.
+    ``enu_poses``: the pose of every used sweep at its ``Sweep.time``. Sweeps come from
+    ``cache`` when given (the first pass stored them), else are read again. Returns the
+    voxel centroids (ENU) and their point counts.
     """
     row_of = {int(idx): r for r, idx in enumerate(run.indices)}
     vm = VoxelMap(cfg.mapping.voxel_m, cfg.mapping.chunk_points)
     n = len(survey)
     m = len(run.times)
-    for sweep in survey.sweeps(step=cfg.mapping.sweep_step):
+    sweeps = cache.sweeps() if cache is not None else survey.sweeps(step=cfg.mapping.sweep_step)
+    for sweep in sweeps:
         r = row_of.get(int(sweep.index))
         if r is not None:
             a, b = (r, r + 1) if r + 1 < m else (r - 1, r)
@@ -315,7 +346,7 @@ def map_pass(survey, odo: Odometry, run: OdometryRun, enu_poses: np.ndarray, cfg
         progress("mapping", sweep.index + 1, n)
     progress("mapping", n, n)
     cent = vm.centroids()
-    return cent, len(cent)
+    return cent, vm.counts
 
 
 def _stats(res: np.ndarray) -> dict[str, Any]:
