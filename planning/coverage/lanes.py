@@ -147,13 +147,15 @@ def _poses(a: float, b: float, step: float) -> np.ndarray:
     return b - step * np.arange(n)[::-1]
 
 
-def cell_lanes(cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: float, sample: float, side: int = 0) -> CellLanes | None:
+def cell_lanes(cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: float, sample: float, side: float = 0) -> CellLanes | None:
     """Lanes along direction α (rad, in the cell's frame) covering ``cell``.
 
     ``side`` = ±1 shifts all lanes sideways (towards ±v) as far as their bands stay
     within the guaranteed dig width: in a cell narrower than a lane (a strip along a
     wall, a ring round a building) the machine can then stand beside the cell
-    instead of on it. None if that shift would be under ``MIN_SHIFT``.
+    instead of on it; ±0.5 half as far (the full shift can put the stands off the
+    map while no shift puts them on the wall). None if that shift would be under
+    ``MIN_SHIFT``.
     """
     p = to_lane_frame(cell, alpha)
     _, ymin, _, ymax = p.bounds
@@ -163,7 +165,7 @@ def cell_lanes(cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: f
     shift = 0.0
     if side:
         room = lane_spacing / 2 - sp / 2 - SHIFT_SAFETY
-        if room < MIN_SHIFT:
+        if abs(side) * room < MIN_SHIFT:
             return None
         shift = side * room
     m = max(n, int(math.ceil(width / sample)))

@@ -16,7 +16,7 @@ exit→entry distances).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import networkx as nx
 import numpy as np
@@ -72,6 +72,9 @@ class AreaContext:
     weights: Weights = field(init=False)
     phi: float = field(init=False)
     dig_check: DigOrderCheck = field(init=False)
+    # The θ plan with the fewest stands on dug ground seen by the repair (count, plan):
+    # what is returned, with a warning, when no plan passes the exact test.
+    fewest_on_dug: tuple[int, ThetaPlan] | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         self.profile = dig_profile(self.machine)
@@ -144,7 +147,7 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
         cand: list[Pattern] = []
         for sub in cfg.subroutines:
             a = _alpha(sub, theta)
-            for side in (0, 1, -1) if cfg.shift_lanes else (0,):
+            for side in (0, 1, -1, 0.5, -0.5) if cfg.shift_lanes else (0,):
                 if side and not _needs_shift(cache.get((a, 0))):
                     continue  # centred lanes are clean: shifting cannot do better
                 if (a, side) not in cache:
@@ -225,8 +228,6 @@ def verify_dig_order(ctx: AreaContext, tp: ThetaPlan, rounds: int, max_reorders:
         if fail is None:
             return tp
         k, j = fail
-        import os
-        if os.environ.get("DBG"): print("reorder", k, j, tp.order[:12])
         if j >= k:
             break
         nxt = None
@@ -235,7 +236,6 @@ def verify_dig_order(ctx: AreaContext, tp: ThetaPlan, rounds: int, max_reorders:
                 continue
             seen.add(tuple(order))
             cand = evaluate_theta(ctx, tp.theta, order)
-            if os.environ.get("DBG"): print("reordered feasible", cand.feasible, cand.dp.failure)
             if cand.feasible:
                 nxt = cand
                 break
@@ -305,17 +305,26 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64) -
         if not bad.any():
             tp.dp.feasible_start_corners = original.feasible_start_corners
             return None
+        n_bad = int(bad.sum())
+        if ctx.fewest_on_dug is None or n_bad < ctx.fewest_on_dug[0]:
+            ctx.fewest_on_dug = (n_bad, replace(tp, dp=tp.dp, warnings=list(tp.warnings)))
         k = int(owner[int(np.argmax(bad))])
         blamed = sorted({int(owner[j]) for i, js in who.items() if owner[i] == k for j in js} - {k})
         prefix = list(tp.patterns[:k])
         n0 = int((owner < k).sum())
         ok = _passing(ctx, tp, check.reach(poses[:n0]), n0, allowed[k], k)
+        # Vary the reaching cells' patterns, latest first; a change that leaves the cell
+        # with fewer offending stands is kept even if it does not clear them all (two
+        # cells may reach under it).
+        score = _least_violations(ctx, check.reach(poses[:n0]), allowed[k]) if not ok else 0
         for b in reversed(blamed):
             if ok:
                 break
-            nb = int((owner < b).sum())
-            last_b = check.reach(poses[:nb])
+            pre_poses, _ = pattern_poses(prefix[:b])
+            nb = len(pre_poses)
+            last_b = check.reach(pre_poses)
             tried = 0
+            best_pb = None
             for pb in _distinct(allowed[b]):
                 if pb is prefix[b]:
                     continue
@@ -326,10 +335,17 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64) -
                 tail, _ = pattern_poses(alt[b:])
                 if check.appended_violations(last_b, tail).any():
                     continue
-                ok = _passing(ctx, tp, check.reach(tail, last_b, nb), nb + len(tail), allowed[k], k)
-                if ok:
-                    prefix = alt
-                    allowed[b] = [pb]
+                last = check.reach(tail, last_b, nb)
+                sc = _least_violations(ctx, last, allowed[k])
+                if sc < score:
+                    score, best_pb = sc, pb
+                    if sc == 0:
+                        break
+            if best_pb is not None:
+                prefix = prefix[:b] + [best_pb] + prefix[b + 1 :]
+                allowed[b] = [best_pb]
+                pre_poses, _ = pattern_poses(prefix)
+                ok = _passing(ctx, tp, check.reach(pre_poses), len(pre_poses), allowed[k], k)
         if not ok:
             fail = (k, blamed[0] if blamed else k)
             break
@@ -343,6 +359,12 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64) -
     tp.dp = original
     _score(ctx, tp)
     return fail
+
+
+def _least_violations(ctx: AreaContext, last: np.ndarray, cands: list[Pattern]) -> int:
+    """The fewest stands on ground only earlier stands reach, over the feasible ``cands``."""
+    n = [int(ctx.dig_check.appended_violations(last, pattern_poses([p])[0]).sum()) for p in cands if p.feasible]
+    return min(n, default=1 << 30)
 
 
 def _distinct(patterns: list[Pattern]) -> list[Pattern]:
@@ -476,7 +498,7 @@ def optimise_orientation(ctx: AreaContext, thetas: list[float] | None = None) ->
         if ok is not None:
             ok.ranked_thetas = top
             return ok
-    best = evaluate_theta(ctx, ranked[0].theta)
+    best = ctx.fewest_on_dug[1] if ctx.fewest_on_dug is not None else evaluate_theta(ctx, ranked[0].theta)
     best.ranked_thetas = top
     poses, _ = pattern_poses(best.patterns)
     n_bad = int(ctx.dig_check.violations(poses).sum())
