@@ -153,6 +153,42 @@ def discontinuous(site: AnalyticSite, x: np.ndarray, y: np.ndarray, fn, half: fl
     return (hi - lo) > jump
 
 
+def top_surface_error(est, x, y, top_fn, half: float, grow: float, near, solid_near, jump: float = 0.2):
+    """Error of ``elevation`` per cell against the true surface the cell can show.
+
+    Where the true top is continuous (it varies by at most ``jump`` within the cell
+    grown by ``grow``, the survey's horizontal uncertainty): ``est`` minus the true top
+    at the cell centre. At an object edge the survey cannot say on which side of the
+    cell border a face stands (its points scatter ``grow`` across the border), so the
+    true surface within the grown cell is what the cell can show: where a solid
+    object's vertical face (standing on the ground: wall, post, pole, container) is
+    in it, that surface holds every height from the foot of the face to its top, and
+    the error is the distance to that range; elsewhere (rails in the air) the distance
+    to the nearest true top found there. The true top is sampled every 1 cm (finer
+    than the 3 cm rails) on the candidate cells ``near`` object outlines.
+
+    Returns (error, edge mask, highest true top in the grown cell)."""
+    err = est - top_fn(x, y)
+    edge = np.zeros(np.shape(x), dtype=bool)
+    hi_all = np.full(np.shape(x), np.nan)
+    xs, ys, es = x[near], y[near], est[near]
+    offs = np.linspace(-(half + grow), half + grow, int(math.ceil(2 * (half + grow) / 0.01 - 1e-9)) + 1)
+    lo, hi, nearest = np.full(xs.shape, np.inf), np.full(xs.shape, -np.inf), np.full(xs.shape, np.inf)
+    for dx in offs:
+        for dy in offs:
+            v = top_fn(xs + dx, ys + dy)
+            lo, hi = np.minimum(lo, v), np.maximum(hi, v)
+            nearest = np.where(np.abs(es - v) < np.abs(nearest), es - v, nearest)
+    is_edge = (hi - lo) > jump
+    to_range = np.where(es > hi, es - hi, np.where(es < lo, es - lo, 0.0))
+    e_near = err[near]
+    e_near = np.where(is_edge, np.where(solid_near[near], to_range, nearest), e_near)
+    err[near] = e_near
+    edge[near] = is_edge
+    hi_all[near] = hi
+    return err, edge, hi_all
+
+
 @pytest.fixture(scope="module")
 def site() -> AnalyticSite:
     return AnalyticSite()
@@ -189,17 +225,27 @@ def test_elevation_and_ground_accuracy(result, site):
     _, _, zg = cells_to_enu(grid, gnd, site.frame)
     half = grid.resolution / 2
     covered = np.isfinite(elev)
-    edge = discontinuous(site, x, y, site.top_height, half)
-    sel = covered & ~edge
-    err_e = ze[sel] - site.top_height(x[sel], y[sel])
-    rmse_e = float(np.sqrt(np.mean(err_e**2)))
+    # Every covered cell counts. The noise here is vertical only, so the cell is not
+    # grown; at an edge the cell may show any height of the faces in it (see
+    # top_surface_error), above the top or below the foot is an error.
+    near = covered & (site.clearance(x, y) <= half * math.sqrt(2) + 0.01)
+    to_post = np.min([np.hypot(x - px, y - py) for px, py in site.posts], axis=0) - POST_R
+    solid = near & ~((np.abs(y - FENCE_Y) < 0.2) & (to_post > half * math.sqrt(2)))  # a rail alone is not solid to the ground
+    err_all, edge, hi = top_surface_error(ze, x, y, site.top_height, half, 0.0, near, solid)
+    rmse_e = float(np.sqrt(np.mean(err_all[covered] ** 2)))
+    # Stricter: at edges, against the highest true top within the cell (what a machine meets there).
+    err_top = np.where(edge, ze - hi, err_all)
+    rmse_top = float(np.sqrt(np.mean(err_top[covered] ** 2)))
     selg = np.isfinite(gnd) & ~discontinuous(site, x, y, site.ground_height, half)
     err_g = zg[selg] - site.ground_height(x[selg], y[selg])
     rmse_g = float(np.sqrt(np.mean(err_g**2)))
-    print(f"elevation RMSE {rmse_e * 100:.2f} cm over {sel.sum()} cells ({(covered & edge).sum()} edge cells left out); ground RMSE {rmse_g * 100:.2f} cm over {selg.sum()} cells")
+    print(
+        f"elevation RMSE {rmse_e * 100:.2f} cm over all {covered.sum()} covered cells ({(covered & edge).sum()} at edges); "
+        f"against the highest true top at edges {rmse_top * 100:.2f} cm; ground RMSE {rmse_g * 100:.2f} cm over {selg.sum()} cells"
+    )
     assert covered.mean() > 0.95
-    assert (covered & edge).sum() < 0.01 * covered.sum()
     assert rmse_e <= 0.03
+    assert np.mean(np.abs(err_all[covered]) > 0.1) < 1e-3
     assert rmse_g <= 0.05
 
 

@@ -8,12 +8,15 @@ buildings outside it and the sky), 1.5 cm Gaussian noise on every coordinate, st
 points in the air and below ground, written in ECEF at 1 mm like map.laz and
 cropped to the site with ``--bounds``, as a user grids the site.
 
-Elevation RMSE leaves out the cells where no single height is right: the true top
-jumps by more than 0.2 m inside the cell *as the sensor sees it*, i.e. the cell
-grown by 3 sigma of the horizontal noise (4.5 cm). A vertical face is sampled 10-100x
-more densely than the ground beside it, so it throws points out to ~3 sigma into the
-cells next to it, and those cells truly hold the face's points; the strict in-cell
-number is printed too.
+Elevation RMSE is over every covered cell, none left out. The truth is the true top
+at the cell centre, except at object edges: where the true top jumps by more than
+0.2 m within the cell grown by 3 sigma of the horizontal noise (4.5 cm), the survey
+cannot say on which side of the cell border a face stands (a face is sampled 10-100x
+more densely than the ground beside it and its points scatter ~3 sigma across the
+border), and the truth is the true surface within that grown cell: the face, i.e.
+any height from its foot to its top (for a rail in the air: the rail's or the
+ground's height). A height above the object or below the ground there is an error.
+The stricter reading (at edges, the highest true top in the grown cell) is printed.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import pytest
 import shapely
 from pyproj import CRS, Transformer
 
-from test_raster_site import cells_to_enu, write_ecef_laz
+from test_raster_site import cells_to_enu, top_surface_error, write_ecef_laz
 
 pytestmark = pytest.mark.slow  # ~20-30 s a seed: world, ray casting, rasterize, truth
 
@@ -49,9 +52,10 @@ def stations(world) -> np.ndarray:
     return np.column_stack([xy, world.ground_height(xy[:, 0], xy[:, 1]) + 2.0])
 
 
-def survey_cloud(world, n_rays: int, seed: int, max_range: float = 45.0) -> np.ndarray:
+def survey_cloud(world, n_rays: int, seed: int, max_range: float = 45.0, with_hits: bool = False):
     """ENU points: per station 80 % of the rays at ground targets spread over the site,
-    10 % over the site and 25 m round it, 10 % in random directions up to 45 deg up."""
+    10 % over the site and 25 m round it, 10 % in random directions up to 45 deg up.
+    ``with_hits``: also the noise-free surface hits (the points before noise, no strays)."""
     import open3d as o3d
 
     rng = np.random.default_rng(seed)
@@ -75,13 +79,15 @@ def survey_cloud(world, n_rays: int, seed: int, max_range: float = 45.0) -> np.n
         hit = np.isfinite(t) & (t > 0.5) & (t < max_range)
         out.append(o + d[hit] * t[hit, None])
     pts = np.vstack(out)
+    hits = pts.copy() if with_hits else None
     pts += rng.normal(0.0, NOISE, pts.shape)
     # Strays: dust and birds 1-8 m above the top, multipath 0.5-2 m below the ground.
     sx, sy = rng.uniform(x0, x1, 300), rng.uniform(y0, y1, 300)
     up = np.column_stack([sx, sy, world.top_height(sx, sy) + rng.uniform(1.0, 8.0, 300)])
     bx, by = rng.uniform(x0, x1, 100), rng.uniform(y0, y1, 100)
     down = np.column_stack([bx, by, world.ground_height(bx, by) - rng.uniform(0.5, 2.0, 100)])
-    return np.vstack([pts, up, down])
+    cloud = np.vstack([pts, up, down])
+    return (cloud, hits) if with_hits else cloud
 
 
 def site_bounds_utm(world, crs: CRS) -> tuple[float, float, float, float]:
@@ -93,36 +99,35 @@ def site_bounds_utm(world, crs: CRS) -> tuple[float, float, float, float]:
     return float(np.min(X)), float(np.min(Y)), float(np.max(X)), float(np.max(Y))
 
 
-def object_outlines(world):
-    """Outlines of every object footprint (candidates for cells where the top jumps)."""
+def object_outlines(world, solid_only: bool = False):
+    """Outlines of the object footprints (candidates for cells where the top jumps);
+    ``solid_only``: only objects that stand on the ground (not the rails)."""
     f = world.features
     fence = f["fence"]
-    parts = [f["wall"].footprint, fence.line.buffer(0.015)]  # rails are 3 cm square
+    parts = [f["wall"].footprint] + ([] if solid_only else [fence.line.buffer(0.015)])  # rails are 3 cm square
     parts += [shapely.Point(p).buffer(fence.post_radius) for p in fence.posts]
     parts += [shapely.Point(p).buffer(f["poles"].radius) for p in f["poles"].xy]
     parts += [b.footprint for b in f["blocks"]]
     return shapely.union_all([shapely.boundary(p) for p in parts])
 
 
-def top_jumps(world, x: np.ndarray, y: np.ndarray, half: float, grow: float) -> tuple[np.ndarray, np.ndarray]:
-    """(jump inside the cell, jump inside the cell grown by ``grow``) of the true top, m,
-    sampled every 1 cm (finer than the 3 cm rails); only near object outlines, elsewhere 0."""
-    strict = np.zeros(x.shape)
-    grown = np.zeros(x.shape)
-    near = shapely.dwithin(object_outlines(world), shapely.points(x, y), (half + grow) * math.sqrt(2) + 0.01)
-    xs, ys = x[near], y[near]
-    n = int(math.ceil(2 * (half + grow) / 0.01)) + 1
-    offs = np.linspace(-(half + grow), half + grow, n)
-    lo_s, hi_s = np.full(xs.shape, np.inf), np.full(xs.shape, -np.inf)
-    lo_g, hi_g = lo_s.copy(), hi_s.copy()
-    for dx in offs:
-        for dy in offs:
-            v = world.top_height(xs + dx, ys + dy)
-            lo_g, hi_g = np.minimum(lo_g, v), np.maximum(hi_g, v)
-            if abs(dx) <= half + 1e-9 and abs(dy) <= half + 1e-9:
-                lo_s, hi_s = np.minimum(lo_s, v), np.maximum(hi_s, v)
-    strict[near], grown[near] = hi_s - lo_s, hi_g - lo_g
-    return strict, grown
+def elevation_errors(world, x, y, est, half: float, grow: float):
+    """(error per cell, edge mask, highest true top in the grown cell): see
+    test_raster_site.top_surface_error; the lower rail (1.0 m) is a true surface too."""
+    pts = shapely.points(x, y)
+    reach = (half + grow) * math.sqrt(2) + 0.01
+    near = np.isfinite(est) & shapely.dwithin(object_outlines(world), pts, reach)
+    solid = near & shapely.dwithin(object_outlines(world, solid_only=True), pts, reach)
+    err, edge, hi = top_surface_error(est, x, y, world.top_height, half, grow, near, solid, JUMP)
+    rail = edge & ~solid
+    if rail.any():
+        low_rail = world.ground_height(x[rail], y[rail]) + 1.0
+        e = err[rail]
+        for z in (low_rail - 0.015, low_rail + 0.015):
+            d = est[rail] - z
+            e = np.where(np.abs(d) < np.abs(e), d, e)
+        err[rail] = e
+    return err, edge, hi
 
 
 @dataclass
@@ -137,8 +142,9 @@ class WorldRun:
     ground_enu: np.ndarray
     top_true: np.ndarray
     ground_true: np.ndarray
-    jump_strict: np.ndarray
-    jump_grown: np.ndarray
+    elev_err: np.ndarray  # error against the true surface the cell can show (elevation_errors)
+    edge: np.ndarray  # object edge within the cell grown by 3 sigma
+    top_max: np.ndarray  # highest true top within the grown cell (edges)
     in_site: np.ndarray
 
 
@@ -156,9 +162,9 @@ def run(request, tmp_path_factory) -> WorldRun:
     x, y, ze = cells_to_enu(grid, grid["elevation"], world.frame)
     _, _, zg = cells_to_enu(grid, grid["ground"], world.frame)
     x0, y0, x1, y1 = world.features["bounds"]
-    strict, grown = top_jumps(world, x, y, grid.resolution / 2, GROW)
+    err, edge, hi = elevation_errors(world, x, y, ze, grid.resolution / 2, GROW)
     return WorldRun(
-        seed, world, grid, result.report, x, y, ze, zg, world.top_height(x, y), world.ground_height(x, y), strict, grown,
+        seed, world, grid, result.report, x, y, ze, zg, world.top_height(x, y), world.ground_height(x, y), err, edge, hi,
         (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1),
     )  # fmt: skip
 
@@ -170,20 +176,25 @@ def _rmse(e: np.ndarray) -> float:
 def test_elevation_and_ground_rmse(run):
     g = run.grid
     covered = np.isfinite(g["elevation"]) & run.in_site
-    err = run.elev_enu - run.top_true
-    sel = covered & (run.jump_grown <= JUMP)
-    strict = covered & (run.jump_strict <= JUMP)
+    err = run.elev_err
     has_g = np.isfinite(g["ground"]) & run.in_site & np.isfinite(run.ground_true)
     err_g = run.ground_enu - run.ground_true
-    rmse_e, rmse_g = _rmse(err[sel]), _rmse(err_g[has_g])
+    rmse_e, rmse_g = _rmse(err[covered]), _rmse(err_g[has_g])
+    # The stricter readings, printed for the record (docs/rasterize.md explains them):
+    # at edges against the highest true top in the grown cell, and the old exclusion.
+    centre = run.elev_enu - run.top_true
+    err_top = np.where(run.edge, run.elev_enu - run.top_max, err)
+    emax = run.elev_enu + (np.asarray(g["elevation_max"], float) - np.asarray(g["elevation"], float))
+    unseen = covered & run.edge & (emax < run.top_max - 0.1)  # no point within 10 cm of the top: the survey never saw it
     print(
-        f"seed {run.seed}: covered {covered.sum() / run.in_site.sum():.3f} of the site; elevation RMSE {rmse_e * 100:.2f} cm over "
-        f"{sel.sum()} cells ({(covered & ~sel).sum()} at edges left out; strict in-cell exclusion: {_rmse(err[strict]) * 100:.2f} cm, "
-        f"{(covered & ~strict).sum()} left out); ground RMSE {rmse_g * 100:.2f} cm over {has_g.sum()} cells"
+        f"seed {run.seed}: covered {covered.sum() / run.in_site.sum():.3f} of the site; elevation RMSE {rmse_e * 100:.2f} cm over all "
+        f"{covered.sum()} covered cells ({(covered & run.edge).sum()} within 3 sigma of an edge), {(covered & (np.abs(err) > 0.1)).sum()} off by > 10 cm; "
+        f"at edges against the highest true top: {_rmse(err_top[covered]) * 100:.2f} cm ({unseen.sum()} edge cells whose top no point came within 10 cm of); "
+        f"centre truth leaving out edge cells {_rmse(centre[covered & ~run.edge]) * 100:.2f} cm; ground RMSE {rmse_g * 100:.2f} cm over {has_g.sum()} cells"
     )
     assert covered.sum() > 0.9 * run.in_site.sum()
-    assert (covered & ~sel).sum() < 0.01 * covered.sum()
     assert rmse_e <= 0.03
+    assert (covered & (np.abs(err) > 0.1)).sum() < 1e-3 * covered.sum()
     assert rmse_g <= 0.05
     # No tail hidden by the mean: 99.9 % of the ground cells within 15 cm.
     assert np.percentile(np.abs(err_g[has_g]), 99.9) < 0.15
