@@ -26,6 +26,7 @@ from shapely.ops import unary_union
 
 from planning.config import PlannerConfig
 from planning.coverage import PlanningInfeasible
+from planning.coverage.closing import add_closing_stands
 from planning.coverage.collision import DUG_TOL, Blocker, DigOrderCheck, Footprints
 from planning.coverage.corner_dp import DPResult, Pattern, RunEval, Weights, _assemble, build_patterns, corner_dp, evaluate_runs, pattern_poses
 from planning.coverage.decomposition import boustrophedon_cells, cell_corners, merge_small_cells
@@ -500,8 +501,12 @@ def optimise_orientation(ctx: AreaContext, thetas: list[float] | None = None) ->
             return ok
     best = ctx.fewest_on_dug[1] if ctx.fewest_on_dug is not None else evaluate_theta(ctx, ranked[0].theta)
     best.ranked_thetas = top
-    poses, _ = pattern_poses(best.patterns)
-    n_bad = int(ctx.dig_check.violations(poses).sum())
+    # Last resort: closing stands that dig the ground under the offending lane ends after them.
+    pats, n_bad, extra = add_closing_stands(ctx, best.patterns)
+    best.dp = replace(best.dp, patterns=pats, transitions_m=best.dp.transitions_m + extra, transition_turns=best.dp.transition_turns + len(pats) - len(best.patterns))
+    _score(ctx, best)
+    if n_bad == 0:
+        return best
     best.warnings.append(
         f"area {ctx.area_id}: {n_bad} base pose(s) may stand on ground an earlier pose can dig; "
         "the local planner must leave that ground to later poses"

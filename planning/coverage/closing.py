@@ -1,0 +1,108 @@
+"""Closing stands: an extra stand after a cell whose lane ends on ground only earlier stands reach.
+
+Where a lane ends against a wall, its last stand stands inside the area; no later
+stand of the lane reaches the ground under it. If a stand of an earlier cell reaches
+that ground (streets between buildings: neighbouring strips reach into each other),
+the benchmark's exact reading (:class:`planning.coverage.collision.DigOrderCheck`:
+ground is dug by the last stand that reaches it) has the lane end standing on dug
+ground. When the forward repair finds no other patterns, one more stand after that
+cell, facing the ground from a free spot (obstacles, no-drive and dug ground
+excluded), digs it after the lane end has left: it becomes the last stand to reach
+it. Candidates ring the ground at the front zone's radii (or the front-side zones',
+turned so the ground lies in one), nearest the lane end first; a candidate is kept only if the whole sequence then has fewer points of
+dug ground under its stands.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from planning.coverage.collision import DigOrderCheck
+from planning.coverage.corner_dp import Pattern, RunEval, _assemble, pattern_poses
+from planning.coverage.lanes import LaneRun
+from planning.workspace import footprint_polygon, front_zone
+
+
+def dug_under(check: DigOrderCheck, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per stand, how many grid points under it only earlier stands reach; and ``last``."""
+    last = check.reach(poses)
+    counts = np.zeros(len(poses), dtype=np.int64)
+    for i, p in enumerate(poses):
+        u = check.under(*p)
+        if len(u):
+            li = last[u]
+            counts[i] = int(((li >= 0) & (li < i)).sum())
+    return counts, last
+
+
+def closing_pattern(cell: int, x: float, y: float, yaw: float, weights) -> Pattern:
+    """A one-stand pattern at (x, y) facing ``yaw`` (a lane of one pose, lane frame α = yaw − π)."""
+    alpha = yaw - math.pi
+    c, s = math.cos(alpha), math.sin(alpha)
+    u, v = c * x + s * y, -s * x + c * y
+    run = LaneRun(lane=0, direction=+1, v=v, u=np.array([u]))
+    ev = RunEval(run=run, alpha=alpha, u=run.u)
+    return _assemble(cell, "closing", alpha, [ev], False, -1, weights)
+
+
+def add_closing_stands(ctx, patterns: list[Pattern], max_stands: int = 40, directions: int = 24) -> tuple[list[Pattern], int, float]:
+    """``patterns`` with closing stands inserted; the stands still on dug ground; the
+    extra transition length (m) the closing stands add."""
+    check: DigOrderCheck = ctx.dig_check
+    m = ctx.machine
+    fz = front_zone(m)
+    radii = (0.5 * (fz.r_min + fz.r_max), fz.r_min + 0.25, fz.r_max - 0.25)
+    sides = [z for z in m.zones if z.dig and z is not fz]
+    side_radii = (4.5, 5.5, 6.5) if not sides else tuple(np.linspace(max(z.r_min for z in sides) + 0.5, min(z.r_max for z in sides) - 0.5, 3))
+    reach = max((z.angle_max for z in m.zones if z.dig), default=fz.angle_max)
+    yaw_offsets = [0.0] + [s * f * reach for f in (0.35, 0.7) for s in (1, -1)]
+    pats = list(patterns)
+    extra = 0.0
+    for _ in range(max_stands):
+        poses, owner = pattern_poses(pats)
+        counts, last = dug_under(check, poses)
+        if not counts.any():
+            return pats, 0, extra
+        i = int(np.flatnonzero(counts)[0])
+        u = check.under(*poses[i])
+        g = u[(last[u] >= 0) & (last[u] < i)]
+        gx, gy = float(check.px[g].mean()), float(check.py[g].mean())
+        k = int(owner[i])
+        # Candidates round the ground, those nearest the lane end first.
+        phi0 = math.atan2(poses[i, 1] - gy, poses[i, 0] - gx)
+        offs = np.concatenate([[0.0], np.repeat(np.arange(1, directions // 2 + 1), 2) * np.tile([1, -1], directions // 2)])[:directions]
+        cands = []
+        for yo in yaw_offsets:  # the ground straight ahead first, then in a front-side zone
+            for d in offs * (2 * math.pi / directions):
+                for r in (radii if abs(yo) < fz.angle_max else side_radii):
+                    a = phi0 + d
+                    cx, cy = gx + r * math.cos(a), gy + r * math.sin(a)
+                    cands.append((cx, cy, math.atan2(gy - cy, gx - cx) + yo))
+        fps = np.array([footprint_polygon(m, x, y, yaw, True) for x, y, yaw in cands], dtype=object)
+        free = ~ctx.static.hits(fps)
+        total = int(counts.sum())
+        best = None
+        for (x, y, yaw), ok in zip(cands, free):
+            if not ok:
+                continue
+            trial = pats[: k + 1] + [closing_pattern(pats[k].cell, x, y, yaw, ctx.weights)] + pats[k + 1 :]
+            tc, _ = dug_under(check, pattern_poses(trial)[0])
+            if int(tc.sum()) < total and tc[i] < counts[i]:
+                best, total, best_k = trial, int(tc.sum()), k
+                if tc[i] == 0:
+                    break
+        if best is None:
+            break
+        a, c = best[best_k].exit, best[best_k + 1].entry
+        extra += math.dist(a, c)
+        if best_k + 2 < len(best):
+            b = best[best_k + 2].entry
+            extra += math.dist(c, b) - math.dist(a, b)
+        pats = best
+    poses, _ = pattern_poses(pats)
+    return pats, int(check.violations(poses).sum()), extra
+
+
+__all__ = ["add_closing_stands", "closing_pattern", "dug_under"]
