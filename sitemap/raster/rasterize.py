@@ -111,53 +111,99 @@ def _clip(lo: int, hi: int, vlo: int, vhi: int) -> tuple[int, int]:
     return max(lo, vlo), max(min(hi, vhi), max(lo, vlo))
 
 
-def bands_task(tile: tuple[int, int], p: TileParams) -> dict[str, int]:
-    """Pass 3 for one tile: its cells plus a halo from the neighbours -> output bands on disk.
+def _ground_window(tile: tuple[int, int], p: TileParams) -> tuple[slice, slice]:
+    """The window (rows, cols of the tile's mosaic) the ground filter of ``tile`` runs on:
+    the tile plus its halo, clipped to the grid and widened to the coarse blocks."""
+    T, r = p.tile_cells, p.ring
+    size = (2 * r + 1) * T
+    gb = p.cells
+    # Grid extent in mosaic coordinates (column c <-> i = (ti - r) T + c; row q <-> j = (tj + r) T + T - 1 - q).
+    vc0, vc1 = gb[0] - (tile[0] - r) * T, gb[1] - (tile[0] - r) * T + 1
+    vr0, vr1 = (tile[1] + r) * T + T - 1 - gb[3], (tile[1] + r) * T + T - gb[2]
+    k0, k1 = r * T, r * T + T
+    rr = _clip(k0 - p.halo, k1 + p.halo, max(0, vr0), min(size, vr1))
+    cc = _clip(k0 - p.halo, k1 + p.halo, max(0, vc0), min(size, vc1))
+    # The ground filter's coarse blocks sit at multiples of ``block`` from the mosaic
+    # origin (a tile corner); widening the window to them only adds empty cells.
+    block = ground.windows(p.config.ground, p.config.resolution, T).block
+    return tuple(slice(a // block * block, min(size, -(-b // block) * block)) for a, b in (rr, cc))  # type: ignore[return-value]
+
+
+def band_groups(tiles: list[tuple[int, int]], p: TileParams) -> list[tuple[tuple[int, int], ...]]:
+    """Tiles whose ground windows are the same cells (a site smaller than the halo: every
+    tile's window is the whole grid) share one ground filter run. The grouping depends
+    only on the grid, so it does not change the result: each tile's inputs are the same
+    cells whether it is computed alone or in its group."""
+    T, r = p.tile_cells, p.ring
+    groups: dict[tuple[int, ...], list[tuple[int, int]]] = {}
+    for t in tiles:
+        rows, cols = _ground_window(t, p)
+        # Absolute: column c of t's mosaic is i = (ti - r) T + c, row q is j = (tj + r) T + T - 1 - q.
+        key = (cols.start + (t[0] - r) * T, cols.stop + (t[0] - r) * T, (t[1] + r) * T - rows.start, (t[1] + r) * T - rows.stop)
+        groups.setdefault(key, []).append(t)
+    return [tuple(g) for g in groups.values()]
+
+
+def bands_task(tiles: tuple[tuple[int, int], ...], p: TileParams) -> list[dict[str, int]]:
+    """Pass 3 for a group of tiles sharing one ground window (see :func:`band_groups`):
+    their cells plus a halo from the neighbours -> output bands on disk, one file a tile.
 
     Cells outside the grid hold no points, so every window is clipped to the grid;
     the filters treat unknown cells as absent, which makes the clip exact.
     """
-    T, r, h = p.tile_cells, p.ring, p.halo
-    cfg, lim = p.config, p.machine.traversability
+    lead = tiles[0]
+    T, r = p.tile_cells, p.ring
+    cfg = p.config
     size = (2 * r + 1) * T
     need = ("elevation", "low", "sparse")
-    mosaic = {n: np.full((size, size), np.nan) for n in need}
-    core = None
+    W = _ground_window(lead, p)
+    mosaic = {n: np.full((W[0].stop - W[0].start, W[1].stop - W[1].start), np.nan) for n in need}
     for dx in range(-r, r + 1):
         for dy in range(-r, r + 1):
-            path = _a_path(p.directory, (tile[0] + dx, tile[1] + dy))
+            rs, cs = (r - dy) * T, (dx + r) * T  # north is up: higher tj -> upper rows
+            rr, cc = _clip(rs, rs + T, W[0].start, W[0].stop), _clip(cs, cs + T, W[1].start, W[1].stop)
+            if rr[1] <= rr[0] or cc[1] <= cc[0]:
+                continue
+            path = _a_path(p.directory, (lead[0] + dx, lead[1] + dy))
             if not path.exists():
                 continue
             a = np.load(path, mmap_mode="r")
-            rs, cs = (r - dy) * T, (dx + r) * T  # north is up: higher tj -> upper rows
             for n in need:
-                mosaic[n][rs : rs + T, cs : cs + T] = a[CELL_BANDS.index(n)]
-            if dx == 0 and dy == 0:
-                core = np.array(a)
-    # Grid extent in mosaic coordinates (column c <-> i = (ti - r) T + c; row q <-> j = (tj + r) T + T - 1 - q).
-    gb = p.cells
-    vc0, vc1 = gb[0] - (tile[0] - r) * T, gb[1] - (tile[0] - r) * T + 1
-    vr0, vr1 = (tile[1] + r) * T + T - 1 - gb[3], (tile[1] + r) * T + T - gb[2]
-    k0, k1 = r * T, r * T + T  # the core, both axes
-
-    def window(margin: int) -> tuple[slice, slice]:
-        rr = _clip(k0 - margin, k1 + margin, max(0, vr0), min(size, vr1))
-        cc = _clip(k0 - margin, k1 + margin, max(0, vc0), min(size, vc1))
-        return slice(*rr), slice(*cc)
-
-    # The ground filter's coarse blocks sit at multiples of ``block`` from the mosaic
-    # origin (a tile corner); widening the window to them only adds empty cells.
-    block = ground.windows(cfg.ground, cfg.resolution, T).block
-    W = window(h)
-    W = tuple(slice(s.start // block * block, min(size, -(-s.stop // block) * block)) for s in W)
-    elev, low = mosaic["elevation"][W], mosaic["low"][W]
-    lone = lone_cells(elev, mosaic["sparse"][W] > 0, cfg.top.gap / p.unit_m)
+                mosaic[n][rr[0] - W[0].start : rr[1] - W[0].start, cc[0] - W[1].start : cc[1] - W[1].start] = a[
+                    CELL_BANDS.index(n), rr[0] - rs : rr[1] - rs, cc[0] - cs : cc[1] - cs
+                ]
+    elev, low = mosaic["elevation"], mosaic["low"]
+    lone = lone_cells(elev, mosaic["sparse"] > 0, cfg.top.gap / p.unit_m)
     elev = np.where(lone, np.nan, elev)
     low = np.where(lone, np.nan, low)
     spike = cfg.ground.spike_depth / p.unit_m
     low = np.where(ground.low_spikes(low, spike), np.nan, low)
     ground_, objects = ground.bare_earth(low, cfg.ground, cfg.resolution, p.unit_m, T)
+    out = []
+    for t in tiles:
+        kr, kc = (r - (t[1] - lead[1])) * T, (r + (t[0] - lead[0])) * T  # t's core in the lead's mosaic
+        out.append(_tile_bands(t, lead, p, W, (kr, kc), elev, ground_, objects, lone, size))
+    return out
 
+
+def _tile_bands(tile, lead, p: TileParams, W, k, elev, ground_, objects, lone, size) -> dict[str, int]:
+    """Hole filling, slope/step/roughness and traversability of one tile from the ground
+    window ``W`` (mosaic coordinates, ``k`` = the tile's core corner in them)."""
+    T = p.tile_cells
+    cfg, lim = p.config, p.machine.traversability
+    kr, kc = k
+    gb, r = p.cells, p.ring
+    # Grid extent in the lead's mosaic coordinates (column c <-> i = (ti - r) T + c; row q <-> j = (tj + r) T + T - 1 - q).
+    vc0, vc1 = gb[0] - (lead[0] - r) * T, gb[1] - (lead[0] - r) * T + 1
+    vr0, vr1 = (lead[1] + r) * T + T - 1 - gb[3], (lead[1] + r) * T + T - gb[2]
+
+    def window(margin: int) -> tuple[slice, slice]:
+        rr = _clip(kr - margin, kr + T + margin, max(0, vr0), min(size, vr1))
+        cc = _clip(kc - margin, kc + T + margin, max(0, vc0), min(size, vc1))
+        return slice(*rr), slice(*cc)
+
+    core_path = _a_path(p.directory, tile)
+    core = np.load(core_path) if core_path.exists() else None
     # The rest needs only the core plus the hole and window reach: a smaller window.
     max_cells = int(math.floor(cfg.fill.max_hole / cfg.resolution + 1e-9))
     w_r = traversability.window_cells(lim.roughness_window, cfg.resolution)
@@ -192,10 +238,10 @@ def bands_task(tile: tuple[int, int], p: TileParams) -> dict[str, int]:
     out[BANDS.index("traversable")] = 0.0
     out[BANDS.index("filled")] = 0.0
     # Paste the part of V that is inside the core.
-    cr = _clip(V[0].start, V[0].stop, k0, k1)
-    cc = _clip(V[1].start, V[1].stop, k0, k1)
+    cr = _clip(V[0].start, V[0].stop, kr, kr + T)
+    cc = _clip(V[1].start, V[1].stop, kc, kc + T)
     src = (slice(cr[0] - V[0].start, cr[1] - V[0].start), slice(cc[0] - V[1].start, cc[1] - V[1].start))
-    dst = (slice(cr[0] - k0, cr[1] - k0), slice(cc[0] - k0, cc[1] - k0))
+    dst = (slice(cr[0] - kr, cr[1] - kr), slice(cc[0] - kc, cc[1] - kc))
     for n, band in (
         ("elevation", elev_f),
         ("ground", ground_f),
@@ -245,7 +291,7 @@ def lone_cells(elev: np.ndarray, sparse: np.ndarray, gap: float) -> np.ndarray:
 
 # -- orchestration ---------------------------------------------------------------------
 def _run(func: Callable, tiles: list, params: TileParams, workers: int, scheduler: Any, progress: Progress | None, label: str) -> list:
-    """``func(tile, params)`` for every tile: a dask graph of one task a tile, run on
+    """``func(tile, params)`` for every tile (or group of tiles): one dask task each, run on
     dask's local threaded (or synchronous) scheduler, or as futures on a distributed
     client. The local graph goes straight to ``dask.threaded.get``: ``dask.compute``
     would import dask.distributed (~0.2 s) only to find that no client is running."""
@@ -254,7 +300,7 @@ def _run(func: Callable, tiles: list, params: TileParams, workers: int, schedule
         progress(label, 0, total)
     if not tiles:
         return []
-    keys = [f"{label}-{t[0]}-{t[1]}" for t in tiles]
+    keys = [f"{label}-{n}" for n in range(len(tiles))]
     if scheduler is not None:
         from distributed import as_completed
 
@@ -375,7 +421,8 @@ def rasterize(
         tj0, tj1 = cb.j_min // T, cb.j_max // T
         near = {(a + dx, b + dy) for a, b in a_tiles for dx in (-1, 0, 1) for dy in (-1, 0, 1)}
         b_tiles = sorted(t for t in near if ti0 <= t[0] <= ti1 and tj0 <= t[1] <= tj1)
-        summaries = _run(bands_task, b_tiles, params, workers, client, progress, "bands")
+        groups = band_groups(b_tiles, params)
+        summaries = [x for g in _run(bands_task, groups, params, workers, client, progress, "bands") for x in g]
         timings["bands_s"] = time.perf_counter() - t2
 
         # Assemble the grid.
