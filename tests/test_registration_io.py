@@ -164,3 +164,20 @@ def test_sweep_cache_gives_back_the_sweeps_within_the_range_limits():
             assert g.times is None
         else:
             assert np.abs(g.times - s.times[kept]).max() < 1e-8
+
+
+def test_map_laz_written_in_chunks_keeps_every_point_and_the_bounds(tmp_path, monkeypatch):
+    import laspy
+
+    from sitemap.io import map_laz
+
+    monkeypatch.setattr(map_laz, "WRITE_CHUNK", 1000)
+    rng = np.random.default_rng(6)
+    ecef = FRAME.enu_to_ecef(rng.uniform(-100, 100, (5500, 3)))
+    write_map_laz(tmp_path / "m.laz", ecef, gps_time=np.arange(5500.0))
+    back = read_map_laz(tmp_path / "m.laz")
+    assert np.abs(back.xyz - ecef).max() <= 0.0005 + 1e-9  # millimetre integers
+    assert np.array_equal(back.gps_time, np.arange(5500.0))
+    h = laspy.read(tmp_path / "m.laz").header
+    assert h.point_count == 5500
+    assert np.allclose(h.mins, ecef.min(axis=0), atol=0.001) and np.allclose(h.maxs, ecef.max(axis=0), atol=0.001)

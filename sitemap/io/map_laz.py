@@ -22,6 +22,7 @@ from sitemap.io.atomic import atomic_path
 
 SCALE_M = 0.001
 POINT_FORMAT = 6
+WRITE_CHUNK = 1_000_000
 
 
 @dataclass
@@ -50,14 +51,19 @@ def write_map_laz(path: str | Path, xyz: np.ndarray, crs: CRS | str = "EPSG:4978
         if isinstance(vlr, WktCoordinateSystemVlr):
             vlr.string = crs.to_wkt(WktVersion.WKT1_GDAL)
     header.generating_software = "sitemap register"
-    las = laspy.LasData(header)
-    las.x = xyz[:, 0]
-    las.y = xyz[:, 1]
-    las.z = xyz[:, 2]
     if gps_time is not None:
-        las.gps_time = np.asarray(gps_time, dtype=np.float64)
+        gps_time = np.asarray(gps_time, dtype=np.float64).reshape(-1)
     with atomic_path(path, suffix=".laz") as tmp:
-        las.write(str(tmp), do_compress=Path(path).suffix.lower() == ".laz")
+        # Chunk by chunk: a whole-map LasData (30 bytes a point plus scaling temporaries)
+        # beside the float64 map was the stage's memory peak on large surveys.
+        with laspy.open(str(tmp), mode="w", header=header, do_compress=Path(path).suffix.lower() == ".laz") as writer:
+            for a in range(0, len(xyz), WRITE_CHUNK):
+                b = min(a + WRITE_CHUNK, len(xyz))
+                rec = laspy.ScaleAwarePointRecord.zeros(b - a, header=header)
+                rec.x, rec.y, rec.z = xyz[a:b, 0], xyz[a:b, 1], xyz[a:b, 2]
+                if gps_time is not None:
+                    rec.gps_time = gps_time[a:b]
+                writer.write_points(rec)
 
 
 def read_map_laz(path: str | Path) -> MapCloud:

@@ -31,12 +31,15 @@ class VoxelMap:
         self._buf: list[np.ndarray] = []
         self._keys: list[np.ndarray] = []
         self._nbuf = 0
+        self._final = False
 
     def __len__(self) -> int:
         self.flush()
         return int(self.keys.shape[0])
 
     def add(self, points: np.ndarray) -> None:
+        if self._final:
+            raise RuntimeError("VoxelMap.add after centroids()")
         if len(points):
             pts = np.asarray(points, dtype=np.float64)
             self._keys.append(self._key(pts))
@@ -77,8 +80,12 @@ class VoxelMap:
         self.counts = np.insert(self.counts, pos[new], counts[new])
 
     def centroids(self) -> np.ndarray:
+        """The voxel centroids (N x 3, in key order); ends the map (computed in place of the sums)."""
         self.flush()
-        return self.sums / self.counts[:, None]
+        if not self._final:
+            self.sums /= self.counts[:, None]  # in place: the sums are not needed after this
+            self._final = True
+        return self.sums
 
 
 def remove_outliers(points: np.ndarray, neighbors: int, std_ratio: float, grid_m: float | None = None, weights: np.ndarray | None = None) -> np.ndarray:
@@ -97,11 +104,15 @@ def remove_outliers(points: np.ndarray, neighbors: int, std_ratio: float, grid_m
         return keep
     inv = None
     if grid_m is not None:
-        cell = np.floor(points * (1.0 / grid_m)).astype(np.int64)
-        cell -= cell.min(axis=0)
-        span = cell.max(axis=0) + 1
-        _, inv = np.unique((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2], return_inverse=True)
-        del cell
+        # cell keys axis by axis (no N x 3 integer array: this runs on the whole map)
+        lo = np.floor(points.min(axis=0) / grid_m)
+        span = (np.floor(points.max(axis=0) / grid_m) - lo + 1).astype(np.int64)
+        key = np.zeros(len(points), np.int64)
+        for a in range(3):
+            key *= span[a]
+            key += (np.floor(points[:, a] / grid_m) - lo[a]).astype(np.int64)
+        _, inv = np.unique(key, return_inverse=True)
+        del key
         w = np.ones(len(points)) if weights is None else np.asarray(weights, dtype=np.float64)
         n = np.bincount(inv, weights=w)
         cells = np.column_stack([np.bincount(inv, weights=w * points[:, a]) for a in range(3)]) / n[:, None]
