@@ -16,7 +16,7 @@
    off -- one odometry pass, the graph solved four ways.
 3. --full: 1,000 sweeps of ~64k points; goal: register's peak RSS <= 2 GB.
 
-Writes bench/results/register.json and prints a table.
+Writes bench/results/register.json (and, with --full, register_full.json) and prints a table.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 RESULTS = Path(__file__).resolve().parent / "results" / "register.json"
+RESULTS_FULL = RESULTS.with_name("register_full.json")  # kept when a later run has no --full
 
 
 # -- workers (run in a subprocess: python -m bench.bench_register --worker KIND DIR) --------
@@ -218,9 +219,13 @@ def main(argv: list[str] | None = None) -> int:
     result["full"] = throughput(work, 1000, columns=1536, beams=128, repeat=False) if args.full else None
     result["bench_wall_s"] = time.perf_counter() - t0
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    tmp = RESULTS.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(tmp, RESULTS)
+    outputs = [(RESULTS, result)]
+    if args.full:
+        outputs.append((RESULTS_FULL, {k: result[k] for k in ("area", "cpus", "load_avg_at_start", "full")}))
+    for path, data in outputs:
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(data, indent=2) + "\n")
+        os.replace(tmp, path)
     _print(result)
     return 0
 
