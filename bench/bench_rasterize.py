@@ -5,7 +5,10 @@ to N points, ECEF LAZ like map.laz) is processed by:
 
 - ``decode``: laspy reading the LAZ in chunks, x/y/z only, with the same reader
   sitemap uses (lazrs in parallel, only the x/y/z layers decompressed): the floor;
-- ``sitemap``: ``sitemap rasterize`` (all 12 bands, PNG, report), ``--workers 2``;
+- ``sitemap``: ``sitemap rasterize`` (all 12 bands, PNG, report), ``--workers 2`` and
+  ``--workers 1`` (one process: lazrs decodes on both cores, the rest on one), with
+  the exact transform, and with 1/4 of the chunk size; these and the decode run
+  ``--repeat`` times (default 2) interleaved, the fastest of each kept;
 - ``gdal_grid``: ``-a maximum`` and ``-a nearest`` at 0.1 m (radius = half the cell
   diagonal) on the same points in UTM (a CSV read through an OGR VRT: gdal_grid reads
   vector data only; the conversion is not timed).
@@ -118,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--full", action="store_true", help="the issue's 20 M point cloud")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-gdal", action="store_true", help="skip gdal_grid")
+    ap.add_argument("--repeat", type=int, default=2, help="runs of decode and sitemap (interleaved; the fastest is kept)")
     args = ap.parse_args(argv or [])
     n = args.points or (20_000_000 if args.full else 5_000_000)
     res = 0.1
@@ -132,13 +136,31 @@ def main(argv: list[str] | None = None) -> int:
         print(f"cloud: {n:,} points, {laz.stat().st_size / 2**20:.0f} MiB LAZ (made in {time.perf_counter() - t:.0f} s)", flush=True)
         rows: dict[str, dict] = {}
         load_before = os.getloadavg()
-        rows["decode (laspy, floor)"] = _measure([sys.executable, "-c", DECODE, str(laz)])
         sm = shutil.which("sitemap") or str(Path(sys.executable).with_name("sitemap"))
-        rows[f"sitemap rasterize (-j {args.workers})"] = _measure([sm, "rasterize", str(laz), "--site", str(work / "site"), "--quiet", "--workers", str(args.workers)])
+
+        def sitemap_cmd(site: str, *extra: str) -> list[str]:
+            return [sm, "rasterize", str(laz), "--site", str(work / site), "--quiet", *extra]
+
+        ours = f"sitemap rasterize (-j {args.workers})"
+        # The cheap runs twice, interleaved, keeping the faster of each (the machine is shared).
+        runs = {
+            "decode (laspy, floor)": [sys.executable, "-c", DECODE, str(laz)],
+            ours: sitemap_cmd("site", "--workers", str(args.workers)),
+            "sitemap rasterize (-j 1)": sitemap_cmd("site1", "--workers", "1"),
+            f"sitemap rasterize (-j {args.workers}) --exact-transform": sitemap_cmd("site3", "--workers", str(args.workers), "--exact-transform"),
+            f"sitemap rasterize (-j {args.workers}), 1/4 chunk": sitemap_cmd("site2", "--workers", str(args.workers), "--chunk-size", str(250_000)),
+        }
+        for rep in range(args.repeat):
+            for name, cmd in runs.items():
+                m = _measure(cmd)
+                print(f"  {name}: {m['seconds']:.2f} s, {m['cpu_seconds']:.2f} CPU s", flush=True)
+                if name not in rows or m["seconds"] < rows[name]["seconds"]:
+                    rows[name] = {**m, "repeats": rep + 1}
+                else:
+                    rows[name]["repeats"] = rep + 1
+                rows[name].setdefault("all_seconds", []).append(m["seconds"])
+                rows[name].setdefault("all_cpu_seconds", []).append(m["cpu_seconds"])
         rep = json.loads((work / "site" / "rasterize_report.json").read_text())
-        rows["sitemap rasterize, 1/4 chunk"] = _measure(
-            [sm, "rasterize", str(laz), "--site", str(work / "site2"), "--quiet", "--workers", str(args.workers), "--chunk-size", "250000"]
-        )
         if not args.no_gdal and shutil.which("gdal_grid"):
             vrt, ext = gdal_inputs(laz, work, res)
             r = f"{res * 0.7072:.4f}"
@@ -149,12 +171,12 @@ def main(argv: list[str] | None = None) -> int:
         load_after = os.getloadavg()
         for v in rows.values():
             v["points_per_s"] = n / v["seconds"]
-        ours = rows[f"sitemap rasterize (-j {args.workers})"]
+        ours_row = rows[ours]
         floor = rows["decode (laspy, floor)"]
         print(f"\nload average (1, 5, 15 min) before {load_before}, after {load_after}; {os.cpu_count()} CPUs")
-        print(f"{'run':34s} {'seconds':>8s} {'CPU s':>7s} {'Mpts/s':>8s} {'peak MiB':>9s} {'vs sitemap':>10s}")
+        print(f"{"run":46s} {'seconds':>8s} {'CPU s':>7s} {'Mpts/s':>8s} {'peak MiB':>9s} {'vs sitemap':>10s}")
         for name, v in rows.items():
-            print(f"{name:34s} {v['seconds']:8.2f} {v['cpu_seconds']:7.2f} {v['points_per_s'] / 1e6:8.2f} {v['peak_rss_mib']:9.0f} {v['seconds'] / ours['seconds']:9.2f}x")
+            print(f"{name:46s} {v['seconds']:8.2f} {v['cpu_seconds']:7.2f} {v['points_per_s'] / 1e6:8.2f} {v['peak_rss_mib']:9.0f} {v['seconds'] / ours_row['seconds']:9.2f}x")
         summary = {
             "points": n,
             "resolution_m": res,
@@ -165,10 +187,14 @@ def main(argv: list[str] | None = None) -> int:
             "load_average_after": list(load_after),
             "runs": rows,
             "ratios": {
-                "sitemap_over_decode_time": ours["seconds"] / floor["seconds"],
-                "sitemap_over_decode_cpu": ours["cpu_seconds"] / floor["cpu_seconds"],
-                **{f"speedup_vs_{k.split()[-1]}": rows[k]["seconds"] / ours["seconds"] for k in rows if k.startswith("gdal_grid")},
-                **{f"cpu_speedup_vs_{k.split()[-1]}": rows[k]["cpu_seconds"] / ours["cpu_seconds"] for k in rows if k.startswith("gdal_grid")},
+                "sitemap_over_decode_time": ours_row["seconds"] / floor["seconds"],
+                "sitemap_over_decode_cpu": ours_row["cpu_seconds"] / floor["cpu_seconds"],
+                "sitemap_j1_over_decode_time": rows["sitemap rasterize (-j 1)"]["seconds"] / floor["seconds"],
+                "sitemap_j1_over_decode_cpu": rows["sitemap rasterize (-j 1)"]["cpu_seconds"] / floor["cpu_seconds"],
+                **{f"speedup_vs_{k.split()[-1]}": rows[k]["seconds"] / ours_row["seconds"] for k in rows if k.startswith("gdal_grid")},
+                **{f"cpu_speedup_vs_{k.split()[-1]}": rows[k]["cpu_seconds"] / ours_row["cpu_seconds"] for k in rows if k.startswith("gdal_grid")},
+                **{f"j1_speedup_vs_{k.split()[-1]}": rows[k]["seconds"] / rows["sitemap rasterize (-j 1)"]["seconds"] for k in rows if k.startswith("gdal_grid")},
+                **{f"j1_cpu_speedup_vs_{k.split()[-1]}": rows[k]["cpu_seconds"] / rows["sitemap rasterize (-j 1)"]["cpu_seconds"] for k in rows if k.startswith("gdal_grid")},
             },
             "goals": {"speedup_vs_gdal_grid": ">= 5", "sitemap_over_decode_time": "<= 2"},
             "sitemap_phase_timings_s": rep["timings"],
