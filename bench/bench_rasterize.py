@@ -174,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
         ours_row = rows[ours]
         floor = rows["decode (laspy, floor)"]
         print(f"\nload average (1, 5, 15 min) before {load_before}, after {load_after}; {os.cpu_count()} CPUs")
-        print(f"{"run":46s} {'seconds':>8s} {'CPU s':>7s} {'Mpts/s':>8s} {'peak MiB':>9s} {'vs sitemap':>10s}")
+        print(f"{'run':46s} {'seconds':>8s} {'CPU s':>7s} {'Mpts/s':>8s} {'peak MiB':>9s} {'vs sitemap':>10s}")
         for name, v in rows.items():
             print(f"{name:46s} {v['seconds']:8.2f} {v['cpu_seconds']:7.2f} {v['points_per_s'] / 1e6:8.2f} {v['peak_rss_mib']:9.0f} {v['seconds'] / ours_row['seconds']:9.2f}x")
         summary = {
