@@ -499,14 +499,21 @@ def optimise_orientation(ctx: AreaContext, thetas: list[float] | None = None) ->
         if ok is not None:
             ok.ranked_thetas = top
             return ok
-    best = ctx.fewest_on_dug[1] if ctx.fewest_on_dug is not None else evaluate_theta(ctx, ranked[0].theta)
-    best.ranked_thetas = top
-    # Last resort: closing stands that dig the ground under the offending lane ends after them.
-    pats, n_bad, extra = add_closing_stands(ctx, best.patterns)
-    best.dp = replace(best.dp, patterns=pats, transitions_m=best.dp.transitions_m + extra, transition_turns=best.dp.transition_turns + len(pats) - len(best.patterns))
-    _score(ctx, best)
-    if n_bad == 0:
-        return best
+    # Last resort: closing stands that dig the ground under the offending lane ends
+    # after them - on the repaired plan with the fewest offending stands, then on the
+    # best θ's plan as the DP made it.
+    tries = ([ctx.fewest_on_dug[1]] if ctx.fewest_on_dug is not None else []) + [evaluate_theta(ctx, ranked[0].theta)]
+    fallback = None
+    for tp in tries:
+        pats, n_bad, extra = add_closing_stands(ctx, tp.patterns)
+        tp.dp = replace(tp.dp, patterns=pats, transitions_m=tp.dp.transitions_m + extra, transition_turns=tp.dp.transition_turns + len(pats) - len(tp.patterns))
+        _score(ctx, tp)
+        tp.ranked_thetas = top
+        if n_bad == 0:
+            return tp
+        if fallback is None or n_bad < fallback[0]:
+            fallback = (n_bad, tp)
+    n_bad, best = fallback
     best.warnings.append(
         f"area {ctx.area_id}: {n_bad} base pose(s) may stand on ground an earlier pose can dig; "
         "the local planner must leave that ground to later poses"
