@@ -9,8 +9,8 @@ ground. When the forward repair finds no other patterns, one more stand after th
 cell, facing the ground from a free spot (obstacles, no-drive and dug ground
 excluded), digs it after the lane end has left: it becomes the last stand to reach
 it. Candidates ring the ground at the front zone's radii (or the front-side zones',
-turned so the ground lies in one), nearest the lane end first; a candidate is kept only if the whole sequence then has fewer points of
-dug ground under its stands.
+turned so the ground lies in one), nearest the lane end first; a candidate is kept only if it stands on no dug ground itself and the whole
+sequence then has fewer points of dug ground under its stands.
 """
 
 from __future__ import annotations
@@ -70,6 +70,7 @@ def add_closing_stands(ctx, patterns: list[Pattern], max_stands: int = 40, direc
         g = u[(last[u] >= 0) & (last[u] < i)]
         gx, gy = float(check.px[g].mean()), float(check.py[g].mean())
         k = int(owner[i])
+        n_before = int((owner <= k).sum())  # the closing stand's index in the sequence
         # Candidates round the ground, those nearest the lane end first.
         phi0 = math.atan2(poses[i, 1] - gy, poses[i, 0] - gx)
         offs = np.concatenate([[0.0], np.repeat(np.arange(1, directions // 2 + 1), 2) * np.tile([1, -1], directions // 2)])[:directions]
@@ -89,7 +90,7 @@ def add_closing_stands(ctx, patterns: list[Pattern], max_stands: int = 40, direc
                 continue
             trial = pats[: k + 1] + [closing_pattern(pats[k].cell, x, y, yaw, ctx.weights)] + pats[k + 1 :]
             tc, _ = dug_under(check, pattern_poses(trial)[0])
-            if int(tc.sum()) < total and tc[i] < counts[i]:
+            if tc[n_before] == 0 and int(tc.sum()) < total and tc[i] < counts[i]:
                 best, total, best_k = trial, int(tc.sum()), k
                 if tc[i] == 0:
                     break

@@ -1,0 +1,130 @@
+"""No base pose on dug ground: the incremental exact test, closing stands, and the benchmark sites that failed.
+
+Ground is dug by the *last* pose whose dig zones reach it (the local planner's only
+safe reading); a pose stands on dug ground when its footprint covers ground that an
+earlier pose reaches and no later one does. The brute-force reference below applies
+that definition directly on a grid, independently of ``DigOrderCheck``'s caches.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import box
+
+from planning.config import PlannerConfig
+from planning.coverage.collision import Blocker, DigOrderCheck
+from planning.coverage.planner import plan_areas
+from planning.workspace import footprint_polygon, points_in_dig_zones
+from sitemap.machine import MachineProfile
+
+M = MachineProfile()
+DATA = Path(__file__).resolve().parents[1] / "data" / "benchmarks"
+
+
+def on_dug_reference(area, poses: np.ndarray, sample: float = 0.25, shrink: float = 0.1) -> np.ndarray:
+    """The definition, by brute force: per pose, does its footprint cover ground whose last reacher is earlier?"""
+    x0, y0, x1, y1 = area.bounds
+    gx, gy = np.meshgrid(np.arange(x0 + sample / 2, x1, sample), np.arange(y0 + sample / 2, y1, sample))
+    inside = shapely.contains_xy(area, gx, gy)
+    px, py = gx[inside], gy[inside]
+    last = np.full(len(px), -1)
+    for i, (x, y, yaw) in enumerate(poses):
+        last[points_in_dig_zones(M, x, y, yaw, px, py)] = i
+    hl, hw = M.footprint.length / 2 - shrink, M.footprint.width / 2 - shrink
+    bad = np.zeros(len(poses), dtype=bool)
+    for i, (x, y, yaw) in enumerate(poses):
+        u = (px - x) * math.cos(yaw) + (py - y) * math.sin(yaw)
+        v = -(px - x) * math.sin(yaw) + (py - y) * math.cos(yaw)
+        under = (np.abs(u) <= hl) & (np.abs(v) <= hw)
+        bad[i] = bool((under & (last >= 0) & (last < i)).any())
+    return bad
+
+
+def test_appended_candidates_are_judged_as_the_whole_sequence():
+    """The repair appends candidate patterns to a fixed prefix without re-sweeping it:
+    its verdict on the appended poses must equal the definition on the whole sequence."""
+    area = box(0, 0, 24, 16)
+    rng = np.random.default_rng(7)
+    check = DigOrderCheck(M, area, sample=0.25)
+    n_bad_seen = 0
+    for trial in range(6):
+        poses = np.column_stack([rng.uniform(0, 24, 14), rng.uniform(0, 16, 14), rng.uniform(-math.pi, math.pi, 14)])
+        truth = on_dug_reference(area, poses)
+        assert check.violations(poses).tolist() == truth.tolist()
+        for n0 in (0, 5, 9, 13):
+            got = check.appended_violations(check.reach(poses[:n0]), poses[n0:])
+            assert got.tolist() == truth[n0:].tolist(), (trial, n0)
+        n_bad_seen += int(truth.sum())
+    assert n_bad_seen > 5  # the random sequences do exercise the violation case
+
+
+def test_closing_stand_digs_the_ground_under_a_lane_end_after_it():
+    """A stand on ground an earlier stand reached (a lane end against a wall) gets a
+    closing stand after it, on free ground, so that ground is dug once it has left."""
+    from planning.coverage.closing import add_closing_stands, closing_pattern
+    from planning.coverage.orientation import AreaContext
+
+    area = box(0, 3, 30, 9)  # a 6 m street
+    wall = box(18, -5, 24, 17)  # beyond the lane end: no stand there
+    ctx = AreaContext(0, area.difference(wall), M, PlannerConfig(), Blocker(wall), None)
+    digger = closing_pattern(0, 5.0, 6.0, 0.0, ctx.weights)  # faces +x: digs x in [9.5, 12]
+    lane_end = closing_pattern(1, 13.5, 6.0, math.pi, ctx.weights)  # stands partly on that ground, backed against the wall
+    before = on_dug_reference(ctx.polygon, np.array([[5.0, 6.0, 0.0], [13.5, 6.0, math.pi]]))
+    assert before.tolist() == [False, True]
+    pats, n_bad, extra = add_closing_stands(ctx, [digger, lane_end])
+    assert n_bad == 0 and len(pats) >= 3 and extra > 0
+    assert pats[0] is digger and pats[1] is lane_end  # closing stands come after the lane end
+    from planning.coverage.corner_dp import pattern_poses
+
+    poses, _ = pattern_poses(pats)
+    assert not on_dug_reference(ctx.polygon, poses).any()
+    for x, y, yaw in poses[2:]:
+        assert not footprint_polygon(M, x, y, yaw, margin=True).intersects(wall)
+
+
+def _bench_check(site, plan) -> None:
+    from planning.bench.metrics import evaluate
+
+    poses = np.array([[p.x, p.y, p.yaw] for p in plan.base_poses])
+    m = evaluate(site, poses, M)
+    assert m.success, m.reasons
+    assert m.n_collisions == 0 and m.n_off_map == 0 and m.n_on_dug == 0
+    return m
+
+
+def test_exterior_strip_along_a_wall_is_covered():
+    """Exterior Foundations relation/4235320: a 4 m strip between the building and the
+    dig box; standing in it hits the wall, the full sideways shift leaves the map.
+    The half shift stands beside it (coverage was 0.83)."""
+    from planning.bench.datasets import building_site, read_footprints
+
+    fp = read_footprints(DATA / "zurich_foundations_dev.geojson")
+    fid = "relation/4235320"
+    site = building_site("exterior", fid, fp.polygons[fp.ids.index(fid)])
+    plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
+    m = _bench_check(site, plan)
+    assert m.coverage >= 0.99
+    assert m.coverage_strict >= 0.9
+
+
+@pytest.mark.slow
+def test_exterior_crops_window_63_never_stands_on_dug_ground():
+    """Exterior Crops window 63 (one 8200 m² street network between buildings): lane ends
+    against walls stood on ground a neighbouring strip had reached (20 stands); the
+    forward repair and closing stands clear them all."""
+    from planning.bench.datasets import build_sites, read_footprints
+
+    fp = read_footprints(DATA / "zurich_buildings_all.geojson")
+    win = read_footprints(DATA / "zurich_crops_dev.geojson")
+    k = win.ids.index("63")
+    win.ids, win.polygons = [win.ids[k]], [win.polygons[k]]
+    (site,) = build_sites("exterior-crops", fp, win)
+    plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
+    assert plan.metrics["n_on_dug_ground"] == 0
+    m = _bench_check(site, plan)
+    assert m.coverage >= 0.985
