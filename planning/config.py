@@ -49,6 +49,9 @@ class PlannerConfig(BaseModel):
     lane_sample_m: float = Field(0.2, gt=0)  # lateral sampling of a cell's cross-sections when placing poses
     detour_factor: float = Field(1.0 + 3.141592653589793 / 2, ge=1.0)  # transition crossing dug ground: straight length × this
 
+    # Extra stands for patches of ground no dig zone reaches (lane ends against walls),
+    # each worth it by eq. 3's weights (it digs at least c_n / c_a m²).
+    coverage_stands: bool = True
     verify_max_thetas: int = Field(8, ge=1)  # best orientations tried against the exact dug-ground test
     verify_max_rounds: int = Field(30, ge=0)  # DP re-runs per orientation after ruling out offending patterns
 

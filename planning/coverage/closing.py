@@ -107,3 +107,109 @@ def add_closing_stands(ctx, patterns: list[Pattern], max_stands: int = 40, direc
 
 
 __all__ = ["add_closing_stands", "closing_pattern", "dug_under"]
+
+
+def _clear_around(check: DigOrderCheck, m, last: np.ndarray, x: float, y: float, yaw: float, index: int, pad: float = 0.1) -> bool:
+    """No ground reached before stand ``index`` under its chassis grown by ``pad``: an
+    added stand keeps clear of dug ground by more than the grid's resolution (the
+    benchmark rasterises on its own grid)."""
+    hl, hw = m.footprint.length / 2 + pad, m.footprint.width / 2 + pad
+    idx = np.asarray(check.tree.query_ball_point((x, y), math.hypot(hl, hw)), dtype=np.int64)
+    if not len(idx):
+        return True
+    dx, dy = check.px[idx] - x, check.py[idx] - y
+    u = dx * math.cos(yaw) + dy * math.sin(yaw)
+    v = -dx * math.sin(yaw) + dy * math.cos(yaw)
+    li = last[idx[(np.abs(u) <= hl) & (np.abs(v) <= hw)]]
+    return not ((li >= 0) & (li < index)).any()
+
+
+def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, directions: int = 12, max_positions: int = 3) -> tuple[list[Pattern], float, int]:
+    """``patterns`` with extra stands that dig ground no dig zone reaches yet.
+
+    Lane ends against walls leave the ground under the last stand undug (the stand
+    must keep its margin from the wall). Each connected patch of unreached ground
+    larger than ``c_n / c_a`` m² (a stand is worth it by eq. 3's weights when it
+    digs at least that much) gets the candidate stand round it that reaches most of
+    it, among those clear of obstacles that stand on no dug ground and leave every
+    other stand off dug ground; it is inserted where it lengthens the path least.
+    Returns the patterns, the extra transition length and the number of stands added.
+    """
+    from scipy import ndimage
+
+    from planning.workspace import points_in_dig_zones
+
+    check: DigOrderCheck = ctx.dig_check
+    m = ctx.machine
+    w = ctx.weights
+    if check.tree is None or w.c_a <= 0:
+        return list(patterns), 0.0, 0
+    sample = ctx.config.coverage_sample_m
+    cell_m2 = sample * sample
+    min_pts = max(1, int(math.ceil(w.c_n / w.c_a / cell_m2)))
+    fz = front_zone(m)
+    radii = (0.5 * (fz.r_min + fz.r_max), fz.r_min + 0.25, fz.r_max - 0.25)
+    reach = max((z.angle_max for z in m.zones if z.dig), default=fz.angle_max)
+    yaw_offsets = [0.0] + [s * f * reach for f in (0.35, 0.7) for s in (1, -1)]
+    sides = [z for z in m.zones if z.dig and z is not fz]
+    side_radii = tuple(np.linspace(max(z.r_min for z in sides) + 0.5, min(z.r_max for z in sides) - 0.5, 3)) if sides else radii
+    ix = np.round((check.px - check.px.min()) / sample).astype(int)
+    iy = np.round((check.py - check.py.min()) / sample).astype(int)
+    pats = list(patterns)
+    extra = 0.0
+    added = 0
+    failed: set[tuple[int, int]] = set()
+    for _ in range(max_stands):
+        poses, owner = pattern_poses(pats)
+        last = check.reach(poses)
+        todo = last < 0
+        if todo.sum() < min_pts:
+            break
+        grid = np.zeros((ix.max() + 1, iy.max() + 1), dtype=bool)
+        grid[ix[todo], iy[todo]] = True
+        labels, n = ndimage.label(grid)
+        lab = labels[ix, iy]
+        sizes = np.bincount(lab[todo], minlength=n + 1)
+        patches = [p for p in np.argsort(sizes)[::-1] if p > 0 and sizes[p] >= min_pts]
+        placed = False
+        for p in patches:
+            sel = np.flatnonzero(todo & (lab == p))
+            key = (int(ix[sel[0]]), int(iy[sel[0]]))
+            if key in failed:
+                continue
+            gx, gy = float(check.px[sel].mean()), float(check.py[sel].mean())
+            cands = []
+            for yo in yaw_offsets:
+                for d in np.arange(directions) * (2 * math.pi / directions):
+                    for r in (radii if abs(yo) < fz.angle_max else side_radii):
+                        cx, cy = gx + r * math.cos(d), gy + r * math.sin(d)
+                        cands.append((cx, cy, math.atan2(gy - cy, gx - cx) + yo))
+            cands = np.asarray(cands)
+            gain = np.array([int(points_in_dig_zones(m, x, y, yaw, check.px[sel], check.py[sel]).sum()) for x, y, yaw in cands])
+            fps = np.array([footprint_polygon(m, x, y, yaw, True) for x, y, yaw in cands], dtype=object)
+            ok = (gain >= min_pts) & ~ctx.static.hits(fps)
+            done = False
+            for c in np.flatnonzero(ok)[np.argsort(-gain[ok], kind="stable")][:8]:
+                x, y, yaw = cands[c]
+                # Where it lengthens the path least (after pattern k).
+                ends = [pp.exit for pp in pats]
+                nxt = [pp.entry for pp in pats[1:]] + [None]
+                det = [math.dist(a, (x, y)) + (math.dist((x, y), b) - math.dist(a, b) if b is not None else 0.0) for a, b in zip(ends, nxt)]
+                for k in np.argsort(det)[:max_positions]:
+                    trial = pats[: k + 1] + [closing_pattern(pats[k].cell, x, y, yaw, w)] + pats[k + 1 :]
+                    tc, tlast = dug_under(check, pattern_poses(trial)[0])
+                    if not tc.any() and _clear_around(check, m, tlast, x, y, yaw, int((owner <= k).sum())):
+                        pats, extra, added, done = trial, extra + det[k], added + 1, True
+                        break
+                if done:
+                    break
+            if done:
+                placed = True
+                break
+            failed.add(key)
+        if not placed:
+            break
+    return pats, extra, added
+
+
+__all__ += ["add_coverage_stands"]

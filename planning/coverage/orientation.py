@@ -26,7 +26,7 @@ from shapely.ops import unary_union
 
 from planning.config import PlannerConfig
 from planning.coverage import PlanningInfeasible
-from planning.coverage.closing import add_closing_stands
+from planning.coverage.closing import add_closing_stands, add_coverage_stands
 from planning.coverage.collision import DUG_TOL, Blocker, DigOrderCheck, Footprints
 from planning.coverage.corner_dp import DPResult, Pattern, RunEval, Weights, _assemble, build_patterns, corner_dp, evaluate_runs, pattern_poses
 from planning.coverage.decomposition import boustrophedon_cells, cell_corners, merge_small_cells
@@ -461,7 +461,20 @@ def optimise_orientation(ctx: AreaContext, thetas: list[float] | None = None) ->
 
     ``thetas``: try only these (a re-plan after the constraints changed: the best θ
     found before usually stays good); the full search runs if none is feasible.
+    With ``coverage_stands``, stands for the patches of ground no dig zone reaches
+    are added to a plan that passes the dug-ground test
+    (:func:`planning.coverage.closing.add_coverage_stands`).
     """
+    tp = _search(ctx, thetas)
+    if ctx.config.coverage_stands and tp.feasible and not tp.warnings:
+        pats, extra, added = add_coverage_stands(ctx, tp.patterns)
+        if added:
+            tp.dp = replace(tp.dp, patterns=pats, transitions_m=tp.dp.transitions_m + extra, transition_turns=tp.dp.transition_turns + added)
+            _score(ctx, tp)
+    return tp
+
+
+def _search(ctx: AreaContext, thetas: list[float] | None = None) -> ThetaPlan:
     cfg = ctx.config
     if thetas:
         tried = [evaluate_theta(ctx, t) for t in thetas]
@@ -472,7 +485,7 @@ def optimise_orientation(ctx: AreaContext, thetas: list[float] | None = None) ->
                 ok = verify_dig_order(ctx, tp, cfg.verify_max_rounds)
                 if ok is not None:
                     return ok
-        return optimise_orientation(ctx)
+        return _search(ctx)
     tried: list[ThetaPlan] = [evaluate_theta(ctx, t) for t in candidate_thetas(ctx)]
     feasible = [t for t in tried if t.feasible]
     if feasible and cfg.optimize_orientation and cfg.theta_refine_deg > 0:
