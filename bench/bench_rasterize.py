@@ -154,12 +154,10 @@ def main(argv: list[str] | None = None) -> int:
             for name, cmd in runs.items():
                 m = _measure(cmd)
                 print(f"  {name}: {m['seconds']:.2f} s, {m['cpu_seconds']:.2f} CPU s", flush=True)
-                if name not in rows or m["seconds"] < rows[name]["seconds"]:
-                    rows[name] = {**m, "repeats": rep + 1}
-                else:
-                    rows[name]["repeats"] = rep + 1
-                rows[name].setdefault("all_seconds", []).append(m["seconds"])
-                rows[name].setdefault("all_cpu_seconds", []).append(m["cpu_seconds"])
+                seen = rows.get(name, {})
+                walls, cpus = seen.get("all_seconds", []) + [m["seconds"]], seen.get("all_cpu_seconds", []) + [m["cpu_seconds"]]
+                best = m if not seen or m["seconds"] < seen["seconds"] else {k: seen[k] for k in ("seconds", "cpu_seconds", "peak_rss_mib")}
+                rows[name] = {**best, "repeats": rep + 1, "all_seconds": walls, "all_cpu_seconds": cpus}
         rep = json.loads((work / "site" / "rasterize_report.json").read_text())
         if not args.no_gdal and shutil.which("gdal_grid"):
             vrt, ext = gdal_inputs(laz, work, res)
