@@ -76,9 +76,10 @@ class ApproxTransform:
             return x, y, z
         sx, sy, sz = self.spacing
         fx, fy, fz = x / sx, y / sy, z / sz  # exact: the spacings are powers of two
-        ok = np.isfinite(fx) & np.isfinite(fy) & np.isfinite(fz)
-        all_ok = bool(ok.all())
+        # One reduction instead of three elementwise tests: a NaN or inf makes the sum non-finite.
+        all_ok = bool(np.isfinite(fx.sum() + fy.sum() + fz.sum()))
         if not all_ok:
+            ok = np.isfinite(fx) & np.isfinite(fy) & np.isfinite(fz)
             fx, fy, fz = np.where(ok, fx, 0.0), np.where(ok, fy, 0.0), np.where(ok, fz, 0.0)
         i, j, k = np.floor(fx), np.floor(fy), np.floor(fz)
         i0, j0, k0 = i.min(), j.min(), k.min()
@@ -88,8 +89,7 @@ class ApproxTransform:
         fx -= i
         fy -= j
         fz -= k
-        cell = ((i - i0) * nj + (j - j0)) * nk + (k - k0)
-        cell = cell.astype(np.intp)
+        cell = (i * (nj * nk) + j * nk + k - ((i0 * nj + j0) * nk + k0)).astype(np.intp)  # exact: small integers in float64
         occupied = np.flatnonzero(np.bincount(cell, minlength=ni * nj * nk))
         coef, bad = self._cubes(i0, j0, k0, nj, nk, ni * nj * nk, occupied)
         self.stats.cubes += int(occupied.size)

@@ -80,26 +80,33 @@ def bin_points(
 ) -> BinnedChunk:
     """Keys of the points (grid CRS coordinates) grouped by tile. Pure: safe in a thread pool."""
     out = BinnedChunk(read=int(x.size))
-    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
-    out.non_finite = int(x.size - np.count_nonzero(ok))
-    if bounds is not None:
-        xmin, ymin, xmax, ymax = bounds
-        inside = ok & (x >= xmin) & (x < xmax) & (y >= ymin) & (y < ymax)
-        out.outside = int(np.count_nonzero(ok) - np.count_nonzero(inside))
-        ok = inside
-    zq = quantize_heights(np.where(ok, z, 0.0))
-    in_range = np.abs(zq) < Z_BIAS
-    out.height_out_of_range = int(np.count_nonzero(ok & ~in_range))
-    ok &= in_range
-    if not ok.all():
-        x, y, z, zq = x[ok], y[ok], z[ok], zq[ok]
+    zq = None
+    if bounds is None and x.size and np.isfinite(x.sum() + y.sum() + z.sum()):  # the usual case: no masks to build
+        zq = quantize_heights(z)
+        if not (zq.min() > -Z_BIAS and zq.max() < Z_BIAS):
+            zq = None
+    if zq is None:
+        ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
+        out.non_finite = int(x.size - np.count_nonzero(ok))
+        if bounds is not None:
+            xmin, ymin, xmax, ymax = bounds
+            inside = ok & (x >= xmin) & (x < xmax) & (y >= ymin) & (y < ymax)
+            out.outside = int(np.count_nonzero(ok) - np.count_nonzero(inside))
+            ok = inside
+        zq = quantize_heights(np.where(ok, z, 0.0))
+        in_range = np.abs(zq) < Z_BIAS
+        out.height_out_of_range = int(np.count_nonzero(ok & ~in_range))
+        ok &= in_range
+        if not ok.all():
+            x, y, z, zq = x[ok], y[ok], z[ok], zq[ok]
     if x.size == 0:
         return out
     T = tile_cells
     i = np.floor(x / resolution).astype(np.int64)
     j = np.floor(y / resolution).astype(np.int64)
-    ti, tj = i // T, j // T
-    local = ((T - 1) - (j - tj * T)) * T + (i - ti * T)  # row-major, row 0 = north edge
+    ti, im = np.divmod(i, T)
+    tj, jm = np.divmod(j, T)
+    local = (T - 1 - jm) * T + im  # row-major, row 0 = north edge
     keys = encode(local, zq)
     t0i, t0j = int(ti.min()), int(tj.min())
     nj = int(tj.max()) - t0j + 1
