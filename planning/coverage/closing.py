@@ -162,6 +162,9 @@ def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, dire
     for _ in range(max_stands):
         poses, owner = pattern_poses(pats)
         last = check.reach(poses)
+        max_under = np.full(len(check.px), -1, dtype=np.int64)  # the last stand on each point
+        for i, p in enumerate(poses):
+            max_under[check.under(*p)] = i
         todo = last < 0
         if todo.sum() < min_pts:
             break
@@ -196,11 +199,17 @@ def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, dire
                 nxt = [pp.entry for pp in pats[1:]] + [None]
                 det = [math.dist(a, (x, y)) + (math.dist((x, y), b) - math.dist(a, b) if b is not None else 0.0) for a, b in zip(ends, nxt)]
                 for k in np.argsort(det)[:max_positions]:
+                    n_k = int((owner <= k).sum())  # its index in the sequence
+                    # Valid iff it stands on no ground reached before it (with a grid's
+                    # margin) and the ground it newly reaches is under no later stand
+                    # (the plan is clean: nothing else changes).
+                    r = check.reached(x, y, yaw)
+                    new = r[last[r] < 0]
+                    if (max_under[new] >= n_k).any() or not _clear_around(check, m, last, x, y, yaw, n_k):
+                        continue
                     trial = pats[: k + 1] + [closing_pattern(pats[k].cell, x, y, yaw, w)] + pats[k + 1 :]
-                    tc, tlast = dug_under(check, pattern_poses(trial)[0])
-                    if not tc.any() and _clear_around(check, m, tlast, x, y, yaw, int((owner <= k).sum())):
-                        pats, extra, added, done = trial, extra + det[k], added + 1, True
-                        break
+                    pats, extra, added, done = trial, extra + det[k], added + 1, True
+                    break
                 if done:
                     break
             if done:

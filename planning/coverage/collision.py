@@ -122,8 +122,8 @@ class DigOrderCheck:
         hl, hw = footprint_half_extents(machine, margin=False)
         self.hl, self.hw = max(hl - shrink, 0.0), max(hw - shrink, 0.0)
         self.reach_m = max((z.r_max for z in machine.zones if z.dig), default=machine.r_max)
-        self._reach_cache: dict[tuple[int, int, int], np.ndarray] = {}
-        self._under_cache: dict[tuple[int, int, int], np.ndarray] = {}
+        self._reach_cache: dict[tuple[float, float, float], np.ndarray] = {}
+        self._under_cache: dict[tuple[float, float, float], np.ndarray] = {}
         self._scratch = np.zeros(len(self.px), dtype=np.int64)
         self._mark = np.zeros(len(self.px), dtype=bool)
 
@@ -138,8 +138,10 @@ class DigOrderCheck:
             return np.zeros(len(poses), dtype=bool), {}
         return self.stands_on_dug(poses, self.reach(poses))
 
-    def _key(self, x: float, y: float, yaw: float) -> tuple[int, int, int]:
-        return (round(x * 1000), round(y * 1000), round(yaw * 1e6))
+    @staticmethod
+    def _key(x: float, y: float, yaw: float) -> tuple[float, float, float]:
+        # Exact floats: a pattern's stands are computed the same way every time.
+        return (float(x), float(y), float(yaw))
 
     def reached(self, x: float, y: float, yaw: float) -> np.ndarray:
         """Indices of the grid points the pose's dig zones reach (cached: the repair
