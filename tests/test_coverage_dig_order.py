@@ -128,3 +128,20 @@ def test_exterior_crops_window_63_never_stands_on_dug_ground():
     assert plan.metrics["n_on_dug_ground"] == 0
     m = _bench_check(site, plan)
     assert m.coverage >= 0.985
+
+
+def test_coverage_stand_digs_the_patch_a_lane_end_leaves_against_a_wall():
+    """Exterior Foundations way/89902507: a lane ending against the building leaves a
+    patch under its last stand that no dig zone reaches (strict coverage 0.95); a
+    coverage stand digs it, clear of dug ground and obstacles."""
+    from planning.bench.datasets import building_site, read_footprints
+
+    fp = read_footprints(DATA / "zurich_foundations_dev.geojson")
+    fid = "way/89902507"
+    site = building_site("exterior", fid, fp.polygons[fp.ids.index(fid)])
+    common = dict(obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
+    without = _bench_check(site, plan_areas(site.dig, M, PlannerConfig(coverage_stands=False), **common))
+    plan = plan_areas(site.dig, M, PlannerConfig(), **common)
+    with_stands = _bench_check(site, plan)
+    assert with_stands.coverage_strict >= 0.98 > without.coverage_strict
+    assert with_stands.n_poses <= without.n_poses + 3
