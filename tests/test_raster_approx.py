@@ -80,6 +80,8 @@ def test_non_finite_points_stay_non_finite():
     grid = CRS.from_epsg(32632)
     X, Y, Z = Transformer.from_crs(CRS.from_epsg(4979), CRS.from_epsg(4978), always_xy=True).transform([LON, LON], [LAT, LAT], [400.0, 401.0])
     x, y, z = np.array([X[0], np.nan, X[1]]), np.array([Y[0], Y[0], Y[1]]), np.array([Z[0], Z[0], Z[1]])
-    Reprojector(CRS.from_epsg(4978), grid, TOL).in_place(x, y, z)
+    rp = Reprojector(CRS.from_epsg(4978), grid, TOL)
+    rp.in_place(x, y, z)
     assert np.isfinite(x[[0, 2]]).all() and not np.isfinite(x[1])
+    assert rp.approx_stats().exact_points == 1  # only the NaN point went the exact way
     assert z[2] - z[0] == pytest.approx(1.0, abs=1e-4)

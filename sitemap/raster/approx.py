@@ -14,8 +14,8 @@ by more than ``tolerance`` (any output axis) has its points transformed exactly.
 
 Why: the exact ECEF -> UTM transform (geodetic inversion plus the Poder/Engsager
 Transverse Mercator series) costs as much CPU as decoding the LAZ. The map is smooth at
-the scale of a cube (Earth's curvature: ~``spacing**2 / (4 R)`` = 20 um for 16 m cubes,
-checked, not assumed), so the interpolation is ~50x below the LAS millimetre scale.
+the scale of a cube (Earth's curvature: ~``spacing**2 / (4 R)`` = 10 um for 16 m cubes,
+checked, not assumed), so the interpolation error is ~100x below the LAS millimetre scale.
 
 Everything depends only on the point and the fixed lattice (control points sit at
 absolute multiples of ``spacing``), never on the chunk, so results are identical
@@ -80,7 +80,11 @@ class ApproxTransform:
         all_ok = bool(np.isfinite(fx.sum() + fy.sum() + fz.sum()))
         if not all_ok:
             ok = np.isfinite(fx) & np.isfinite(fy) & np.isfinite(fz)
-            fx, fy, fz = np.where(ok, fx, 0.0), np.where(ok, fy, 0.0), np.where(ok, fz, 0.0)
+            if not ok.any():
+                return self._exact_in_place(x, y, z, np.ones(n, dtype=bool))
+            # Stand-ins inside the lattice box of the finite points (their result is replaced by the exact one).
+            first = int(np.argmax(ok))
+            fx, fy, fz = (np.where(ok, f, f[first]) for f in (fx, fy, fz))
         i, j, k = np.floor(fx), np.floor(fy), np.floor(fz)
         i0, j0, k0 = i.min(), j.min(), k.min()
         ni, nj, nk = int(i.max() - i0) + 1, int(j.max() - j0) + 1, int(k.max() - k0) + 1
