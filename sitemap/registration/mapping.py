@@ -26,7 +26,9 @@ class VoxelMap:
         self.voxel = float(voxel)
         self.chunk_points = int(chunk_points)
         self.keys = np.empty(0, np.int64)  # sorted
-        self.sums = np.empty((0, 3), np.float64)
+        # Sums axis by axis, 3 x N: merging writes whole 1-D columns (row-wise fancy indexing
+        # of an N x 3 array was 5x slower, and every flush rewrites the whole map).
+        self.sums = np.empty((3, 0), np.float64)
         self.counts = np.empty(0, np.int64)
         self._buf: list[np.ndarray] = []
         self._keys: list[np.ndarray] = []
@@ -65,27 +67,43 @@ class VoxelMap:
         self._buf, self._keys, self._nbuf = [], [], 0
         uk, inv = np.unique(keys, return_inverse=True)
         del keys
-        sums = np.column_stack([np.bincount(inv, weights=pts[:, a], minlength=len(uk)) for a in range(3)])
+        sums = np.stack([np.bincount(inv, weights=pts[:, a], minlength=len(uk)) for a in range(3)])
         counts = np.bincount(inv, minlength=len(uk)).astype(np.int64)
         del pts, inv
         pos = np.searchsorted(self.keys, uk)
         found = np.zeros(len(uk), bool)
         if len(self.keys):
             found = self.keys[np.minimum(pos, len(self.keys) - 1)] == uk
-        self.sums[pos[found]] += sums[found]
-        self.counts[pos[found]] += counts[found]
+        hit = pos[found]
+        self.sums[:, hit] += sums[:, found]
+        self.counts[hit] += counts[found]
         new = ~found
-        self.keys = np.insert(self.keys, pos[new], uk[new])
-        self.sums = np.insert(self.sums, pos[new], sums[new], axis=0)
-        self.counts = np.insert(self.counts, pos[new], counts[new])
+        if not new.any():
+            return
+        # Merge the new voxels into the sorted arrays: their slots in the merged order are
+        # their insertion points shifted by the new voxels before them; the old voxels fill
+        # the rest (one mask for all columns; np.insert would rebuild it for each).
+        slots = pos[new] + np.arange(int(new.sum()))
+        rest = np.ones(len(self.keys) + len(slots), bool)
+        rest[slots] = False
+        keys_out = np.empty(len(rest), np.int64)
+        keys_out[slots], keys_out[rest] = uk[new], self.keys
+        self.keys = keys_out
+        counts_out = np.empty(len(rest), np.int64)
+        counts_out[slots], counts_out[rest] = counts[new], self.counts
+        self.counts = counts_out
+        sums_out = np.empty((3, len(rest)), np.float64)
+        for a in range(3):
+            sums_out[a, slots], sums_out[a, rest] = sums[a, new], self.sums[a]
+        self.sums = sums_out
 
     def centroids(self) -> np.ndarray:
-        """The voxel centroids (N x 3, in key order); ends the map (computed in place of the sums)."""
+        """The voxel centroids (N x 3 view, in key order); ends the map (computed in place of the sums)."""
         self.flush()
         if not self._final:
-            self.sums /= self.counts[:, None]  # in place: the sums are not needed after this
+            self.sums /= self.counts  # in place: the sums are not needed after this
             self._final = True
-        return self.sums
+        return self.sums.T
 
 
 def remove_outliers(points: np.ndarray, neighbors: int, std_ratio: float, grid_m: float | None = None, weights: np.ndarray | None = None) -> np.ndarray:
@@ -120,7 +138,7 @@ def remove_outliers(points: np.ndarray, neighbors: int, std_ratio: float, grid_m
             return keep
     else:
         cells = points
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cells))
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(cells, dtype=np.float64)))
     _, idx = pc.remove_statistical_outlier(nb_neighbors=neighbors, std_ratio=std_ratio)
     kept = np.zeros(len(cells), bool)
     kept[np.asarray(idx, dtype=np.int64)] = True
