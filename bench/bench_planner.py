@@ -10,7 +10,7 @@ Default: the first ``--limit`` (20) sites of each building dataset and the
 ``--crop-limit`` (2) smallest crop windows, a few minutes on 2 cores; ``--full``:
 every site (663 buildings, 60 windows; hours).
 
-    python -m bench.bench_planner [--full] [--limit N] [--crop-limit K] [--workers N] [--datasets a,b]
+    python -m bench.bench_planner [--full] [--limit N] [--crop-limit K] [--workers N] [--datasets a,b] [--render]
 """
 
 from __future__ import annotations
@@ -205,7 +205,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--datasets", default=",".join(PAPER), help="comma-separated subset of the five datasets")
     ap.add_argument("--out", type=Path, default=None, help="results JSON (default bench/results/planner.json for the default run, planner_full[_DATASETS].json otherwise)")
     ap.add_argument("--md", type=Path, default=SECTION, help="BENCHMARKS section (markdown)")
+    ap.add_argument("--render", action="store_true", help="only rewrite the markdown section from the recorded results")
     args = ap.parse_args(argv)
+    if args.render:
+        render(args.md)
+        print(f"wrote {args.md}")
+        return 0
 
     from rich.console import Console
 
@@ -277,20 +282,31 @@ def main(argv: list[str] | None = None) -> int:
     }
     doc = {"benchmark": "planner", **{k: v for k, v in meta.items()}, "machine_profile": machine.model_dump(mode="json"), "paper": PAPER, "runs": summaries}
     write_text_atomic(args.out, json.dumps(json_safe(doc), indent=1, allow_nan=False) + "\n")
-    others = []
-    for f in sorted(args.out.parent.glob("planner*.json")):
-        if f.resolve() == args.out.resolve():
-            continue
-        try:
-            other = json.loads(f.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError):
-            continue
-        if other.get("benchmark") == "planner" and other.get("runs"):
-            other["file"] = f"bench/results/{f.name}"
-            others.append(other)
-    write_text_atomic(args.md, markdown(summaries, meta, others))
+    render(args.md, primary=args.out)
     console.print(f"wrote {args.out} and {args.md}")
     return 0
+
+
+def render(md: Path = SECTION, primary: Path | None = None) -> None:
+    """Write the BENCHMARKS section from every recorded ``bench/results/planner*.json``:
+    the default five-dataset run first (else ``primary``), the others below it."""
+    from sitemap.io.atomic import write_text_atomic
+
+    docs = []
+    for f in sorted(RESULTS.parent.glob("planner*.json")):
+        try:
+            doc = json.loads(f.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            continue
+        if doc.get("benchmark") == "planner" and doc.get("runs"):
+            doc["file"] = f"bench/results/{f.name}"
+            docs.append((f, doc))
+    if not docs:
+        return
+    first = RESULTS if RESULTS.exists() else (primary or docs[0][0])
+    main_doc = next((d for f, d in docs if f.resolve() == Path(first).resolve()), docs[0][1])
+    others = [d for _, d in docs if d is not main_doc]
+    write_text_atomic(md, markdown(main_doc["runs"], main_doc, others))
 
 
 if __name__ == "__main__":
