@@ -288,12 +288,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def render(md: Path = SECTION, primary: Path | None = None) -> None:
-    """Write the BENCHMARKS section from every recorded ``bench/results/planner*.json``:
-    the default five-dataset run first (else ``primary``), the others below it."""
+    """Write the BENCHMARKS section from every recorded ``planner*.json`` beside
+    ``primary`` (default ``bench/results/``): the default five-dataset run
+    (``planner.json``) first, else ``primary``, the others below it."""
     from sitemap.io.atomic import write_text_atomic
 
+    folder = Path(primary).parent if primary is not None else RESULTS.parent
+    default = folder / RESULTS.name
     docs = []
-    for f in sorted(RESULTS.parent.glob("planner*.json")):
+    for f in sorted(folder.glob("planner*.json")):
         try:
             doc = json.loads(f.read_text(encoding="utf-8"))
         except (OSError, json.JSONDecodeError):
@@ -303,7 +306,7 @@ def render(md: Path = SECTION, primary: Path | None = None) -> None:
             docs.append((f, doc))
     if not docs:
         return
-    first = RESULTS if RESULTS.exists() else (primary or docs[0][0])
+    first = default if default.exists() else (primary or docs[0][0])
     main_doc = next((d for f, d in docs if f.resolve() == Path(first).resolve()), docs[0][1])
     others = [d for _, d in docs if d is not main_doc]
     write_text_atomic(md, markdown(main_doc["runs"], main_doc, others))
