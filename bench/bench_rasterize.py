@@ -7,7 +7,7 @@ to N points, ECEF LAZ like map.laz) is processed by:
   sitemap uses (lazrs in parallel, only the x/y/z layers decompressed): the floor;
 - ``sitemap``: ``sitemap rasterize`` (all 12 bands, PNG, report), ``--workers 2`` and
   ``--workers 1`` (one process: lazrs decodes on both cores, the rest on one), with
-  the exact transform, and with 1/4 of the chunk size; these and the decode run
+  the exact transform, and with 4x the default chunk (1 M points); these and the decode run
   ``--repeat`` times (default 2) interleaved, the fastest of each kept;
 - ``gdal_grid``: ``-a maximum`` and ``-a nearest`` at 0.1 m (radius = half the cell
   diagonal) on the same points in UTM (a CSV read through an OGR VRT: gdal_grid reads
@@ -109,7 +109,7 @@ DECODE = (
     "sel = laspy.DecompressionSelection.XY_RETURNS_CHANNEL | laspy.DecompressionSelection.Z\n"
     "n = 0\n"
     "with laspy.open(sys.argv[1], laz_backend=laspy.LazBackend.LazrsParallel, decompression_selection=sel) as r:\n"
-    "    for c in r.chunk_iterator(1_000_000):\n"
+    "    for c in r.chunk_iterator(250_000):\n"
     "        x, y, z = c.x, c.y, c.z\n"
     "        n += len(x)\n"
 )
@@ -148,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
             ours: sitemap_cmd("site", "--workers", str(args.workers)),
             "sitemap rasterize (-j 1)": sitemap_cmd("site1", "--workers", "1"),
             f"sitemap rasterize (-j {args.workers}) --exact-transform": sitemap_cmd("site3", "--workers", str(args.workers), "--exact-transform"),
-            f"sitemap rasterize (-j {args.workers}), 1/4 chunk": sitemap_cmd("site2", "--workers", str(args.workers), "--chunk-size", str(250_000)),
+            f"sitemap rasterize (-j {args.workers}), 4x chunk (1 M)": sitemap_cmd("site2", "--workers", str(args.workers), "--chunk-size", str(1_000_000)),
         }
         for rep in range(args.repeat):
             for name, cmd in runs.items():

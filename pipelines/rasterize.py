@@ -29,7 +29,7 @@ def command(
     machine: Annotated[Optional[Path], typer.Option("--machine", help="Machine profile YAML (traversability limits).", show_default=False)] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", "-j", help="Local dask worker threads [default: CPU count].", show_default=False)] = None,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="dask.distributed scheduler address (workers must see --tmp-dir).", show_default=False)] = None,
-    chunk_size: Annotated[Optional[int], typer.Option("--chunk-size", help="Points decoded at a time [default: 1000000].", show_default=False)] = None,
+    chunk_size: Annotated[Optional[int], typer.Option("--chunk-size", help="Points decoded at a time [default: 250000].", show_default=False)] = None,
     tmp_dir: Annotated[Optional[Path], typer.Option("--tmp-dir", help="Where tiles spill to disk [default: inside SITE].", show_default=False)] = None,
     cog: Annotated[bool, typer.Option("--cog", help="Write a Cloud-Optimized GeoTIFF.")] = False,
     exact_transform: Annotated[
