@@ -76,6 +76,8 @@ class AreaContext:
     # The θ plan with the fewest stands on dug ground seen by the repair (count, plan):
     # what is returned, with a warning, when no plan passes the exact test.
     fewest_on_dug: tuple[int, ThetaPlan] | None = field(init=False, default=None)
+    theta_cache: dict = field(init=False, default_factory=dict, repr=False)  # θ -> (cells, corners, tree, root)
+    lanes_cache: dict = field(init=False, default_factory=dict, repr=False)  # (θ, cell, α, side) -> CellLanes
 
     def __post_init__(self) -> None:
         self.profile = dig_profile(self.machine)
@@ -134,10 +136,15 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
     """Steps 2-5 and 7 for one orientation (``order``: visit the cells in this order
     instead of the spanning tree's post-order - the dug-ground repair's reordering)."""
     cfg = ctx.config
-    cells = merge_small_cells(boustrophedon_cells(ctx.polygon, theta), cfg.min_cell_area_m2)
-    corners = [cell_corners(c, theta) for c in cells]
-    g = quotient_graph(cells, corners)
-    tree, root = min_branch_spanning_tree(g, cfg.milp_max_cells, cfg.milp_time_limit_s, cfg.milp_max_edges)
+    # The geometry of a θ (cells, corners, tree, lanes) does not depend on the visiting
+    # order: the repair's reorderings rebuild only the order-dependent footprint tests.
+    tkey = round(theta, 12)
+    if tkey not in ctx.theta_cache:
+        cells = merge_small_cells(boustrophedon_cells(ctx.polygon, theta), cfg.min_cell_area_m2)
+        corners = [cell_corners(c, theta) for c in cells]
+        g = quotient_graph(cells, corners)
+        ctx.theta_cache[tkey] = (cells, corners, *min_branch_spanning_tree(g, cfg.milp_max_cells, cfg.milp_time_limit_s, cfg.milp_max_edges))
+    cells, corners, tree, root = ctx.theta_cache[tkey]
     order = post_order(tree, root) if order is None else list(order)
     candidates: list[list[Pattern]] = []
     blockers_after: list[list[Blocker]] = []
@@ -152,7 +159,10 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
                 if side and not _needs_shift(cache.get((a, 0))):
                     continue  # centred lanes are clean: shifting cannot do better
                 if (a, side) not in cache:
-                    lanes = cell_lanes(cells[c], a, ctx.profile, ctx.lane_spacing, cfg.lane_sample_m, side)
+                    lkey = (tkey, c, round(a, 12), side)
+                    if lkey not in ctx.lanes_cache:
+                        ctx.lanes_cache[lkey] = cell_lanes(cells[c], a, ctx.profile, ctx.lane_spacing, cfg.lane_sample_m, side)
+                    lanes = ctx.lanes_cache[lkey]
                     if lanes is None:
                         cache[(a, side)] = None
                         continue
