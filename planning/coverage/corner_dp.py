@@ -72,17 +72,6 @@ class RunEval:
         return abs(float(self.u[-1] - self.u[0])) + self.extension
 
 
-def _pull_in(run: LaneRun, alpha: float, footprints: Footprints, blockers: list[Blocker], inner: float, outer: float) -> float | None:
-    """The free stand closest to ``outer`` on the way to ``inner`` (exclusive), if any."""
-    cand = outer + (inner - outer) * np.linspace(0.0, 1.0, 9)[1:-1]
-    boxes = footprints.boxes(cand, run.v)
-    bad = np.zeros(len(cand), dtype=bool)
-    for b in blockers:
-        bad |= b.hits_boxes(alpha, boxes)
-    free = np.flatnonzero(~bad)
-    return float(cand[free[0]]) if len(free) else None
-
-
 def evaluate_runs(
     runs: list[LaneRun],
     alpha: float,
@@ -92,18 +81,48 @@ def evaluate_runs(
     dump: DumpReach | None,
     truncate: bool,
 ) -> list[RunEval]:
-    """:func:`evaluate_run` for many runs of one lane frame, with one footprint test per blocker."""
+    """:func:`evaluate_run` for many runs of one lane frame: one footprint test per
+    blocker for all stands, and one for all pulled-in end stands (the pull-ins were a
+    third of a crop window's planning time when tested run by run)."""
     sizes = [len(r.u) for r in runs]
     hits_s = hits_d = None
     if (static or dug) and sum(sizes):
         boxes = footprints.boxes(np.concatenate([r.u for r in runs]), np.concatenate([np.full(len(r.u), r.v) for r in runs]))
         hits_s = np.split(static.hits_boxes(alpha, boxes), np.cumsum(sizes)[:-1])
         hits_d = np.split(dug.hits_boxes(alpha, boxes), np.cumsum(sizes)[:-1])
-    out = []
+    out: list[RunEval] = []
+    pending: list[tuple[RunEval, slice, list[tuple[str, float, float]]]] = []
     for k, r in enumerate(runs):
         hs = hits_s[k] if hits_s is not None else np.zeros(len(r.u), dtype=bool)
         hd = hits_d[k] if hits_d is not None else np.zeros(len(r.u), dtype=bool)
-        out.append(_evaluate(r, alpha, footprints, static, dug, dump, truncate, hs, hd))
+        ev, span, pulls = _blocked(r, alpha, truncate, hs, hd)
+        out.append(ev)
+        if span is not None:
+            pending.append((ev, span, pulls))
+    # All pull-in candidates of all runs at once: the free stand closest to the blocked one.
+    reqs = [(ev, end, inner, outer) for ev, _, pulls in pending for end, inner, outer in pulls]
+    free_at: dict[tuple[int, str], float] = {}
+    if reqs:
+        frac = np.linspace(0.0, 1.0, 9)[1:-1]
+        cand = np.concatenate([outer + (inner - outer) * frac for _, _, inner, outer in reqs])
+        vs = np.concatenate([np.full(len(frac), ev.run.v) for ev, _, _, _ in reqs])
+        boxes = footprints.boxes(cand, vs)
+        bad = static.hits_boxes(alpha, boxes) | dug.hits_boxes(alpha, boxes)
+        for j, (ev, end, _, _) in enumerate(reqs):
+            seg = slice(j * len(frac), (j + 1) * len(frac))
+            free = np.flatnonzero(~bad[seg])
+            if len(free):
+                free_at[(id(ev), end)] = float(cand[seg][free[0]])
+    for ev, span, _ in pending:
+        u = list(ev.run.u[span])
+        if (id(ev), "last") in free_at:
+            u.append(free_at[(id(ev), "last")])
+        if (id(ev), "first") in free_at:
+            u.insert(0, free_at[(id(ev), "first")])
+        ev.u = np.asarray(u)
+    for ev in out:
+        if ev.feasible:
+            _finish(ev, footprints, static, dug, dump)
     return out
 
 
@@ -120,39 +139,42 @@ def evaluate_run(
     return evaluate_runs([run], alpha, footprints, static, dug, dump, truncate)[0]
 
 
-def _evaluate(run, alpha, footprints, static, dug, dump, truncate, hit_static: np.ndarray, hit_dug: np.ndarray) -> RunEval:
+def _blocked(run: LaneRun, alpha: float, truncate: bool, hit_static: np.ndarray, hit_dug: np.ndarray) -> tuple[RunEval, slice | None, list[tuple[str, float, float]]]:
+    """The run after its footprint tests: infeasible when blocked mid-lane, else the
+    span of free stands kept and the blocked ends to pull in (end, inner, outer)."""
     ev = RunEval(run=run, alpha=alpha, u=run.u)
     bad = hit_static | hit_dug
-    if bad.any():
-        good = np.flatnonzero(~bad)
-        if len(good) == 0:
-            ev.feasible, ev.reason = False, "collision" if hit_static.any() else "dug ground"
-            return ev
-        i0, i1 = int(good[0]), int(good[-1])
-        span = slice(i0, i1 + 1)
-        if bad[span].any():  # blocked mid-lane: the machine cannot drive through
-            ev.feasible, ev.reason = False, "collision" if hit_static[span].any() else "dug ground"
-            return ev
-        if not truncate:
-            ev.feasible, ev.reason = False, "collision" if hit_static.any() else "dug ground"
-            return ev
-        u = list(run.u[span])
-        # A blocked end stand is replaced by the free stand nearest to it (a shorter last step).
-        if i1 < len(run.u) - 1:
-            x = _pull_in(run, alpha, footprints, [static, dug], float(run.u[i1]), float(run.u[i1 + 1]))
-            if x is not None:
-                u.append(x)
-        if i0 > 0:
-            x = _pull_in(run, alpha, footprints, [static, dug], float(run.u[i0]), float(run.u[i0 - 1]))
-            if x is not None:
-                u.insert(0, x)
-        ev.u = np.asarray(u)
+    if not bad.any():
+        return ev, None, []
+    good = np.flatnonzero(~bad)
+    if len(good) == 0:
+        ev.feasible, ev.reason = False, "collision" if hit_static.any() else "dug ground"
+        return ev, None, []
+    i0, i1 = int(good[0]), int(good[-1])
+    span = slice(i0, i1 + 1)
+    if bad[span].any():  # blocked mid-lane: the machine cannot drive through
+        ev.feasible, ev.reason = False, "collision" if hit_static[span].any() else "dug ground"
+        return ev, None, []
+    if not truncate:
+        ev.feasible, ev.reason = False, "collision" if hit_static.any() else "dug ground"
+        return ev, None, []
+    # A blocked end stand is replaced by the free stand nearest to it (a shorter last step).
+    pulls = []
+    if i1 < len(run.u) - 1:
+        pulls.append(("last", float(run.u[i1]), float(run.u[i1 + 1])))
+    if i0 > 0:
+        pulls.append(("first", float(run.u[i0]), float(run.u[i0 - 1])))
+    return ev, span, pulls
+
+
+def _finish(ev: RunEval, footprints: Footprints, static: Blocker, dug: Blocker, dump: DumpReach | None) -> None:
+    """Covered area and the dumping check of a feasible run."""
+    run = ev.run
     ev.covered = run.covered(float(ev.u[0]), float(ev.u[-1]))
     if dump is not None and dump.active:
-        ev.dump = dump.check(alpha, ev.u, run.v, run.yaw, run.direction, footprints, [static, dug])
+        ev.dump = dump.check(ev.alpha, ev.u, run.v, run.yaw, run.direction, footprints, [static, dug])
         if not ev.dump.feasible:
             ev.feasible, ev.reason = False, "dumping"
-    return ev
 
 
 @dataclass
