@@ -181,3 +181,17 @@ def test_map_laz_written_in_chunks_keeps_every_point_and_the_bounds(tmp_path, mo
     h = laspy.read(tmp_path / "m.laz").header
     assert h.point_count == 5500
     assert np.allclose(h.mins, ecef.min(axis=0), atol=0.001) and np.allclose(h.maxs, ecef.max(axis=0), atol=0.001)
+
+
+def test_sweep_cache_full_disk_is_a_one_line_user_error(monkeypatch):
+    import errno
+
+    from sitemap.registration import sweepcache
+    from sitemap.types import Sweep
+
+    def full(fd, data, offset):  # noqa: ANN001, ANN202
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(sweepcache.os, "pwrite", full)
+    with sweepcache.SweepCache() as cache, pytest.raises(SitemapError, match="No space left on device.*cache_sweeps: false"):
+        cache.put(Sweep(time=0.0, points=np.ones((10, 3)), index=0))

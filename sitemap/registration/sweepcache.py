@@ -15,6 +15,7 @@ range limits (plus a margin, so KISS-ICP's own filter still decides) are not sto
 
 from __future__ import annotations
 
+import errno
 import os
 import tempfile
 from collections.abc import Iterable, Iterator
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sitemap.errors import SitemapError
 from sitemap.types import Sweep
 
 _MARGIN_M = 0.01
@@ -40,7 +42,8 @@ class SweepCache:
     """Append-only store of sweeps by survey index; use as a context manager."""
 
     def __init__(self, min_range: float = 0.0, max_range: float = np.inf, directory: str | None = None) -> None:
-        self._file = tempfile.TemporaryFile(prefix="sitemap-sweeps-", dir=directory)
+        self._dir = directory or tempfile.gettempdir()
+        self._file = tempfile.TemporaryFile(prefix="sitemap-sweeps-", dir=self._dir)
         self._fd = self._file.fileno()
         self._end = 0
         self._entries: dict[int, _Entry] = {}
@@ -73,7 +76,15 @@ class SweepCache:
         if timed:
             data.append(np.ascontiguousarray(sweep.times[keep], dtype=np.float32).tobytes())
         blob = b"".join(data)
-        os.pwrite(self._fd, blob, self._end)
+        try:
+            if os.pwrite(self._fd, blob, self._end) != len(blob):
+                raise OSError(errno.ENOSPC, "short write")
+        except OSError as exc:  # a full disk is the user's to fix, not a traceback
+            raise SitemapError(
+                f"cannot write the temporary sweep file ({exc.strerror or exc}); free space there, "
+                "point TMPDIR elsewhere, or set register.mapping.cache_sweeps: false",
+                self._dir,
+            ) from exc
         self._entries[int(sweep.index)] = _Entry(self._end, int(pts.shape[0]), timed, float(sweep.time), sweep.source)
         self._end += len(blob)
 
