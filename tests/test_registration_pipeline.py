@@ -6,7 +6,6 @@ ones are marked slow.
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 
