@@ -23,14 +23,14 @@ from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_
 def command(
     map_file: Annotated[Optional[Path], typer.Argument(metavar="[MAP.laz]", help="LAS/LAZ to grid (default: SITE/map.laz).", show_default=False)] = None,
     site: SiteOpt = Path("."),
-    resolution: Annotated[Optional[float], typer.Option("--resolution", "-r", help="Cell size in metres on the ground [default: 0.1].", show_default=False)] = None,
+    resolution: Annotated[Optional[float], typer.Option("--resolution", "-r", help="Cell size in metres on the ground \\[default: 0.1].", show_default=False)] = None,
     crs: Annotated[Optional[str], typer.Option("--crs", help="Grid CRS (EPSG:xxxx or WKT); also the CRS of a file that has none.", show_default=False)] = None,
     bounds: Annotated[Optional[str], typer.Option("--bounds", help="Crop to 'xmin,ymin,xmax,ymax' in the grid CRS.", show_default=False)] = None,
     machine: Annotated[Optional[Path], typer.Option("--machine", help="Machine profile YAML (traversability limits).", show_default=False)] = None,
-    workers: Annotated[Optional[int], typer.Option("--workers", "-j", help="Local dask worker threads [default: CPU count].", show_default=False)] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", "-j", help="Local workers: reading processes and tile threads \\[default: CPU count].", show_default=False)] = None,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="dask.distributed scheduler address (workers must see --tmp-dir).", show_default=False)] = None,
-    chunk_size: Annotated[Optional[int], typer.Option("--chunk-size", help="Points decoded at a time [default: 250000].", show_default=False)] = None,
-    tmp_dir: Annotated[Optional[Path], typer.Option("--tmp-dir", help="Where tiles spill to disk [default: inside SITE].", show_default=False)] = None,
+    chunk_size: Annotated[Optional[int], typer.Option("--chunk-size", help="Points decoded at a time \\[default: 250000].", show_default=False)] = None,
+    tmp_dir: Annotated[Optional[Path], typer.Option("--tmp-dir", help="Where tiles spill to disk \\[default: inside SITE].", show_default=False)] = None,
     cog: Annotated[bool, typer.Option("--cog", help="Write a Cloud-Optimized GeoTIFF.")] = False,
     exact_transform: Annotated[
         bool, typer.Option("--exact-transform", help="Reproject every point with pyproj (default: control points interpolated, checked to 0.1 mm).")
