@@ -85,3 +85,31 @@ def test_non_finite_points_stay_non_finite():
     assert np.isfinite(x[[0, 2]]).all() and not np.isfinite(x[1])
     assert rp.approx_stats().exact_points == 1  # only the NaN point went the exact way
     assert z[2] - z[0] == pytest.approx(1.0, abs=1e-4)
+
+
+def test_rasterize_approx_and_exact_agree(tmp_path):
+    """The whole stage with the approximation and with --exact-transform: the same grid;
+    the bands differ only where a point within ~10 um of a cell border changed cells
+    (a sparse cloud, ~1.5 points a cell, so that single points decide cells)."""
+    from test_raster_site import AnalyticSite, make_cloud, write_ecef_laz
+
+    from sitemap.raster.config import RasterConfig
+    from sitemap.raster.rasterize import rasterize
+
+    site = AnalyticSite()
+    laz = write_ecef_laz(tmp_path / "map.laz", make_cloud(site, density=150.0, seed=3), site.frame)
+    a = rasterize(laz, RasterConfig())
+    e = rasterize(laz, RasterConfig(transform_tolerance=0.0))
+    assert a.report["crs"]["approximate_transform"]["exact_fallback_points"] == 0
+    assert a.report["crs"]["approximate_transform"]["max_check_error_m"] < 2e-5
+    assert e.report["crs"]["approximate_transform"] is None
+    assert a.grid.transform == e.grid.transform and a.grid.shape == e.grid.shape
+    # A point within 10 um of a cell border lies there with probability ~4e-4 (4 borders x
+    # 1e-5 m / 0.1 m); at ~1.5 points a cell that is the rate at which cells may differ.
+    for band in ("elevation", "ground", "count"):
+        x, y = np.asarray(a.grid[band], float), np.asarray(e.grid[band], float)
+        same_mask = np.isfinite(x) == np.isfinite(y)
+        both = np.isfinite(x) & np.isfinite(y)
+        differ = np.abs(x[both] - y[both]) > 1e-4
+        print(f"{band}: {(~same_mask).sum()} cells known in one only, {differ.sum()} of {both.sum()} differ by > 0.1 mm")
+        assert (~same_mask).mean() < 1e-3 and differ.mean() < 1e-3
