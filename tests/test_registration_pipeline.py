@@ -99,10 +99,11 @@ def test_gps_faults_paper(tmp_path):
 # all cores. (That was the flaky 0.017 deg.) Hence a fresh interpreter for these runs.
 _SAME_TRAJECTORY = """
 import sys
+from pathlib import Path
 import numpy as np
 from sitemap.io.bagwrite import write_bag
 from sitemap.io.survey import open_survey
-from sitemap.registration import register
+from sitemap.registration import RegisterConfig, register
 src, out = Path(sys.argv[1]), Path(sys.argv[2])
 cfg = RegisterConfig.model_validate({"odometry": {"max_num_threads": 1}, "loops": {"enabled": False}, "mapping": {"voxel_m": 0.2}})
 res = {}
