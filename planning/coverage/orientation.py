@@ -117,6 +117,12 @@ class ThetaPlan:
     def patterns(self) -> list[Pattern]:
         return self.dp.patterns
 
+    @property
+    def skipped(self) -> list[int]:
+        """Cells too narrow for the footprint: no lanes of their own (not in ``order``)."""
+        visited = set(self.order)
+        return [c for c in range(len(self.cells)) if c not in visited]
+
 
 def _alpha(subroutine: str, theta: float) -> float:
     return theta if subroutine.startswith("along") else theta + math.pi / 2
@@ -150,6 +156,7 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
     blockers_after: list[list[Blocker]] = []
     dug = Blocker(None)
     dug_union = None
+    skipped: list[int] = []
     for c in order:
         cache: dict[tuple[float, int], tuple[CellLanes, list[tuple[RunEval, RunEval]]] | None] = {}
         cand: list[Pattern] = []
@@ -176,12 +183,23 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
                 if sub.endswith("_oneway") and lanes.n_lanes == 1:
                     continue  # same as the zig-zag with one lane
                 cand.extend(build_patterns(c, sub, lanes, evals, corners[c], ctx.weights, cfg.flip_last_lane))
+        if not any(p.feasible for p in cand) and all(p.reason is None or p.reason[0] == "collision" for p in cand):
+            # Too narrow for the footprint (a passage between buildings): no lanes of
+            # its own; the neighbours' stands dig what they reach of it, the exact
+            # dug-ground test keeps later stands off that ground, and the rest is
+            # reported (:func:`narrow_cell_warnings`). Not dug here, so not a blocker.
+            skipped.append(c)
+            continue
         candidates.append(cand)
         # Ground dug so far (shrunk: standing on a dug cell's edge is fine, on it is not).
         dug_union = cells[c] if dug_union is None else robust(shapely.union, dug_union, cells[c])
         dug = Blocker(dug_union, shrink=DUG_TOL)
         blockers_after.append([dug, ctx.static])
-    dp = corner_dp(candidates, blockers_after, ctx.weights)
+    order = [c for c in order if c not in skipped]
+    if candidates:
+        dp = corner_dp(candidates, blockers_after, ctx.weights)
+    else:  # nothing fits anywhere in the area: a true collision infeasibility
+        dp = DPResult([], math.inf, 0.0, 0, [], ("collision", skipped[0] if skipped else 0, 0))
     tp = ThetaPlan(
         theta=theta, cells=cells, corners=corners, order=order, branch_vertices=branch_vertices(tree), dp=dp,
         candidates=candidates, blockers_after=blockers_after,

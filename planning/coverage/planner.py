@@ -133,6 +133,7 @@ def plan_areas(
     _assemble(plan, areas, plans, stands, order, ox, oy, machine)
     for i in order:
         plan.warnings.extend(plans[i].warnings)
+    plan.warnings.extend(_narrow_cell_warnings(plan, ox, oy, machine, config))
     _metrics(plan, areas, ox, oy, machine, config, plans, order)
     plan.metrics["plan_time_s"] = time.perf_counter() - t0
     return plan
@@ -171,6 +172,25 @@ def _repair_cross_area(machine, config, areas, plans, stands, order, static_part
         stands[a] = _stands(plans[a])
 
 
+def _narrow_cell_warnings(plan: Plan, ox: float, oy: float, machine: MachineProfile, config: PlannerConfig) -> list[str]:
+    """One warning per cell too narrow for the footprint: how much of it the stands of
+    other cells reach (dig it from outside) and how much stays undug."""
+    out = []
+    poses = np.array([[p.x - ox, p.y - oy, p.yaw] for p in plan.base_poses], dtype=np.float64).reshape(-1, 3)
+    for c in plan.cells:
+        if c.visit_order >= 0:
+            continue
+        poly = affinity.translate(c.polygon, -ox, -oy)
+        check = DigOrderCheck(machine, poly, config.coverage_sample_m)
+        cell_m2 = config.coverage_sample_m**2
+        unreached = float((check.reach(poses) < 0).sum()) * cell_m2 if len(check.px) else 0.0
+        out.append(
+            f"area {c.area_id}, cell {c.id} ({poly.area:.1f} m²): too narrow for the machine's footprint, no lanes of its own; "
+            f"{unreached:.1f} m² of it is out of every stand's reach and stays undug"
+        )
+    return out
+
+
 def _pt(p: tuple[float, float], ox: float, oy: float) -> tuple[float, float]:
     return (float(p[0] + ox), float(p[1] + oy))
 
@@ -191,6 +211,9 @@ def _assemble(plan: Plan, areas, plans: list[ThetaPlan], stands, order, ox, oy, 
                     visit_order=pos,
                 )
             )
+        for c in tp.skipped:  # too narrow for the footprint: no lanes, not visited
+            cell_id[c] = len(plan.cells)
+            plan.cells.append(Cell(id=cell_id[c], area_id=aid, polygon=affinity.translate(tp.cells[c], ox, oy), corners=[_pt(q, ox, oy) for q in tp.corners[c]]))
         first = tp.patterns[0]
         corners0 = tp.corners[first.cell]
         area = Area(
@@ -198,7 +221,7 @@ def _assemble(plan: Plan, areas, plans: list[ThetaPlan], stands, order, ox, oy, 
             polygon=affinity.translate(areas[i], ox, oy),
             theta=float(tp.theta),
             main_axis=float(main_axis(areas[i])),
-            cell_ids=[cell_id[c] for c in tp.order],
+            cell_ids=[cell_id[c] for c in tp.order + tp.skipped],
             start_corner=_pt(corners0[first.corner], ox, oy),
             cost={k: float(v) for k, v in tp.terms.items()} | {"branch_vertices": float(tp.branch_vertices)},
             feasible_start_corners=[_pt(corners0[k], ox, oy) for k in tp.dp.feasible_start_corners],
