@@ -145,3 +145,19 @@ def test_coverage_stand_digs_the_patch_a_lane_end_leaves_against_a_wall():
     with_stands = _bench_check(site, plan)
     assert with_stands.coverage_strict >= 0.98 > without.coverage_strict
     assert with_stands.n_poses <= without.n_poses + 3
+
+
+@pytest.mark.parametrize("fid", ["way/282120489", "way/96879624"])
+def test_slivers_between_the_check_grid_and_the_boundary_are_not_stood_on(fid):
+    """Exterior Foundations: ground dug before a stand in a sliver between the
+    planner's 0.25 m check grid and the dig area's boundary (0.12 m inside it) was
+    seen by the benchmark's 0.2 m grid only; points along the boundary close the gap."""
+    from planning.bench.datasets import building_site, read_footprints
+
+    fp = read_footprints(DATA / "zurich_foundations_dev.geojson")
+    site = building_site("exterior", fid, fp.polygons[fp.ids.index(fid)])
+    plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
+    _bench_check(site, plan)
+    poses = np.array([[p.x, p.y, p.yaw] for p in plan.base_poses])
+    for sample in (0.2, 0.1):  # finer grids than the planner's, independent of it
+        assert not on_dug_reference(site.dig, poses, sample=sample, shrink=0.2).any()

@@ -77,3 +77,22 @@ def test_a_dig_area_where_nothing_fits_is_still_infeasible():
     with pytest.raises(PlanningInfeasible) as e:
         plan_areas(gap, M, PlannerConfig(), obstacles=walls, crs=CRS.from_epsg(32632))
     assert e.value.constraint == "collision"
+
+
+def test_an_area_where_nothing_fits_beside_a_plannable_one_is_reported_not_fatal():
+    """A 2.5 m gap between buildings, cut off from the pit: the pit is planned, the gap
+    is kept as an area without cells and reported with its undug area."""
+    x0, y0 = 465_000.0, 5_247_000.0
+    gap = box(x0, y0, x0 + 2.5, y0 + 30)
+    walls = box(x0 - 20, y0 - 5, x0, y0 + 35).union(box(x0 + 2.5, y0 - 5, x0 + 22.5, y0 + 35))
+    pit = box(x0 + 40, y0, x0 + 60, y0 + 15)
+    plan = plan_areas(gap.union(pit), M, PlannerConfig(), obstacles=walls, crs=CRS.from_epsg(32632))
+    assert len(plan.areas) == 2 and plan.base_poses
+    lost = [a for a in plan.areas if not a.cell_ids]
+    assert len(lost) == 1 and lost[0].polygon.equals(gap)
+    (w,) = [w for w in plan.warnings if w.startswith(f"area {lost[0].id} (")]
+    assert "75.0 m² of it is out of every stand's reach" in w  # the pit's stands are > 17 m away
+    for p in plan.base_poses:
+        assert not footprint_polygon(M, p.x, p.y, p.yaw, margin=True).intersects(walls)
+    # Honest coverage: the gap's 75 m² of the 375 m² are not covered.
+    assert plan.metrics["coverage"] == pytest.approx(300 / 375, abs=0.01)

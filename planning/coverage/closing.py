@@ -166,6 +166,7 @@ def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, dire
         for i, p in enumerate(poses):
             max_under[check.under(*p)] = i
         todo = last < 0
+        todo[check.n_grid :] = False  # patches on the grid only (boundary points would chain them)
         if todo.sum() < min_pts:
             break
         grid = np.zeros((ix.max() + 1, iy.max() + 1), dtype=bool)

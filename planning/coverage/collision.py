@@ -100,6 +100,19 @@ class Footprints:
         return shapely.box(u - self.hl, v - self.hw, u + self.hl, v + self.hw)
 
 
+def boundary_points(area: BaseGeometry, inset: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points every ``spacing`` m along the area's boundary moved ``inset`` m inside it."""
+    inner = area.buffer(-inset, join_style="mitre")
+    if inner.is_empty:
+        return np.zeros(0), np.zeros(0)
+    pts = []
+    for ring in shapely.get_parts(shapely.get_rings(shapely.get_parts(inner))):
+        n = max(1, int(math.ceil(ring.length / spacing)))
+        pts.append(shapely.get_coordinates(shapely.line_interpolate_point(ring, np.arange(n) * (ring.length / n))))
+    xy = np.concatenate(pts) if pts else np.zeros((0, 2))
+    return xy[:, 0], xy[:, 1]
+
+
 class DigOrderCheck:
     """Exact test that no stand is on dug ground, whoever digs what.
 
@@ -118,6 +131,12 @@ class DigOrderCheck:
         gx, gy = np.meshgrid(np.arange(x0 + sample / 2, x1, sample), np.arange(y0 + sample / 2, y1, sample))
         inside = shapely.contains_xy(area, gx, gy)
         self.px, self.py = gx[inside], gy[inside]
+        self.n_grid = len(self.px)  # the grid points (each stands for sample² m²); boundary points follow
+        # The grid misses the slivers between its points and the area's boundary, where
+        # a finer grid (the benchmark's) finds ground dug before a stand: points along
+        # the boundary, just inside, close that gap.
+        bx, by = boundary_points(area, inset=min(0.05, sample / 4), spacing=sample / 2)
+        self.px, self.py = np.concatenate([self.px, bx]), np.concatenate([self.py, by])
         self.tree = cKDTree(np.column_stack([self.px, self.py])) if len(self.px) else None
         hl, hw = footprint_half_extents(machine, margin=False)
         self.hl, self.hw = max(hl - shrink, 0.0), max(hw - shrink, 0.0)

@@ -102,11 +102,26 @@ def plan_areas(
     static = Blocker(static_geom)
     dumpr = DumpReach(machine, dump_l, config.max_lane_extension_m, pose_spacing(machine) / 4) if dump_l is not None else None
 
-    plans = [optimise_orientation(AreaContext(i, poly, machine, config, static, dumpr)) for i, poly in enumerate(areas)]
-    stands = [_stands(tp) for tp in plans]
-    entries = [(s[0][0].x, s[0][0].y) for s in stands]
-    exits = [(s[-1][-1].x, s[-1][-1].y) for s in stands]
-    order = order_areas(entries, exits)
+    plans: list[ThetaPlan | None] = []
+    errors: list[PlanningInfeasible] = []
+    for i, poly in enumerate(areas):
+        try:
+            plans.append(optimise_orientation(AreaContext(i, poly, machine, config, static, dumpr)))
+        except PlanningInfeasible as e:
+            # An area where no stand fits at all (a gap between buildings, cut off from
+            # the rest): left to the other areas' stands and reported, unless no area
+            # of the site can be planned. Other constraints (dumping) stay errors.
+            if e.constraint != "collision":
+                raise
+            errors.append(e)
+            plans.append(None)
+    planned = [i for i, tp in enumerate(plans) if tp is not None]
+    if not planned:
+        raise errors[0]
+    stands: list = [_stands(tp) if tp is not None else [] for tp in plans]
+    entries = [(stands[i][0][0].x, stands[i][0][0].y) for i in planned]
+    exits = [(stands[i][-1][-1].x, stands[i][-1][-1].y) for i in planned]
+    order = [planned[k] for k in order_areas(entries, exits)]
 
     # An area dug earlier is ground later areas must not stand on: re-plan those that would.
     dug_before: list[Polygon] = []
@@ -118,8 +133,13 @@ def plan_areas(
             if hit.any():
                 blk = Blocker(shapely.GeometryCollection([g for g in (*static_parts, unary_union(dug_before)) if g is not None]))
                 best = sorted({round(plans[i].theta, 10)} | set(plans[i].ranked_thetas[:2]))
-                plans[i] = optimise_orientation(AreaContext(i, areas[i], machine, config, blk, dumpr), thetas=best)
-                stands[i] = _stands(plans[i])
+                try:
+                    plans[i] = optimise_orientation(AreaContext(i, areas[i], machine, config, blk, dumpr), thetas=best)
+                    stands[i] = _stands(plans[i])
+                except PlanningInfeasible as e:
+                    if e.constraint != "collision":
+                        raise
+                    # Kept as planned alone; the metrics count its stands on dug ground.
         dug_before.append(areas[i])
     _repair_cross_area(machine, config, areas, plans, stands, order, static_parts, dumpr)
 
@@ -134,6 +154,7 @@ def plan_areas(
     for i in order:
         plan.warnings.extend(plans[i].warnings)
     plan.warnings.extend(_narrow_cell_warnings(plan, ox, oy, machine, config))
+    plan.warnings.extend(_unplanned_area_warnings(plan, areas, [i for i, tp in enumerate(plans) if tp is None], ox, oy, machine, config))
     _metrics(plan, areas, ox, oy, machine, config, plans, order)
     plan.metrics["plan_time_s"] = time.perf_counter() - t0
     return plan
@@ -183,9 +204,27 @@ def _narrow_cell_warnings(plan: Plan, ox: float, oy: float, machine: MachineProf
         poly = affinity.translate(c.polygon, -ox, -oy)
         check = DigOrderCheck(machine, poly, config.coverage_sample_m)
         cell_m2 = config.coverage_sample_m**2
-        unreached = float((check.reach(poses) < 0).sum()) * cell_m2 if len(check.px) else 0.0
+        unreached = float((check.reach(poses)[: check.n_grid] < 0).sum()) * cell_m2 if len(check.px) else 0.0
         out.append(
             f"area {c.area_id}, cell {c.id} ({poly.area:.1f} m²): too narrow for the machine's footprint, no lanes of its own; "
+            f"{unreached:.1f} m² of it is out of every stand's reach and stays undug"
+        )
+    return out
+
+
+def _unplanned_area_warnings(plan: Plan, areas, unplanned: list[int], ox, oy, machine: MachineProfile, config: PlannerConfig) -> list[str]:
+    """Areas where no stand fits: appended to the plan's areas (no cells, no lanes), one
+    warning each with the ground other areas' stands leave undug."""
+    out = []
+    poses = np.array([[p.x - ox, p.y - oy, p.yaw] for p in plan.base_poses], dtype=np.float64).reshape(-1, 3)
+    for i in unplanned:
+        aid = len(plan.areas)
+        plan.areas.append(Area(id=aid, polygon=affinity.translate(areas[i], ox, oy), theta=float(main_axis(areas[i])), main_axis=float(main_axis(areas[i]))))
+        check = DigOrderCheck(machine, areas[i], config.coverage_sample_m)
+        unreached = float((check.reach(poses)[: check.n_grid] < 0).sum()) * config.coverage_sample_m**2 if len(check.px) else 0.0
+        c = areas[i].representative_point()
+        out.append(
+            f"area {aid} ({areas[i].area:.1f} m² at {c.x + ox:.1f}, {c.y + oy:.1f}): no stand of the machine's footprint fits in it; "
             f"{unreached:.1f} m² of it is out of every stand's reach and stays undug"
         )
     return out
