@@ -205,8 +205,11 @@ def _narrow_cell_warnings(plan: Plan, ox: float, oy: float, machine: MachineProf
         check = DigOrderCheck(machine, poly, config.coverage_sample_m)
         cell_m2 = config.coverage_sample_m**2
         unreached = float((check.reach(poses)[: check.n_grid] < 0).sum()) * cell_m2 if len(check.px) else 0.0
+        across = 2 * shapely.maximum_inscribed_circle(poly).length  # the cell's widest spot
+        width = 2 * footprint_half_extents(machine, margin=True)[1]
         out.append(
-            f"area {c.area_id}, cell {c.id} ({poly.area:.1f} m²): too narrow for the machine's footprint, no lanes of its own; "
+            f"area {c.area_id}, cell {c.id} ({poly.area:.1f} m², {across:.1f} m across at its widest; the footprint with margin "
+            f"is {width:.1f} m wide): every stand of its lanes collides, so it has no lanes of its own; "
             f"{unreached:.1f} m² of it is out of every stand's reach and stays undug"
         )
     return out
