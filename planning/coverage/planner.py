@@ -108,11 +108,13 @@ def plan_areas(
         try:
             plans.append(optimise_orientation(AreaContext(i, poly, machine, config, static, dumpr)))
         except PlanningInfeasible as e:
-            # An area where no stand fits at all (a gap between buildings, cut off from
-            # the rest): left to the other areas' stands and reported, unless no area
-            # of the site can be planned. Other constraints (dumping) stay errors.
-            if e.constraint != "collision":
-                raise
+            # An area where no stand fits at all and narrower than the footprint with
+            # margin is long (a gap between buildings, cut off from the rest): left to
+            # the other areas' stands and reported, unless no area of the site can be
+            # planned. Other constraints (dumping) and wide areas stay errors.
+            hl, _ = footprint_half_extents(machine, margin=True)
+            if e.constraint != "collision" or 2 * shapely.maximum_inscribed_circle(poly).length >= 2 * hl:
+                raise  # a wide area whose lanes all collide is a real failure, not a gap
             errors.append(e)
             plans.append(None)
     planned = [i for i, tp in enumerate(plans) if tp is not None]
