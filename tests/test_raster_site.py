@@ -246,6 +246,7 @@ def test_elevation_and_ground_accuracy(result, site):
     assert covered.mean() > 0.95
     assert rmse_e <= 0.03
     assert np.mean(np.abs(err_all[covered]) > 0.1) < 1e-3
+    assert (covered & edge).sum() < 0.01 * covered.sum()  # the edge rule applies to few cells
     assert rmse_g <= 0.05
 
 

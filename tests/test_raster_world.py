@@ -195,6 +195,9 @@ def test_elevation_and_ground_rmse(run):
     assert covered.sum() > 0.9 * run.in_site.sum()
     assert rmse_e <= 0.03
     assert (covered & (np.abs(err) > 0.1)).sum() < 1e-3 * covered.sum()
+    # the session-1 reading still holds: centre truth, edge cells left out, and few of them
+    assert (covered & run.edge).sum() < 0.01 * covered.sum()
+    assert _rmse(centre[covered & ~run.edge]) <= 0.03
     assert rmse_g <= 0.05
     # No tail hidden by the mean: 99.9 % of the ground cells within 15 cm.
     assert np.percentile(np.abs(err_g[has_g]), 99.9) < 0.15
