@@ -117,6 +117,22 @@ def test_voxel_map_exact_centroids_across_chunks():
     assert np.array_equal(np.floor(got[order] / 0.25).astype(np.int64), uk[torder])
 
 
+def test_voxel_map_coarse_cells_are_the_grid_cells_of_the_points():
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-7, 7, size=(50_000, 3))
+    for grid in (0.1, 0.15, 0.125):  # 2x and 3x the voxel (from the keys), and no multiple
+        vm = VoxelMap(0.05, chunk_points=8_000)
+        for chunk in np.array_split(pts, 5):
+            vm.add(chunk)
+        cells = vm.cells(grid)
+        cent = vm.centroids()
+        # truth: two voxels share a cell exactly when their points' grid cells agree
+        truth = np.floor(cent / grid).astype(np.int64)
+        _, tinv = np.unique(truth, axis=0, return_inverse=True)
+        pairs = np.unique(np.column_stack([cells, tinv.ravel()]), axis=0)
+        assert len(pairs) == cells.max() + 1 == tinv.max() + 1
+
+
 def test_outlier_removal_drops_isolated_points():
     rng = np.random.default_rng(3)
     plane = np.column_stack([rng.uniform(0, 10, 20000), rng.uniform(0, 10, 20000), rng.normal(0, 0.005, 20000)])

@@ -97,6 +97,20 @@ class VoxelMap:
             sums_out[a, slots], sums_out[a, rest] = sums[a, new], self.sums[a]
         self.sums = sums_out
 
+    def cells(self, grid_m: float) -> np.ndarray:
+        """Each voxel's cell index in a coarser grid of ``grid_m`` (an integer multiple of the voxel: from the keys)."""
+        self.flush()
+        f = grid_m / self.voxel
+        if abs(f - round(f)) > 1e-9 or round(f) < 1:
+            return grid_index(self.centroids() if self._final else self.sums.T / self.counts[:, None], grid_m)
+        f = int(round(f))
+        mask = (1 << _BITS) - 1
+        k = self.keys
+        # floor(floor(x / voxel) / f) == floor(x / (f * voxel)) for an integer f: the cells of
+        # the coarse grid (anchored at the map origin like the voxels) come exactly from the keys.
+        ix, iy, iz = (((v - _HALF) // f) + _HALF for v in (k >> (2 * _BITS), (k >> _BITS) & mask, k & mask))
+        return group_index((ix << (2 * _BITS)) | (iy << _BITS) | iz)
+
     def centroids(self) -> np.ndarray:
         """The voxel centroids (N x 3 view, in key order); ends the map (computed in place of the sums)."""
         self.flush()
@@ -106,40 +120,70 @@ class VoxelMap:
         return self.sums.T
 
 
-def remove_outliers(points: np.ndarray, neighbors: int, std_ratio: float, grid_m: float | None = None, weights: np.ndarray | None = None) -> np.ndarray:
+def group_index(keys: np.ndarray) -> np.ndarray:
+    """Index of each key's group among the distinct keys (``np.unique``'s inverse, in first-seen-sorted order).
+
+    A stable sort: keys built from a sorted voxel map come in long sorted runs, which
+    timsort merges in close to linear time (``np.unique``'s quicksort does not see them).
+    """
+    order = np.argsort(keys, kind="stable")
+    s = keys[order]
+    first = np.empty(len(s), bool)
+    first[:1] = True
+    np.not_equal(s[1:], s[:-1], out=first[1:])
+    inv = np.empty(len(s), np.int64)
+    inv[order] = np.cumsum(first) - 1
+    return inv
+
+
+def grid_index(points: np.ndarray, grid_m: float) -> np.ndarray:
+    """Cell index of each point in a ``grid_m`` grid (for points not from a VoxelMap)."""
+    lo = np.floor(points.min(axis=0) / grid_m)
+    span = (np.floor(points.max(axis=0) / grid_m) - lo + 1).astype(np.int64)
+    key = np.zeros(len(points), np.int64)
+    for a in range(3):  # axis by axis: no N x 3 integer array (this runs on the whole map)
+        key *= span[a]
+        key += (np.floor(points[:, a] / grid_m) - lo[a]).astype(np.int64)
+    return group_index(key)
+
+
+def remove_outliers(
+    points: np.ndarray,
+    neighbors: int,
+    std_ratio: float,
+    grid_m: float | None = None,
+    weights: np.ndarray | None = None,
+    cells: np.ndarray | None = None,
+) -> np.ndarray:
     """open3d statistical outlier removal; returns the kept-point mask.
 
-    ``grid_m``: run it on the centroids of this coarser grid instead (weighted by
-    ``weights``, e.g. the voxels' point counts) and drop the points of the cells it
-    drops. open3d's cost is its k-d tree over all points (it hardly depends on
-    ``neighbors``); at twice the map voxel there are about a third as many cells, and a
-    point isolated at the map's scale is isolated at that one too.
+    ``grid_m`` (or ``cells``, each point's cell index, e.g. from :meth:`VoxelMap.cells`):
+    run it on the centroids of a coarser grid instead (weighted by ``weights``, e.g. the
+    voxels' point counts) and drop the points of the cells it drops. open3d's cost is its
+    k-d tree over all points (it hardly depends on ``neighbors``); at twice the map voxel
+    there are about half as many cells, and a point isolated at the map's scale is
+    isolated at that one too.
     """
     import open3d as o3d
 
     keep = np.ones(len(points), bool)
     if neighbors <= 1 or len(points) <= neighbors:
         return keep
-    inv = None
-    if grid_m is not None:
-        # cell keys axis by axis (no N x 3 integer array: this runs on the whole map)
-        lo = np.floor(points.min(axis=0) / grid_m)
-        span = (np.floor(points.max(axis=0) / grid_m) - lo + 1).astype(np.int64)
-        key = np.zeros(len(points), np.int64)
-        for a in range(3):
-            key *= span[a]
-            key += (np.floor(points[:, a] / grid_m) - lo[a]).astype(np.int64)
-        _, inv = np.unique(key, return_inverse=True)
-        del key
+    inv = cells
+    if inv is None and grid_m is not None:
+        inv = grid_index(points, grid_m)
+    if inv is not None:
         w = np.ones(len(points)) if weights is None else np.asarray(weights, dtype=np.float64)
         n = np.bincount(inv, weights=w)
-        cells = np.column_stack([np.bincount(inv, weights=w * points[:, a]) for a in range(3)]) / n[:, None]
-        if len(cells) <= neighbors:
+        centroids = np.empty((len(n), 3))
+        for a in range(3):
+            centroids[:, a] = np.bincount(inv, weights=w * points[:, a], minlength=len(n)) / n
+        if len(centroids) <= neighbors:
             return keep
     else:
-        cells = points
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(cells, dtype=np.float64)))
+        centroids = np.ascontiguousarray(points, dtype=np.float64)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(centroids))
     _, idx = pc.remove_statistical_outlier(nb_neighbors=neighbors, std_ratio=std_ratio)
-    kept = np.zeros(len(cells), bool)
+    kept = np.zeros(len(centroids), bool)
     kept[np.asarray(idx, dtype=np.int64)] = True
     return kept if inv is None else kept[inv]

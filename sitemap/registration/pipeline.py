@@ -111,14 +111,17 @@ def register(survey, config: RegisterConfig | None = None, progress: ProgressFn 
         traj = Trajectory(run.sweep_times, frame.pose_enu_to_ecef(poses), frame="ECEF")
 
         t3 = time.perf_counter()
-        cent, counts = map_pass(survey, odo, run, poses, cfg, progress, cache)
-        n_voxels = len(cent)
+        vm = map_pass(survey, odo, run, poses, cfg, progress, cache)
+        n_voxels = len(vm)
         timings["mapping"] = time.perf_counter() - t3
     t4 = time.perf_counter()
     m = cfg.mapping
-    keep = remove_outliers(cent, m.outlier_neighbors, m.outlier_std_ratio, m.outlier_grid_m, counts)
-    del counts
-    map_ecef = frame.enu_to_ecef(cent[keep])
+    cells = vm.cells(m.outlier_grid_m) if m.outlier_grid_m is not None else None
+    cent = vm.centroids()
+    keep = remove_outliers(cent, m.outlier_neighbors, m.outlier_std_ratio, weights=vm.counts, cells=cells)
+    del cells, vm
+    # cent is the N x 3 view of 3 x N rows: gather whole rows (a strided row gather is slow)
+    map_ecef = frame.enu_to_ecef(cent.T[:, keep].T)
     del cent, keep
     timings["outlier_removal"] = time.perf_counter() - t4
     timings["total"] = time.perf_counter() - t0
@@ -324,12 +327,12 @@ def map_pass(
     cfg: RegisterConfig,
     progress: ProgressFn = _no_progress,
     cache: SweepCache | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> VoxelMap:
     """Second pass: deskew each sweep with the final trajectory, into the running voxel map.
 
     ``enu_poses``: the pose of every used sweep at its ``Sweep.time``. Sweeps come from
     ``cache`` when given (the first pass stored them), else are read again. Returns the
-    voxel centroids (ENU) and their point counts.
+    voxel map (ENU).
     """
     row_of = {int(idx): r for r, idx in enumerate(run.indices)}
     vm = VoxelMap(cfg.mapping.voxel_m, cfg.mapping.chunk_points)
@@ -345,8 +348,8 @@ def map_pass(
             vm.add(se3.apply(enu_poses[r], pts))
         progress("mapping", sweep.index + 1, n)
     progress("mapping", n, n)
-    cent = vm.centroids()
-    return cent, vm.counts
+    vm.flush()
+    return vm
 
 
 def _stats(res: np.ndarray) -> dict[str, Any]:
