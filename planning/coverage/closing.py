@@ -109,10 +109,11 @@ def add_closing_stands(ctx, patterns: list[Pattern], max_stands: int = 40, direc
 __all__ = ["add_closing_stands", "closing_pattern", "dug_under"]
 
 
-def _clear_around(check: DigOrderCheck, m, last: np.ndarray, x: float, y: float, yaw: float, index: int, pad: float = 0.1) -> bool:
+def _clear_around(check: DigOrderCheck, m, last: np.ndarray, x: float, y: float, yaw: float, index: int, pad: float = 0.1, later: np.ndarray | None = None) -> bool:
     """No ground reached before stand ``index`` under its chassis grown by ``pad``: an
     added stand keeps clear of dug ground by more than the grid's resolution (the
-    benchmark rasterises on its own grid)."""
+    benchmark rasterises on its own grid). Points where ``later`` is True (ground of
+    cells still to be dug) do not count."""
     hl, hw = m.footprint.length / 2 + pad, m.footprint.width / 2 + pad
     idx = np.asarray(check.tree.query_ball_point((x, y), math.hypot(hl, hw)), dtype=np.int64)
     if not len(idx):
@@ -120,7 +121,10 @@ def _clear_around(check: DigOrderCheck, m, last: np.ndarray, x: float, y: float,
     dx, dy = check.px[idx] - x, check.py[idx] - y
     u = dx * math.cos(yaw) + dy * math.sin(yaw)
     v = -dx * math.sin(yaw) + dy * math.cos(yaw)
-    li = last[idx[(np.abs(u) <= hl) & (np.abs(v) <= hw)]]
+    idx = idx[(np.abs(u) <= hl) & (np.abs(v) <= hw)]
+    if later is not None:
+        idx = idx[~later[idx]]
+    li = last[idx]
     return not ((li >= 0) & (li < index)).any()
 
 
@@ -223,3 +227,91 @@ def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, dire
 
 
 __all__ += ["add_coverage_stands"]
+
+
+def _ring(ctx, gx: float, gy: float, x0: float, y0: float, directions: int = 24) -> list[tuple[float, float, float]]:
+    """Stands facing the point (gx, gy): the front zone's radii straight ahead, the
+    front-side zones' turned; bearings nearest the one towards (x0, y0) first."""
+    m = ctx.machine
+    fz = front_zone(m)
+    radii = (0.5 * (fz.r_min + fz.r_max), fz.r_min + 0.25, fz.r_max - 0.25)
+    sides = [z for z in m.zones if z.dig and z is not fz]
+    side_radii = (4.5, 5.5, 6.5) if not sides else tuple(np.linspace(max(z.r_min for z in sides) + 0.5, min(z.r_max for z in sides) - 0.5, 3))
+    reach = max((z.angle_max for z in m.zones if z.dig), default=fz.angle_max)
+    yaw_offsets = [0.0] + [s * f * reach for f in (0.35, 0.7) for s in (1, -1)]
+    phi0 = math.atan2(y0 - gy, x0 - gx)
+    offs = np.concatenate([[0.0], np.repeat(np.arange(1, directions // 2 + 1), 2) * np.tile([1, -1], directions // 2)])[:directions]
+    out = []
+    for yo in yaw_offsets:
+        for d in offs * (2 * math.pi / directions):
+            for r in radii if abs(yo) < fz.angle_max else side_radii:
+                a = phi0 + d
+                cx, cy = gx + r * math.cos(a), gy + r * math.sin(a)
+                out.append((cx, cy, math.atan2(gy - cy, gx - cx) + yo))
+    return out
+
+
+def close_pattern(
+    ctx, last: np.ndarray, n0: int, cands: list[Pattern], later: np.ndarray | None = None, max_bases: int = 4, max_stands: int = 6
+) -> tuple[Pattern, list[Pattern]] | None:
+    """A pattern of ``cands`` and the closing stands after it that leave none of its
+    stands on ground only earlier stands reach, appended to the ``n0`` stands whose
+    reach is ``last``; None if no such pair is found.
+
+    Used by the forward repair for a cell no pattern clears: the patterns with the
+    fewest offending stands are tried (cheapest first among equals). Each closing
+    stand is the free candidate round the first offending stand's dug ground that
+    reaches the most offending ground, standing itself on none reached before it
+    (with a grid's margin, :func:`_clear_around`) except in cells still to be dug
+    (``later``: per check point, inside a cell visited after this one), whose own
+    stands reach that ground again - the caller's exact test of the whole sequence
+    confirms it. Appending stands cannot put an
+    earlier stand on dug ground (a later reach only moves who digs last), so only the
+    pattern's own stands and the closing stands need testing - cheap per candidate.
+    """
+    check: DigOrderCheck = ctx.dig_check
+    if check.tree is None or not cands:
+        return None
+    scored = []
+    for p in cands:
+        if p.feasible:
+            scored.append((int(check.appended_violations(last, pattern_poses([p])[0]).sum()), p.cost, len(scored), p))
+    for _, _, _, p in sorted(scored, key=lambda t: t[:3])[:max_bases]:
+        poses, _ = pattern_poses([p])
+        seq = check.reach(poses, last, n0)
+        closing: list[Pattern] = []
+        for _ in range(max_stands + 1):
+            bad = np.zeros(len(check.px), dtype=bool)  # ground under the pattern reached only before its stand
+            first = -1
+            for i, q in enumerate(poses):
+                u = check.under(*q)
+                if len(u):
+                    li = seq[u]
+                    b = u[(li >= 0) & (li < n0 + i)]
+                    if len(b):
+                        bad[b] = True
+                        if first < 0:
+                            first, g = i, b
+            if first < 0:
+                return p, closing
+            if len(closing) == max_stands:
+                break
+            cand = _ring(ctx, float(check.px[g].mean()), float(check.py[g].mean()), *poses[first, :2])
+            fps = np.array([footprint_polygon(ctx.machine, x, y, yaw, True) for x, y, yaw in cand], dtype=object)
+            free = ~ctx.static.hits(fps)
+            index = n0 + len(poses) + len(closing)  # the closing stand's number in the sequence
+            best, gain = None, 0
+            for (x, y, yaw), ok in zip(cand, free):
+                if not ok:
+                    continue
+                n = int(bad[check.reached(x, y, yaw)].sum())
+                if n > gain and _clear_around(check, ctx.machine, seq, x, y, yaw, index, later=later):
+                    best, gain = (x, y, yaw), n
+            if best is None:
+                break
+            seq[check.reached(*best)] = index
+            closing.append(closing_pattern(p.cell, *best, ctx.weights))
+    return None
+
+
+__all__ += ["close_pattern"]

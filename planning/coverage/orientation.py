@@ -26,7 +26,7 @@ from shapely.ops import unary_union
 
 from planning.config import PlannerConfig
 from planning.coverage import PlanningInfeasible
-from planning.coverage.closing import add_closing_stands, add_coverage_stands
+from planning.coverage.closing import add_closing_stands, add_coverage_stands, close_pattern
 from planning.coverage.collision import DUG_TOL, Blocker, DigOrderCheck, Footprints
 from planning.coverage.corner_dp import DPResult, Pattern, RunEval, Weights, _assemble, build_patterns, corner_dp, evaluate_runs, pattern_poses
 from planning.coverage.decomposition import boustrophedon_cells, cell_corners, merge_small_cells
@@ -272,6 +272,10 @@ def verify_dig_order(ctx: AreaContext, tp: ThetaPlan, rounds: int, max_reorders:
             break
         tp = nxt
     tp = best
+    # A cell no other pattern or order clears keeps its best pattern with closing
+    # stands right after it; the cells after it are repaired knowing what those dig.
+    if repair_dig_order(ctx, tp, close=True) is None:
+        return tp
     for r in range(rounds + 1):
         if not tp.feasible:
             return None
@@ -303,7 +307,7 @@ def _reorders(order: list[int], k: int, j: int) -> list[list[int]]:
     return [a, b]
 
 
-def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64) -> tuple[int, int] | None:
+def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64, close: bool = False) -> tuple[int, int] | None:
     """Forward repair of the DP's plan against the exact dug-ground test.
 
     The earliest cell with a stand on ground reached only by earlier stands keeps the
@@ -317,6 +321,12 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64) -
     of a pattern cannot include this test: which ground is reached depends on the
     patterns chosen before.
 
+    With ``close``, a cell that still cannot be cleared keeps the pattern with the
+    fewest such stands followed by closing stands (:func:`planning.coverage.closing.close_pattern`)
+    that dig the ground under them after they have left; the closing stands become
+    stages of the sequence of their own, so the DP and the repair of the cells after
+    see what they reach.
+
     Returns None when the plan passes, else (position of the cell that could not be
     repaired, earliest position of the cells whose stands reach under it); on failure
     ``tp`` keeps the DP's original plan.
@@ -324,9 +334,11 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64) -
     check = ctx.dig_check
     original = tp.dp
     allowed = [list(c) for c in tp.candidates]
+    blockers = list(tp.blockers_after)  # grows with the closing stages
+    dropped: list[int] = []  # cells left to their neighbours' stands
     m = len(allowed)
     fail = (0, 0)
-    for _ in range(2 * m):
+    for _ in range(4 * m + 8):
         if not tp.feasible:
             break
         poses, owner = pattern_poses(tp.patterns)
@@ -338,10 +350,13 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64) -
         if ctx.fewest_on_dug is None or n_bad < ctx.fewest_on_dug[0]:
             ctx.fewest_on_dug = (n_bad, replace(tp, dp=tp.dp, warnings=list(tp.warnings)))
         k = int(owner[int(np.argmax(bad))])
+        if tp.patterns[k].subroutine == "closing":
+            fail = (k, k)  # a closing stand's ground is not reached again: no remedy here
+            break
         blamed = sorted({int(owner[j]) for i, js in who.items() if owner[i] == k for j in js} - {k})
         prefix = list(tp.patterns[:k])
         n0 = int((owner < k).sum())
-        ok = _passing(ctx, tp, check.reach(poses[:n0]), n0, allowed[k], k)
+        ok = _passing(ctx, tp, check.reach(poses[:n0]), n0, allowed[k], k, blockers, close)
         # Vary the reaching cells' patterns, latest first; a change that leaves the cell
         # with fewer offending stands is kept even if it does not clear them all (two
         # cells may reach under it).
@@ -374,13 +389,36 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64) -
                 prefix = prefix[:b] + [best_pb] + prefix[b + 1 :]
                 allowed[b] = [best_pb]
                 pre_poses, _ = pattern_poses(prefix)
-                ok = _passing(ctx, tp, check.reach(pre_poses), len(pre_poses), allowed[k], k)
+                ok = _passing(ctx, tp, check.reach(pre_poses), len(pre_poses), allowed[k], k, blockers, close)
+        closing: list[Pattern] = []
+        if not ok and close:
+            pre_poses, _ = pattern_poses(prefix)
+            later = _later_ground(ctx, tp, [q.cell for q in prefix] + [allowed[k][0].cell])
+            closed = close_pattern(ctx, check.reach(pre_poses), len(pre_poses), _distinct(allowed[k]), None)
+            if closed is not None:
+                ok, closing = [closed[0]], closed[1]
+            elif _dug_before_everywhere(ctx, check.reach(pre_poses), allowed[k]):
+                # Every stand of every pattern would stand on ground the stands before
+                # reach: the cell is dug from its neighbours (what they leave is for the
+                # coverage stands); it gets no lanes of its own.
+                dropped.append(allowed[k][0].cell)
+                del allowed[k], blockers[k]
+                fixed = [[q] for q in prefix] + allowed[k:]
+                dp = corner_dp(fixed, blockers, ctx.weights)
+                if not math.isfinite(dp.cost):
+                    break
+                tp.dp = dp
+                _score(ctx, tp)
+                continue
         if not ok:
             fail = (k, blamed[0] if blamed else k)
             break
         allowed[k] = ok
+        if closing:
+            allowed[k + 1 : k + 1] = [[c] for c in closing]
+            blockers[k + 1 : k + 1] = [blockers[k]] * len(closing)
         fixed = [[q] for q in prefix] + allowed[k:]
-        dp = corner_dp(fixed, tp.blockers_after, ctx.weights)
+        dp = corner_dp(fixed, blockers, ctx.weights)
         if not math.isfinite(dp.cost):
             break
         tp.dp = dp
@@ -388,6 +426,32 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64) -
     tp.dp = original
     _score(ctx, tp)
     return fail
+
+
+def _dug_before_everywhere(ctx: AreaContext, last: np.ndarray, cands: list[Pattern]) -> bool:
+    """Whether every stand of every feasible pattern, appended alone, stands on ground
+    that the stands before (reach ``last``) reach: no lane of the cell can end anywhere."""
+    check = ctx.dig_check
+    feasible = [p for p in cands if p.feasible]
+    if not feasible:
+        return False
+    poses = np.unique(np.concatenate([pattern_poses([p])[0] for p in feasible]), axis=0)
+    return all(check.appended_violations(last, q[None, :])[0] for q in poses)
+
+
+def _later_ground(ctx: AreaContext, tp: ThetaPlan, done: list[int]) -> np.ndarray:
+    """Per check point: inside a cell with lanes not among ``done`` (still to be dug)."""
+    key = ("point_cell", round(tp.theta, 12))
+    label = ctx.theta_cache.get(key)
+    if label is None:  # the cell of every check point, once per θ
+        px, py = ctx.dig_check.px, ctx.dig_check.py
+        label = np.full(len(px), -1, dtype=np.int64)
+        for c, poly in enumerate(tp.cells):
+            label[shapely.contains_xy(poly, px, py)] = c
+        ctx.theta_cache[key] = label
+    todo = np.zeros(len(tp.cells) + 1, dtype=bool)
+    todo[sorted(set(tp.order) - set(done))] = True
+    return todo[label]  # label -1 picks the last entry: False
 
 
 def _least_violations(ctx: AreaContext, last: np.ndarray, cands: list[Pattern]) -> int:
@@ -408,7 +472,9 @@ def _distinct(patterns: list[Pattern]) -> list[Pattern]:
     return out
 
 
-def _passing(ctx: AreaContext, tp: ThetaPlan, last: np.ndarray, n0: int, cands: list[Pattern], k: int) -> list[Pattern]:
+def _passing(
+    ctx: AreaContext, tp: ThetaPlan, last: np.ndarray, n0: int, cands: list[Pattern], k: int, blockers: list | None = None, drop_lanes: bool = False
+) -> list[Pattern]:
     """The patterns of ``cands`` that stand on no ground only the ``n0`` stands before
     reach (``last``: :meth:`DigOrderCheck.reach` of them), as they are or with their
     lane ends shortened."""
@@ -422,23 +488,27 @@ def _passing(ctx: AreaContext, tp: ThetaPlan, last: np.ndarray, n0: int, cands: 
     if not ok:
         # Shorten lane ends that stand on such ground: the ground there is dug from
         # the earlier stands that reach it, so the end stand is not needed to dig it.
-        before = tp.blockers_after[k - 1][0] if k > 0 else Blocker(None)
+        before = (blockers or tp.blockers_after)[k - 1][0] if k > 0 else Blocker(None)
         for p in cands:
             if p.feasible:
-                q = _trim_ends(ctx, p, last, n0, before)
+                q = _trim_ends(ctx, p, last, n0, before, max_drops=p.n_poses if drop_lanes else 12, drop_lanes=drop_lanes)
                 if q is not None:
                     ok.append(q)
     return ok
 
 
-def _trim_ends(ctx: AreaContext, p: Pattern, last: np.ndarray, offset: int, dug_before: Blocker, max_drops: int = 12) -> Pattern | None:
+def _trim_ends(ctx: AreaContext, p: Pattern, last: np.ndarray, offset: int, dug_before: Blocker, max_drops: int = 12, drop_lanes: bool = False) -> Pattern | None:
     """``p`` with the end stands of its lanes that stand on ground only earlier stands
     reach dropped (first or last stand of a lane, repeatedly), or None if a stand in
     the middle of a lane does, a lane would lose every stand or dumping fails."""
     us = [np.asarray(r.u) for r in p.runs]
     check = ctx.dig_check
     for _ in range(max_drops + 1):
-        runs = [_with_stands(ctx, r, u, dug_before) for r, u in zip(p.runs, us)]
+        # A lane whose every stand went is left out: earlier stands reach all under it.
+        kept = [(r, u) for r, u in zip(p.runs, us) if len(u)]
+        if not kept:
+            return None
+        runs = [_with_stands(ctx, r, u, dug_before) for r, u in kept]
         if any(not r.feasible for r in runs):
             return None
         q = _assemble(p.cell, p.subroutine, p.alpha, runs, p.flipped, p.corner, ctx.weights)
@@ -447,13 +517,17 @@ def _trim_ends(ctx: AreaContext, p: Pattern, last: np.ndarray, offset: int, dug_
             return q if q is not p else None
         start = 0
         for j, u in enumerate(us):
+            if not len(u):
+                continue
             b = bad[start : start + len(u)]
             start += len(u)
             if not b.any():
                 continue
-            if len(u) < 2:
+            if len(u) < 2 and drop_lanes:
+                us[j] = u[:0]
+            elif len(u) < 2:
                 return None
-            if b[-1]:
+            elif b[-1]:
                 us[j] = u[:-1]
             elif b[0]:
                 us[j] = u[1:]
