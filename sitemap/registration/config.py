@@ -148,13 +148,13 @@ class MappingConfig(_Section):
     outlier_std_ratio: float = Field(2.0, gt=0.0)
     """open3d statistical outlier removal; ``outlier_neighbors`` 1 disables it."""
     outlier_grid_m: float | None = Field(0.1, gt=0.0)
-    """Run the outlier removal on the centroids of this coarser grid (a third as many
+    """Run the outlier removal on the centroids of this coarser grid (under half as many
     points: open3d's cost is its k-d tree) and drop the voxels of the cells it drops;
     None: on the map's voxels themselves."""
     cache_sweeps: bool = True
     """Keep the first pass's sweeps in a temporary file for the mapping pass instead of
     reading (decoding) them again; 16 bytes a point on disk, none in memory."""
-    chunk_points: int = Field(4_000_000, ge=10_000)
+    chunk_points: int = Field(2_000_000, ge=10_000)
     """Points buffered before they are merged into the running voxel map."""
     sweep_step: int = Field(1, ge=1)
     """Use every n-th sweep for the map (all sweeps still get a pose)."""

@@ -7,11 +7,16 @@ frame's origin. (open3d's ``voxel_down_sample`` anchors its grid at each cloud's
 own min bound and keeps no counts, so merging chunk by chunk with it would re-bin
 earlier centroids and weight them wrongly; the running sums give the exact
 centroid of every point that fell in a voxel.) Memory is the map itself (40
-bytes a voxel) plus one chunk. Keys are computed per sweep as it arrives (arrays that
-fit in the cache: the chunk-sized arithmetic was memory-bound).
+bytes a voxel) plus two chunks: a full chunk is merged in a background thread while
+the next one fills (the merge is numpy sorting and searching, which release the GIL;
+the caller's deskewing in KISS-ICP's C++ holds it, so the two overlap). Keys are
+computed per sweep as it arrives (arrays that fit in the cache: the chunk-sized
+arithmetic was memory-bound).
 """
 
 from __future__ import annotations
+
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
@@ -22,9 +27,11 @@ _HALF = 1 << (_BITS - 1)
 class VoxelMap:
     """Running voxel-centroid map in a local metric frame (float64 coordinates)."""
 
-    def __init__(self, voxel: float, chunk_points: int = 4_000_000) -> None:
+    def __init__(self, voxel: float, chunk_points: int = 2_000_000, background: bool = True) -> None:
         self.voxel = float(voxel)
         self.chunk_points = int(chunk_points)
+        self.background = background
+        self._pending: Future | None = None
         self.keys = np.empty(0, np.int64)  # sorted
         # Sums axis by axis, 3 x N: merging writes whole 1-D columns (row-wise fancy indexing
         # of an N x 3 array was 5x slower, and every flush rewrites the whole map).
@@ -48,7 +55,7 @@ class VoxelMap:
             self._buf.append(pts)
             self._nbuf += len(pts)
         if self._nbuf >= self.chunk_points:
-            self.flush()
+            self._merge_buffer(wait=not self.background)
 
     def _key(self, pts: np.ndarray) -> np.ndarray:
         idx = np.floor(pts / self.voxel)
@@ -60,11 +67,28 @@ class VoxelMap:
         return (k[:, 0] << (2 * _BITS)) | (k[:, 1] << _BITS) | k[:, 2]
 
     def flush(self) -> None:
-        if not self._buf:
-            return
-        pts = np.concatenate(self._buf)
-        keys = np.concatenate(self._keys)
+        """Merge everything added so far (waits for a background merge)."""
+        self._merge_buffer(wait=True)
+
+    def _merge_buffer(self, wait: bool) -> None:
+        bufs, keys = self._buf, self._keys
         self._buf, self._keys, self._nbuf = [], [], 0
+        if self._pending is not None:  # one merge at a time: each rewrites the map
+            pending, self._pending = self._pending, None
+            pending.result()  # re-raises the merge's error here
+        if not bufs:
+            return
+        if wait:
+            self._merge(bufs, keys)
+            return
+        pool = ThreadPoolExecutor(1, thread_name_prefix="voxelmap")
+        self._pending = pool.submit(self._merge, bufs, keys)
+        pool.shutdown(wait=False)
+
+    def _merge(self, bufs: list[np.ndarray], keys_parts: list[np.ndarray]) -> None:
+        pts = np.concatenate(bufs)
+        keys = np.concatenate(keys_parts)
+        del bufs[:], keys_parts[:]
         uk, inv = np.unique(keys, return_inverse=True)
         del keys
         sums = np.stack([np.bincount(inv, weights=pts[:, a], minlength=len(uk)) for a in range(3)])
