@@ -161,3 +161,37 @@ def test_slivers_between_the_check_grid_and_the_boundary_are_not_stood_on(fid):
     poses = np.array([[p.x, p.y, p.yaw] for p in plan.base_poses])
     for sample in (0.2, 0.1):  # finer grids than the planner's, independent of it
         assert not on_dug_reference(site.dig, poses, sample=sample, shrink=0.2).any()
+
+
+def _exterior_crop(window: str):
+    from planning.bench.datasets import build_sites, read_footprints
+
+    fp = read_footprints(DATA / "zurich_buildings_all.geojson")
+    win = read_footprints(DATA / "zurich_crops_dev.geojson")
+    k = win.ids.index(window)
+    win.ids, win.polygons = [win.ids[k]], [win.polygons[k]]
+    (site,) = build_sites("exterior-crops", fp, win)
+    return site
+
+
+@pytest.mark.slow
+def test_street_network_of_narrow_strips_never_stands_on_dug_ground():
+    """Exterior Crops window 46, its street network's eastern 160 m (11 800 m², 100+
+    cells): at the best θ the sweep cuts the streets into strips narrower than a lane,
+    so neighbouring strips' lanes run 4-8 m apart and the later strip's lane ends stand
+    on ground the earlier strip reached; no other pattern or order clears them all
+    (14 stands on dug ground, 66 in the whole window). The forward repair now keeps the
+    best pattern with closing stands after it, or leaves a strip whose every stand would
+    be on such ground to its neighbours."""
+    from shapely.geometry import box
+
+    from planning.bench.datasets import BenchSite
+
+    full = _exterior_crop("46")
+    cut = box(465660, 5246420, 465820, 5246580)
+    site = BenchSite(id="46-east", dataset=full.dataset, crs=full.crs, dig=full.dig.intersection(cut), obstacles=full.obstacles, map_extent=full.map_extent)
+    plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
+    assert plan.metrics["n_on_dug_ground"] == 0
+    m = _bench_check(site, plan)  # the benchmark's own raster: no collision, on the map, never on dug ground
+    assert m.coverage >= 0.97  # 0.898 before (the fallback plan with closing stands only at the end)
+    assert m.coverage_strict >= 0.83
