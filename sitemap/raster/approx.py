@@ -5,12 +5,13 @@ linearly between them and checks the interpolation against the exact transform a
 midpoint; where the error exceeds the threshold it falls back to exact points. Here the
 same for scattered 3-D points: the source space is cut into a fixed lattice of cubes
 (``spacing`` source units, a power of two so cube indices and offsets are exact); per
-chunk, pyproj transforms the corners of every cube the chunk touches and the centre of
-each cube (the check point: for a smooth map the trilinear interpolation error is
-largest at the centre, where the quadratic terms peak at ``spacing**2 / 8`` times the
-second derivative; third-order terms are ~``spacing / R`` smaller), and every point is
-interpolated trilinearly in its cube. A cube whose check point misses the exact result
-by more than ``tolerance`` (any output axis) has its points transformed exactly.
+chunk, pyproj transforms the 8 corners and the centre of every cube the chunk touches,
+and every point is mapped by its cube's affine map: the mean of the corners at the
+centre, the mean edge differences as the gradient (first order, like GDAL's linear
+interpolation; a trilinear map was 1.8x the CPU for the same error, which is set by the
+second-order terms both leave out). A cube where that map misses the exact result by
+more than ``tolerance`` (any output axis) at any of its 9 control points has its points
+transformed exactly.
 
 Why: the exact ECEF -> UTM transform (geodetic inversion plus the Poder/Engsager
 Transverse Mercator series) costs as much CPU as decoding the LAZ. The map is smooth at
@@ -32,7 +33,7 @@ import numpy as np
 
 Exact = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
-# Corner offsets (di, dj, dk) in the order of the trilinear coefficients below.
+# Corner offsets (di, dj, dk) of a cube, in the order its control points are transformed.
 _CORNERS = [(di, dj, dk) for di in (0, 1) for dj in (0, 1) for dk in (0, 1)]
 
 
@@ -54,7 +55,7 @@ class ApproxStats:
 
 
 class ApproxTransform:
-    """Trilinear interpolation of ``exact`` on a lattice of ``spacing`` cubes, checked per cube.
+    """Per-cube affine interpolation of ``exact`` on a lattice of ``spacing`` cubes, checked per cube.
 
     ``exact(x, y, z) -> (X, Y, Z)`` is the exact transform (new arrays); ``spacing`` is
     per source axis (source units, powers of two); ``tolerance`` in output units (all
@@ -104,13 +105,10 @@ class ApproxTransform:
         if fallback is not None and not fallback.any():
             fallback = None
         src = (x[fallback], y[fallback], z[fallback]) if fallback is not None else None
-        fxy, fxz, fyz = fx * fy, fx * fz, fy * fz
-        fxyz = fxy * fz
-        mono = (fx, fy, fz, fxy, fxz, fyz, fxyz)
         for out, c in zip((x, y, z), coef):
-            # f = c0 + c1 fx + c2 fy + c3 fz + c4 fx fy + c5 fx fz + c6 fy fz + c7 fx fy fz
+            # f = c0 + c1 fx + c2 fy + c3 fz (fx, fy, fz: the offsets in the cube, 0..1)
             np.take(c[0], cell, out=out)
-            for m, cm in zip(mono, c[1:]):
+            for m, cm in zip((fx, fy, fz), c[1:]):
                 out += np.take(cm, cell) * m
         if src is not None:
             gx, gy, gz = self.exact(*src)
@@ -127,9 +125,9 @@ class ApproxTransform:
         return x, y, z
 
     def _cubes(self, i0: float, j0: float, k0: float, nj: int, nk: int, n_box: int, occupied: np.ndarray):
-        """Trilinear coefficients (3 outputs x 8 x ``n_box`` cubes, NaN where not
-        occupied) of the occupied cubes of the box, and whether a cube's check point
-        (its centre) misses the exact transform by more than the tolerance."""
+        """Affine coefficients (3 outputs x 4 x ``n_box`` cubes, NaN where not occupied)
+        of the occupied cubes of the box, and whether a cube's map misses the exact
+        transform by more than the tolerance at one of its corners or its centre."""
         s = self.spacing
         ci = (occupied // (nj * nk) + i0, occupied // nk % nj + j0, occupied % nk + k0)
         # Corners of every occupied cube (shared corners are transformed once per cube:
@@ -143,25 +141,19 @@ class ApproxTransform:
             v = np.asarray(v, dtype=np.float64)
             c = {d: v[q * m : (q + 1) * m] for q, d in enumerate(_CORNERS)}
             truth = v[8 * m :]
-            c000, c100, c010, c001 = c[0, 0, 0], c[1, 0, 0], c[0, 1, 0], c[0, 0, 1]
-            c110, c101, c011, c111 = c[1, 1, 0], c[1, 0, 1], c[0, 1, 1], c[1, 1, 1]
-            a = (
-                c000,
-                c100 - c000,
-                c010 - c000,
-                c001 - c000,
-                c110 - c100 - c010 + c000,
-                c101 - c100 - c001 + c000,
-                c011 - c010 - c001 + c000,
-                c111 - c110 - c101 - c011 + c100 + c010 + c001 - c000,
-            )
-            mid = a[0] + 0.5 * (a[1] + a[2] + a[3]) + 0.25 * (a[4] + a[5] + a[6]) + 0.125 * a[7]
+            mean = sum(c.values()) / 8.0
+            # gradient along each axis: the mean of the cube's 4 edge differences on it
+            grad = [sum(c[d] - c[tuple(0 if q == ax else d[q] for q in range(3))] for d in _CORNERS if d[ax]) / 4.0 for ax in range(3)]
+            a0 = mean - 0.5 * (grad[0] + grad[1] + grad[2])
             with np.errstate(invalid="ignore"):
-                err = np.fmax(err, np.abs(mid - truth))
-            full = np.full((8, n_box), np.nan)
-            full[:, occupied] = a
+                e = np.abs(mean - truth)
+                for d in _CORNERS:
+                    e = np.fmax(e, np.abs(a0 + grad[0] * d[0] + grad[1] * d[1] + grad[2] * d[2] - c[d]))
+                err = np.fmax(err, e)
+            full = np.full((4, n_box), np.nan)
+            full[:, occupied] = (a0, *grad)
             coef.append(full)
-        finite = np.all([np.isfinite(a[0, occupied]) for a in coef], axis=0) & np.isfinite(err)
+        finite = np.all([np.isfinite(a[:, occupied]).all(axis=0) for a in coef], axis=0) & np.isfinite(err)
         bad = np.zeros(n_box, dtype=bool)
         bad[occupied] = ~finite | (err > self.tolerance)
         if finite.any():

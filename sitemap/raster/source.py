@@ -212,7 +212,7 @@ class Reprojector:
             return "none (points already in the grid CRS)"
         text = self._transformer().description
         if self.approximate:
-            text += f"; interpolated trilinearly in {APPROX_CUBE_M:g} m cubes of control points, checked against it to {self.tolerance:g} {crs_units(self.grid).vertical_name} per cube (exact where exceeded)"
+            text += f"; interpolated linearly (an affine map per {APPROX_CUBE_M:g} m cube of control points), checked against it at each cube's corners and centre to {self.tolerance:g} {crs_units(self.grid).vertical_name} per cube (exact where exceeded)"
         return text
 
     def _approx(self):
