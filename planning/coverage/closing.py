@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from planning.coverage.collision import DigOrderCheck
+from planning.coverage.collision import UNREACHED, DigOrderCheck
 from planning.coverage.corner_dp import Pattern, RunEval, _assemble, pattern_poses
 from planning.coverage.lanes import LaneRun
 from planning.workspace import footprint_polygon, front_zone
@@ -33,7 +33,7 @@ def dug_under(check: DigOrderCheck, poses: np.ndarray) -> tuple[np.ndarray, np.n
         u = check.under(*p)
         if len(u):
             li = last[u]
-            counts[i] = int(((li >= 0) & (li < i)).sum())
+            counts[i] = int(((li != UNREACHED) & (li < i)).sum())
     return counts, last
 
 
@@ -67,7 +67,7 @@ def add_closing_stands(ctx, patterns: list[Pattern], max_stands: int = 40, direc
             return pats, 0, extra
         i = int(np.flatnonzero(counts)[0])
         u = check.under(*poses[i])
-        g = u[(last[u] >= 0) & (last[u] < i)]
+        g = u[(last[u] != UNREACHED) & (last[u] < i)]
         gx, gy = float(check.px[g].mean()), float(check.py[g].mean())
         k = int(owner[i])
         n_before = int((owner <= k).sum())  # the closing stand's index in the sequence
@@ -109,11 +109,10 @@ def add_closing_stands(ctx, patterns: list[Pattern], max_stands: int = 40, direc
 __all__ = ["add_closing_stands", "closing_pattern", "dug_under"]
 
 
-def _clear_around(check: DigOrderCheck, m, last: np.ndarray, x: float, y: float, yaw: float, index: int, pad: float = 0.1, later: np.ndarray | None = None) -> bool:
+def _clear_around(check: DigOrderCheck, m, last: np.ndarray, x: float, y: float, yaw: float, index: int, pad: float = 0.1) -> bool:
     """No ground reached before stand ``index`` under its chassis grown by ``pad``: an
     added stand keeps clear of dug ground by more than the grid's resolution (the
-    benchmark rasterises on its own grid). Points where ``later`` is True (ground of
-    cells still to be dug) do not count."""
+    benchmark rasterises on its own grid)."""
     hl, hw = m.footprint.length / 2 + pad, m.footprint.width / 2 + pad
     idx = np.asarray(check.tree.query_ball_point((x, y), math.hypot(hl, hw)), dtype=np.int64)
     if not len(idx):
@@ -121,11 +120,8 @@ def _clear_around(check: DigOrderCheck, m, last: np.ndarray, x: float, y: float,
     dx, dy = check.px[idx] - x, check.py[idx] - y
     u = dx * math.cos(yaw) + dy * math.sin(yaw)
     v = -dx * math.sin(yaw) + dy * math.cos(yaw)
-    idx = idx[(np.abs(u) <= hl) & (np.abs(v) <= hw)]
-    if later is not None:
-        idx = idx[~later[idx]]
-    li = last[idx]
-    return not ((li >= 0) & (li < index)).any()
+    li = last[idx[(np.abs(u) <= hl) & (np.abs(v) <= hw)]]
+    return not ((li != UNREACHED) & (li < index)).any()
 
 
 def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, directions: int = 12, max_positions: int = 3) -> tuple[list[Pattern], float, int]:
@@ -169,7 +165,7 @@ def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, dire
         max_under = np.full(len(check.px), -1, dtype=np.int64)  # the last stand on each point
         for i, p in enumerate(poses):
             max_under[check.under(*p)] = i
-        todo = last < 0
+        todo = last == UNREACHED
         todo[check.n_grid :] = False  # patches on the grid only (boundary points would chain them)
         if todo.sum() < min_pts:
             break
@@ -209,7 +205,7 @@ def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, dire
                     # margin) and the ground it newly reaches is under no later stand
                     # (the plan is clean: nothing else changes).
                     r = check.reached(x, y, yaw)
-                    new = r[last[r] < 0]
+                    new = r[last[r] == UNREACHED]
                     if (max_under[new] >= n_k).any() or not _clear_around(check, m, last, x, y, yaw, n_k):
                         continue
                     trial = pats[: k + 1] + [closing_pattern(pats[k].cell, x, y, yaw, w)] + pats[k + 1 :]
@@ -251,9 +247,7 @@ def _ring(ctx, gx: float, gy: float, x0: float, y0: float, directions: int = 24)
     return out
 
 
-def close_pattern(
-    ctx, last: np.ndarray, n0: int, cands: list[Pattern], later: np.ndarray | None = None, max_bases: int = 4, max_stands: int = 6
-) -> tuple[Pattern, list[Pattern]] | None:
+def close_pattern(ctx, last: np.ndarray, n0: int, cands: list[Pattern], max_bases: int = 4, max_stands: int = 6) -> tuple[Pattern, list[Pattern]] | None:
     """A pattern of ``cands`` and the closing stands after it that leave none of its
     stands on ground only earlier stands reach, appended to the ``n0`` stands whose
     reach is ``last``; None if no such pair is found.
@@ -262,10 +256,7 @@ def close_pattern(
     fewest offending stands are tried (cheapest first among equals). Each closing
     stand is the free candidate round the first offending stand's dug ground that
     reaches the most offending ground, standing itself on none reached before it
-    (with a grid's margin, :func:`_clear_around`) except in cells still to be dug
-    (``later``: per check point, inside a cell visited after this one), whose own
-    stands reach that ground again - the caller's exact test of the whole sequence
-    confirms it. Appending stands cannot put an
+    (with a grid's margin, :func:`_clear_around`). Appending stands cannot put an
     earlier stand on dug ground (a later reach only moves who digs last), so only the
     pattern's own stands and the closing stands need testing - cheap per candidate.
     """
@@ -287,7 +278,7 @@ def close_pattern(
                 u = check.under(*q)
                 if len(u):
                     li = seq[u]
-                    b = u[(li >= 0) & (li < n0 + i)]
+                    b = u[(li != UNREACHED) & (li < n0 + i)]
                     if len(b):
                         bad[b] = True
                         if first < 0:
@@ -305,7 +296,7 @@ def close_pattern(
                 if not ok:
                     continue
                 n = int(bad[check.reached(x, y, yaw)].sum())
-                if n > gain and _clear_around(check, ctx.machine, seq, x, y, yaw, index, later=later):
+                if n > gain and _clear_around(check, ctx.machine, seq, x, y, yaw, index):
                     best, gain = (x, y, yaw), n
             if best is None:
                 break

@@ -22,6 +22,8 @@ from sitemap.machine import MachineProfile
 
 DUG_TOL = 1e-3  # m
 _AFTER = 1 << 40  # pose numbers of appended candidates: after any earlier pose
+PRIOR = -2  # in a reach array: reached by a stand of an area planned before (before every stand of this one)
+UNREACHED = -1
 
 
 class Blocker:
@@ -145,6 +147,19 @@ class DigOrderCheck:
         self._under_cache: dict[tuple[float, float, float], np.ndarray] = {}
         self._scratch = np.zeros(len(self.px), dtype=np.int64)
         self._mark = np.zeros(len(self.px), dtype=bool)
+        self.base: np.ndarray | None = None  # reach of the stands before this sequence (:meth:`set_prior`)
+
+    def set_prior(self, poses: np.ndarray | None) -> None:
+        """Stands planned before this sequence (another area's, world order before it):
+        the ground they reach counts as reached before every stand of the sequence
+        (``PRIOR``), so a stand may stand on it only if a later stand reaches it again."""
+        self.base = None
+        if poses is None or self.tree is None or not len(poses):
+            return
+        base = np.full(len(self.px), UNREACHED, dtype=np.int64)
+        for x, y, yaw in np.asarray(poses, dtype=np.float64).reshape(-1, 3):
+            base[self.reached(x, y, yaw)] = PRIOR
+        self.base = base if (base == PRIOR).any() else None
 
     def violations(self, poses: np.ndarray) -> np.ndarray:
         """Boolean per pose (N × 3: x, y, yaw in order): stands on ground dug before it."""
@@ -191,12 +206,16 @@ class DigOrderCheck:
         return hit
 
     def reach(self, poses: np.ndarray, last: np.ndarray | None = None, offset: int = 0) -> np.ndarray:
-        """Per grid point, the index of the last pose whose dig zones reach it (−1: none).
+        """Per grid point, the index of the last pose whose dig zones reach it (−1: none;
+        ``PRIOR``: only stands before the sequence, :meth:`set_prior`).
 
         ``last``/``offset``: continue an earlier sequence (``poses`` are numbered from
         ``offset``), so a fixed prefix is swept once and candidates are appended to it.
         """
-        last = np.full(len(self.px), -1, dtype=np.int64) if last is None else last.copy()
+        if last is None:
+            last = self.base.copy() if self.base is not None else np.full(len(self.px), UNREACHED, dtype=np.int64)
+        else:
+            last = last.copy()
         if self.tree is None:
             return last
         for i, (x, y, yaw) in enumerate(np.asarray(poses, dtype=np.float64).reshape(-1, 3)):
@@ -216,7 +235,7 @@ class DigOrderCheck:
             if not len(idx):
                 continue
             li = last[idx]
-            done = (li >= 0) & (li < i)
+            done = (li != UNREACHED) & (li < i)
             if done.any():
                 bad[k] = True
                 who[i] = set(li[done].tolist())
@@ -240,7 +259,7 @@ class DigOrderCheck:
             u = self.under(*p)
             if len(u):
                 li = np.where(mark[u], sc[u], last[u])
-                bad[i] = bool(((li >= 0) & (li < _AFTER + i)).any())
+                bad[i] = bool(((li != UNREACHED) & (li < _AFTER + i)).any())
         for r in reach:
             mark[r] = False
         return bad
@@ -256,4 +275,4 @@ def footprint_overlaps(machine: MachineProfile, x: np.ndarray, y: np.ndarray, ya
     return shapely.intersects(region, polys)
 
 
-__all__ = ["Blocker", "DUG_TOL", "robust_buffer", "DigOrderCheck", "Footprints", "footprint_overlaps"]
+__all__ = ["Blocker", "DUG_TOL", "PRIOR", "UNREACHED", "robust_buffer", "DigOrderCheck", "Footprints", "footprint_overlaps"]

@@ -22,7 +22,6 @@ import networkx as nx
 import numpy as np
 import shapely
 from shapely.geometry import Polygon
-from shapely.ops import unary_union
 
 from planning.config import PlannerConfig
 from planning.coverage import PlanningInfeasible
@@ -66,6 +65,7 @@ class AreaContext:
     config: PlannerConfig
     static: Blocker  # obstacles ∪ no-drive (never stand there)
     dump: DumpReach | None
+    prior: np.ndarray | None = None  # stands of the areas before this one (N × 3): their reach counts as dug before
     profile: DigProfile = field(init=False)
     lane_spacing: float = field(init=False)
     pose_spacing: float = field(init=False)
@@ -89,6 +89,7 @@ class AreaContext:
         self.weights = Weights(c_p=cfg.c_p, c_n=cfg.c_n, c_a=cfg.c_a, turn_cost_m=turn, step=self.pose_spacing, detour_factor=cfg.detour_factor)
         self.phi = main_axis(self.polygon)
         self.dig_check = DigOrderCheck(self.machine, self.polygon, cfg.coverage_sample_m)
+        self.dig_check.set_prior(self.prior)
 
 
 @dataclass
@@ -287,7 +288,7 @@ def verify_dig_order(ctx: AreaContext, tp: ThetaPlan, rounds: int, max_reorders:
         # that reaches it first: either change can resolve the conflict.
         blame = set(owner[bad].tolist())
         if r % 2 == 1:
-            blame |= {int(owner[j]) for js in who.values() for j in js}
+            blame |= {int(owner[j]) for js in who.values() for j in js if j >= 0}
         for k in sorted(blame):
             p = tp.patterns[k]
             p.feasible, p.cost = False, math.inf
@@ -336,9 +337,12 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64, c
     allowed = [list(c) for c in tp.candidates]
     blockers = list(tp.blockers_after)  # grows with the closing stages
     dropped: list[int] = []  # cells left to their neighbours' stands
+    full = {c[0].cell: c for c in tp.candidates if c}  # every candidate of a cell, for re-planned stages
+    blocker_of = {c[0].cell: blk for c, blk in zip(tp.candidates, tp.blockers_after) if c}
+    swapped: set[tuple[int, int]] = set()
     m = len(allowed)
     fail = (0, 0)
-    for _ in range(4 * m + 8):
+    for _ in range(8 * m + 16):
         if not tp.feasible:
             break
         poses, owner = pattern_poses(tp.patterns)
@@ -353,7 +357,7 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64, c
         if tp.patterns[k].subroutine == "closing":
             fail = (k, k)  # a closing stand's ground is not reached again: no remedy here
             break
-        blamed = sorted({int(owner[j]) for i, js in who.items() if owner[i] == k for j in js} - {k})
+        blamed = sorted({int(owner[j]) for i, js in who.items() if owner[i] == k for j in js if j >= 0} - {k})  # not PRIOR
         prefix = list(tp.patterns[:k])
         n0 = int((owner < k).sum())
         ok = _passing(ctx, tp, check.reach(poses[:n0]), n0, allowed[k], k, blockers, close)
@@ -391,10 +395,11 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64, c
                 pre_poses, _ = pattern_poses(prefix)
                 ok = _passing(ctx, tp, check.reach(pre_poses), len(pre_poses), allowed[k], k, blockers, close)
         closing: list[Pattern] = []
+        if not ok and close and _visit_before(ctx, tp, allowed, blockers, prefix, k, blamed, full, blocker_of, swapped):
+            continue  # the cell now comes before the one whose stands reached under it
         if not ok and close:
             pre_poses, _ = pattern_poses(prefix)
-            later = _later_ground(ctx, tp, [q.cell for q in prefix] + [allowed[k][0].cell])
-            closed = close_pattern(ctx, check.reach(pre_poses), len(pre_poses), _distinct(allowed[k]), None)
+            closed = close_pattern(ctx, check.reach(pre_poses), len(pre_poses), _distinct(allowed[k]))
             if closed is not None:
                 ok, closing = [closed[0]], closed[1]
             elif _dug_before_everywhere(ctx, check.reach(pre_poses), allowed[k]):
@@ -428,6 +433,36 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64, c
     return fail
 
 
+def _visit_before(ctx: AreaContext, tp: ThetaPlan, allowed, blockers, prefix, k: int, blamed: list[int], full, blocker_of, swapped) -> bool:
+    """Visit the cell of stage ``k`` just before a cell whose stands reach under it
+    (latest first, each pair once), if one of its patterns then passes; the stages
+    after it go back to all their candidates (the repair goes on from there). Closing
+    stages after it go: they were placed for the old order. Updates ``tp.dp``."""
+    check = ctx.dig_check
+    kc = allowed[k][0].cell
+    for b in reversed(blamed):
+        bc = prefix[b].cell
+        if prefix[b].subroutine == "closing" or (kc, bc) in swapped:
+            continue
+        swapped.update({(kc, bc), (bc, kc)})
+        pre, _ = pattern_poses(prefix[:b])
+        ok = _passing(ctx, tp, check.reach(pre), len(pre), full[kc], b, blockers, True)
+        if not ok:
+            continue
+        rest = [kc] + [st[0].cell for st in allowed[b:] if st[0].subroutine != "closing" and st[0].cell != kc]
+        stages = [ok] + [list(full[c]) for c in rest[1:]]
+        blks = [blocker_of[c] for c in rest]
+        dp = corner_dp([[q] for q in prefix[:b]] + stages, blockers[:b] + blks, ctx.weights)
+        if not math.isfinite(dp.cost):
+            continue
+        allowed[b:] = stages
+        blockers[b:] = blks
+        tp.dp = dp
+        _score(ctx, tp)
+        return True
+    return False
+
+
 def _dug_before_everywhere(ctx: AreaContext, last: np.ndarray, cands: list[Pattern]) -> bool:
     """Whether every stand of every feasible pattern, appended alone, stands on ground
     that the stands before (reach ``last``) reach: no lane of the cell can end anywhere."""
@@ -437,21 +472,6 @@ def _dug_before_everywhere(ctx: AreaContext, last: np.ndarray, cands: list[Patte
         return False
     poses = np.unique(np.concatenate([pattern_poses([p])[0] for p in feasible]), axis=0)
     return all(check.appended_violations(last, q[None, :])[0] for q in poses)
-
-
-def _later_ground(ctx: AreaContext, tp: ThetaPlan, done: list[int]) -> np.ndarray:
-    """Per check point: inside a cell with lanes not among ``done`` (still to be dug)."""
-    key = ("point_cell", round(tp.theta, 12))
-    label = ctx.theta_cache.get(key)
-    if label is None:  # the cell of every check point, once per θ
-        px, py = ctx.dig_check.px, ctx.dig_check.py
-        label = np.full(len(px), -1, dtype=np.int64)
-        for c, poly in enumerate(tp.cells):
-            label[shapely.contains_xy(poly, px, py)] = c
-        ctx.theta_cache[key] = label
-    todo = np.zeros(len(tp.cells) + 1, dtype=bool)
-    todo[sorted(set(tp.order) - set(done))] = True
-    return todo[label]  # label -1 picks the last entry: False
 
 
 def _least_violations(ctx: AreaContext, last: np.ndarray, cands: list[Pattern]) -> int:

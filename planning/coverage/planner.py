@@ -32,8 +32,7 @@ from planning.coverage.dumping import DumpReach
 from planning.coverage.lanes import lane_to_world
 from planning.coverage.orientation import AreaContext, ThetaPlan, main_axis, optimise_orientation, order_areas
 from planning.plan import Area, BasePose, Cell, Lane, Plan
-from planning.coverage.geometry import robust
-from planning.workspace import dig_zone_polygon, footprint_half_extents, lane_spacing, points_in_dig_zones, pose_spacing
+from planning.workspace import footprint_half_extents, lane_spacing, points_in_dig_zones, pose_spacing
 from sitemap.grid import SiteGrid
 from sitemap.machine import MachineProfile
 
@@ -166,33 +165,38 @@ def _repair_cross_area(machine, config, areas, plans, stands, order, static_part
     """Re-plan areas whose stands are on their own ground that an earlier *area's* stand
     reaches (and no later stand reaches again): close buildings' dig zones overlap.
 
-    The exact test (:class:`DigOrderCheck`) over the whole sequence finds them; the
-    offending area is re-planned with that reached ground as dug (no stand on it),
-    once. If that is infeasible the plan is kept (the metrics count the stands).
+    In execution order, each area's own exact test (:class:`DigOrderCheck`) starts from
+    the reach of the stands of the areas before it (``PRIOR``); an area with such a
+    stand is re-planned with that prior, so its repair (other patterns, shortened lane
+    ends, closing stands) sees exactly what is dug before it, and the areas after it
+    see its new stands. If the re-plan is infeasible the plan is kept (the metrics
+    count the stands).
     """
     if len(order) < 2:
         return
-    seq = [(a, st) for a in order for run in stands[a] for st in run]
-    poses = np.array([[st.x, st.y, st.yaw] for _, st in seq], dtype=np.float64)
-    owner = np.array([a for a, _ in seq])
-    check = DigOrderCheck(machine, unary_union(areas), config.coverage_sample_m)
-    _, who = check.conflicts(poses)
-    cross: dict[int, set[int]] = {}
-    for i, js in who.items():
-        for j in js:
-            if owner[j] != owner[i]:
-                cross.setdefault(int(owner[i]), set()).add(int(j))
-    for a, js in cross.items():
-        reached = unary_union([dig_zone_polygon(machine, *poses[j]) for j in sorted(js)])
-        reached = robust(shapely.intersection, reached, areas[a]).buffer(-DUG_TOL)
-        before = [areas[b] for b in order[: order.index(a)]]
-        blk = Blocker(shapely.GeometryCollection([g for g in (*static_parts, unary_union(before) if before else None, reached) if g is not None and not g.is_empty]))
-        best = sorted({round(plans[a].theta, 10)} | set(plans[a].ranked_thetas[:2]))
-        try:
-            plans[a] = optimise_orientation(AreaContext(a, areas[a], machine, config, blk, dumpr), thetas=best)
-        except PlanningInfeasible:
-            continue
-        stands[a] = _stands(plans[a])
+    hl, hw = footprint_half_extents(machine, margin=False)
+    reach = max((z.r_max for z in machine.zones if z.dig), default=machine.r_max) + math.hypot(hl, hw)
+    done: list[list[float]] = []  # stands of the areas before, in order
+    for n, a in enumerate(order):
+        own = np.array([[st.x, st.y, st.yaw] for run in stands[a] for st in run], dtype=np.float64).reshape(-1, 3)
+        if done:
+            prior = np.asarray(done, dtype=np.float64)
+            x0, y0, x1, y1 = areas[a].bounds
+            near = (prior[:, 0] > x0 - reach) & (prior[:, 0] < x1 + reach) & (prior[:, 1] > y0 - reach) & (prior[:, 1] < y1 + reach)
+            prior = prior[near]
+            check = DigOrderCheck(machine, areas[a], config.coverage_sample_m)
+            check.set_prior(prior)
+            if check.base is not None and check.stands_on_dug(own, check.reach(own))[0].any():
+                before = unary_union([areas[b] for b in order[:n]])
+                blk = Blocker(shapely.GeometryCollection([g for g in (*static_parts, before) if g is not None and not g.is_empty]))
+                best = sorted({round(plans[a].theta, 10)} | set(plans[a].ranked_thetas[:2]))
+                try:
+                    plans[a] = optimise_orientation(AreaContext(a, areas[a], machine, config, blk, dumpr, prior=prior), thetas=best)
+                    stands[a] = _stands(plans[a])
+                    own = np.array([[st.x, st.y, st.yaw] for run in stands[a] for st in run], dtype=np.float64).reshape(-1, 3)
+                except PlanningInfeasible:
+                    pass
+        done.extend(own.tolist())
 
 
 def _narrow_cell_warnings(plan: Plan, ox: float, oy: float, machine: MachineProfile, config: PlannerConfig) -> list[str]:
