@@ -44,6 +44,38 @@ def test_bit_identical_chunks_and_workers(small_laz):
         assert a[name] == b[name], f"band {name} differs"
 
 
+def test_dense_tiles_reduced_in_bands_give_the_same_bits(small_laz):
+    # tile_points far below a tile's points: pass 2 reduces every tile a band of rows at a time
+    ref = rasterize(small_laz, RasterConfig(tile_cells=128), workers=1)
+    banded = rasterize(small_laz, RasterConfig(tile_cells=128, tile_points=4_000), workers=2)
+    a, b = _bits(ref.grid), _bits(banded.grid)
+    assert all(a[n] == b[n] for n in BANDS)
+
+
+def test_tile_bands_cut_whole_rows_within_the_budget(tmp_path):
+    from sitemap.raster.tiles import Z_BITS, encode, tile_bands
+
+    rng = np.random.default_rng(8)
+    T = 64
+    # uneven rows: a dense band of rows in the middle, sparse elsewhere
+    rows = np.concatenate([rng.integers(0, T, 3_000), rng.integers(20, 24, 6_000)])
+    cells = rows * T + rng.integers(0, T, rows.size)
+    keys = encode(cells, rng.integers(-10**6, 10**6, rows.size))
+    parts = [tmp_path / f"pts_0_0_{k}.bin" for k in range(3)]
+    for k, chunk in enumerate(np.array_split(keys, 3)):
+        chunk.tofile(parts[k])
+    per_row = np.bincount(rows, minlength=T)
+    bands = list(tile_bands(parts, T, 1_000, tmp_path / "scratch"))
+    assert len(bands) > 5
+    assert np.array_equal(np.concatenate(bands), np.sort(keys))  # every key once, in sorted order
+    seen_rows = [set(((b >> Z_BITS) // T).tolist()) for b in bands]
+    for i, r in enumerate(seen_rows):
+        assert all(not (r & other) for other in seen_rows[i + 1 :])  # no row split between bands
+        assert bands[i].size <= 1_000 or len(r) == 1  # within budget unless one row alone exceeds it
+        assert bands[i].size <= max(1_000, per_row.max())
+    assert not any((tmp_path / "scratch").iterdir())  # band files removed
+
+
 def test_bit_identical_three_workers(small_laz):
     n = laspy.open(small_laz).header.point_count
     ref = rasterize(small_laz, RasterConfig(tile_cells=128), workers=1)

@@ -76,6 +76,10 @@ class RasterConfig(BaseModel):
     crs: str | None = None  # EPSG code or WKT; default: UTM zone of the site / the cloud's own projected CRS
     tile_cells: int = Field(512, ge=16, le=2896)  # processing tile edge (cells); the halo spans as many tiles as it needs
     chunk_points: int = Field(250_000, ge=1)  # points decoded at a time (2 MB arrays: 8-20 % less CPU than 1 M, bench/rasterize.md)
+    # Most points of one tile held at once in pass 2 (8 bytes each, as much again to sort:
+    # 128 MB a task at the default);
+    # a denser tile is reduced in bands of whole rows through scratch files.
+    tile_points: int = Field(8_000_000, ge=1)
     # ECEF -> grid CRS: pyproj on a lattice of control points, interpolated and checked
     # to this bound per 16 m cube (exact where exceeded; GDAL's approximate transformer,
     # gdalwarp -et); 0 = exact pyproj transform of every point. 0.1 mm, 1/10 of the LAS scale.

@@ -37,7 +37,7 @@ from sitemap.raster.gridding import CELL_BANDS, cell_statistics, empty_statistic
 from sitemap.raster import readpass
 from sitemap.raster.readpass import ReadJob
 from sitemap.raster.source import APPROX_CUBE_M, Reprojector, choose_grid_crs, crs_units, open_cloud, parse_user_crs
-from sitemap.raster.tiles import Z_BIAS, Z_STEPS, CellBounds, cell_slices, load_tile
+from sitemap.raster.tiles import Z_BIAS, Z_STEPS, CellBounds, cell_slices, tile_bands
 
 BANDS = (
     "elevation",
@@ -98,10 +98,15 @@ def _b_path(directory: str, tile: tuple[int, int]) -> Path:
 def cells_task(tile: tuple[int, int], p: TileParams) -> tuple[int, int]:
     """Pass 2 for one tile: points -> stacked per-cell statistics on disk."""
     T = p.tile_cells
-    keys = load_tile(readpass.tile_files(p.directory, tile))
     stats = empty_statistics(T * T)
-    for sl in cell_slices(keys, p.config.chunk_points):  # temporaries bounded by the chunk, not the tile
-        cell_statistics(keys[sl], T * T, p.config.top, p.unit_m, out=stats)
+    scratch = Path(p.directory) / f"bands_{tile[0]}_{tile[1]}"
+    # the tile's points a band of rows at a time when it is dense: memory bounded by tile_points
+    for keys in tile_bands(readpass.tile_files(p.directory, tile), T, p.config.tile_points, scratch):
+        for sl in cell_slices(keys, p.config.chunk_points):  # temporaries bounded by the chunk, not the tile
+            cell_statistics(keys[sl], T * T, p.config.top, p.unit_m, out=stats)
+        del keys
+    if scratch.exists():
+        scratch.rmdir()
     stats = stats.reshape(len(CELL_BANDS), T, T)
     np.save(_a_path(p.directory, tile), stats.astype(np.float32))  # the output is float32: half the disk traffic
     return tile

@@ -144,6 +144,71 @@ def load_tile(paths: list[Path]) -> np.ndarray:
     return keys
 
 
+def _read_keys(paths: list[Path], step: int):
+    """The keys of ``paths`` in arrays of at most ``step`` (file order)."""
+    for p in paths:
+        if not p.exists():
+            continue
+        with open(p, "rb") as fh:
+            while True:
+                a = np.fromfile(fh, dtype=np.int64, count=step)
+                if a.size == 0:
+                    break
+                yield a
+
+
+def tile_bands(paths: list[Path], tile_cells: int, max_keys: int, scratch: Path):
+    """The sorted keys of a tile, in bands of whole cell rows of about ``max_keys`` keys.
+
+    A tile within ``max_keys`` comes back whole (:func:`load_tile`). A denser one (a
+    terrestrial scan, a cloud not thinned by the map's voxels: 8 bytes a point, and the
+    sort needs as much again) is split without ever holding it: one pass counts the
+    points of each row, the rows are cut into bands by their cumulative counts, a second
+    pass appends each key to its band's file in ``scratch``, and the bands are sorted
+    and yielded one at a time (a band is at least one row; memory is the densest band).
+    A cell's points all fall in one band, so the per-cell results do not change.
+    """
+    sizes = sum(p.stat().st_size // 8 for p in paths if p.exists())
+    if sizes <= max_keys:
+        yield load_tile(paths)
+        return
+    T = tile_cells
+    step = max(1, max_keys // 2)
+    rows = np.zeros(T, dtype=np.int64)
+    for a in _read_keys(paths, step):
+        rows += np.bincount((a >> Z_BITS) // T, minlength=T)
+    # band of each row: cut where the cumulative count passes the next multiple of max_keys
+    band_of_row = np.zeros(T, dtype=np.int64)
+    acc, band = 0, 0
+    for r in range(T):
+        if acc and acc + rows[r] > max_keys:
+            band, acc = band + 1, 0
+        band_of_row[r] = band
+        acc += int(rows[r])
+    n_bands = band + 1
+    scratch.mkdir(parents=True, exist_ok=True)
+    files = [scratch / f"band_{b}.bin" for b in range(n_bands)]
+    handles = [open(f, "wb") for f in files]
+    try:
+        for a in _read_keys(paths, step):
+            b = band_of_row[(a >> Z_BITS) // T]
+            order = np.argsort(b, kind="stable")  # small integers: a radix sort
+            counts = np.bincount(b, minlength=n_bands)
+            a = a[order]
+            start = 0
+            for k in np.flatnonzero(counts):
+                a[start : start + counts[k]].tofile(handles[k])
+                start += int(counts[k])
+    finally:
+        for fh in handles:
+            fh.close()
+    for f in files:
+        keys = np.fromfile(f, dtype=np.int64)
+        f.unlink()
+        keys.sort()
+        yield keys
+
+
 def cell_slices(keys: np.ndarray, step: int):
     """Consecutive slices of the sorted ``keys`` of about ``step`` keys that never split a cell."""
     n, start = keys.size, 0
