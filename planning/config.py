@@ -52,6 +52,12 @@ class PlannerConfig(BaseModel):
     # Extra stands for patches of ground no dig zone reaches (lane ends against walls),
     # each worth it by eq. 3's weights (it digs at least c_n / c_a m²).
     coverage_stands: bool = True
+    # The exact dug-ground test: zones of earlier stands grown, of later ones shrunk by
+    # this (≥ the half diagonal of coverage_sample_m: then no finer raster finds a stand
+    # on dug ground the grid missed); footprint (no safety margin) shrunk by the other.
+    dug_check_margin_m: float = Field(0.1, ge=0)
+    dug_check_sure_margin_m: float = Field(0.0, ge=0)
+    dug_check_shrink_m: float = Field(0.1, ge=0)
     verify_max_thetas: int = Field(8, ge=1)  # best orientations tried against the exact dug-ground test
     verify_max_rounds: int = Field(30, ge=0)  # DP re-runs per orientation after ruling out offending patterns
 

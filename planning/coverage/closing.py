@@ -204,7 +204,7 @@ def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, dire
                     # Valid iff it stands on no ground reached before it (with a grid's
                     # margin) and the ground it newly reaches is under no later stand
                     # (the plan is clean: nothing else changes).
-                    r = check.reached(x, y, yaw)
+                    r = np.concatenate(check._reach(x, y, yaw))
                     new = r[last[r] == UNREACHED]
                     if (max_under[new] >= n_k).any() or not _clear_around(check, m, last, x, y, yaw, n_k):
                         continue
@@ -300,7 +300,7 @@ def close_pattern(ctx, last: np.ndarray, n0: int, cands: list[Pattern], max_base
                     best, gain = (x, y, yaw), n
             if best is None:
                 break
-            seq[check.reached(*best)] = index
+            check.mark(seq, *best, index)
             closing.append(closing_pattern(p.cell, *best, ctx.weights))
     return None
 

@@ -123,9 +123,19 @@ class DigOrderCheck:
     reach it. A stand is then on dug ground iff its footprint covers a patch of the
     area that some earlier stand reaches and no later one does. Tested on a grid of
     points of the area, the footprint without safety margin shrunk by ``shrink``.
+
+    ``margin`` > 0 makes the test hold on any finer sampling of the ground (a
+    benchmark's raster): a point counts as reached by a stand if the disk of that
+    radius round it touches the stand's dig zones, and as reached *again* by a later
+    stand only if the whole disk lies in them (sampled at the centre and 8 points in
+    polar steps of ``margin``). With ``margin`` ≥ the grid's half diagonal, a sliver
+    of ground an earlier stand reaches by a few centimetres and a later one misses
+    by as little - invisible on the grid - is seen at the grid point beside it.
+    One reach array still carries both: a point's entry is the last stand that
+    surely reaches it, or else the first that maybe does (:meth:`mark`).
     """
 
-    def __init__(self, machine: MachineProfile, area: BaseGeometry, sample: float = 0.25, shrink: float = 0.1) -> None:
+    def __init__(self, machine: MachineProfile, area: BaseGeometry, sample: float = 0.25, shrink: float = 0.1, margin: float = 0.0, sure_margin: float | None = None) -> None:
         from scipy.spatial import cKDTree
 
         self.machine = machine
@@ -142,7 +152,10 @@ class DigOrderCheck:
         self.tree = cKDTree(np.column_stack([self.px, self.py])) if len(self.px) else None
         hl, hw = footprint_half_extents(machine, margin=False)
         self.hl, self.hw = max(hl - shrink, 0.0), max(hw - shrink, 0.0)
-        self.reach_m = max((z.r_max for z in machine.zones if z.dig), default=machine.r_max)
+        self.margin = float(margin)
+        self.sure_margin = float(margin) if sure_margin is None else float(sure_margin)
+        self.zones = [z for z in machine.zones if z.dig]
+        self.reach_m = max((z.r_max for z in self.zones), default=machine.r_max) + self.margin
         self._reach_cache: dict[tuple[float, float, float], np.ndarray] = {}
         self._under_cache: dict[tuple[float, float, float], np.ndarray] = {}
         self._scratch = np.zeros(len(self.px), dtype=np.int64)
@@ -158,7 +171,9 @@ class DigOrderCheck:
             return
         base = np.full(len(self.px), UNREACHED, dtype=np.int64)
         for x, y, yaw in np.asarray(poses, dtype=np.float64).reshape(-1, 3):
-            base[self.reached(x, y, yaw)] = PRIOR
+            sure, maybe = self._reach(x, y, yaw)
+            base[sure] = PRIOR
+            base[maybe] = PRIOR
         self.base = base if (base == PRIOR).any() else None
 
     def violations(self, poses: np.ndarray) -> np.ndarray:
@@ -178,17 +193,61 @@ class DigOrderCheck:
         return (float(x), float(y), float(yaw))
 
     def reached(self, x: float, y: float, yaw: float) -> np.ndarray:
-        """Indices of the grid points the pose's dig zones reach (cached: the repair
-        tests the same stands in many combinations)."""
-        from planning.workspace import points_in_dig_zones
+        """Indices of the grid points the pose's dig zones surely reach (cached: the
+        repair tests the same stands in many combinations)."""
+        return self._reach(x, y, yaw)[0]
 
+    def _reach(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+        """(points surely reached, points maybe reached) by the pose; the second is
+        empty without ``margin``."""
         key = self._key(x, y, yaw)
         hit = self._reach_cache.get(key)
         if hit is None:
             idx = np.asarray(self.tree.query_ball_point((x, y), self.reach_m), dtype=np.int64)
-            hit = idx[points_in_dig_zones(self.machine, x, y, yaw, self.px[idx], self.py[idx])] if len(idx) else idx
+            if len(idx):
+                sure, maybe = self._in_zones(x, y, yaw, self.px[idx], self.py[idx])
+                hit = (idx[sure], idx[maybe])
+            else:
+                hit = (idx, idx)
             self._reach_cache[key] = hit
         return hit
+
+    def _in_zones(self, x: float, y: float, yaw: float, px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        dx, dy = px - x, py - y
+        r = np.hypot(dx, dy)
+        a = np.arctan2(dy, dx) - yaw
+        if self.margin <= 0:
+            inside = self._polar_in(r, a)
+            return inside, np.zeros_like(inside)
+        every = self._polar_in(r, a)
+        some = every.copy()
+        for d, out, op in ((self.margin, some, np.logical_or), (self.sure_margin, every, np.logical_and)):
+            if d <= 0:
+                continue
+            da = np.arcsin(np.minimum(1.0, d / np.maximum(r, d)))  # the disk's angular half-width at r
+            for dr in (-d, 0.0, d):
+                for s in (-1.0, 0.0, 1.0):
+                    if dr or s:
+                        op(out, self._polar_in(r + dr, a + s * da), out=out)
+        return every, some & ~every
+
+    def _polar_in(self, r: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """In any dig zone, for points at range ``r`` and bearing ``a`` from the heading
+        (the sector test of :func:`planning.workspace.points_in_zone`)."""
+        out = np.zeros(len(r), dtype=bool)
+        for z in self.zones:
+            aa = (a - z.angle_min) % (2 * math.pi) + z.angle_min
+            out |= (r >= z.r_min - 1e-9) & (r <= z.r_max + 1e-9) & (aa <= z.angle_max + 1e-9)
+        return out
+
+    def mark(self, last: np.ndarray, x: float, y: float, yaw: float, index: int) -> None:
+        """Enter stand ``index`` (after every stand already in ``last``) into ``last``: it
+        becomes the last stand of the points it surely reaches, and the first of the
+        points it maybe reaches that nobody reached before."""
+        sure, maybe = self._reach(x, y, yaw)
+        if len(maybe):
+            last[maybe[last[maybe] == UNREACHED]] = index
+        last[sure] = index
 
     def under(self, x: float, y: float, yaw: float) -> np.ndarray:
         """Indices of the grid points under the pose's (shrunk) footprint (cached)."""
@@ -219,7 +278,7 @@ class DigOrderCheck:
         if self.tree is None:
             return last
         for i, (x, y, yaw) in enumerate(np.asarray(poses, dtype=np.float64).reshape(-1, 3)):
-            last[self.reached(x, y, yaw)] = offset + i
+            self.mark(last, x, y, yaw, offset + i)
         return last
 
     def stands_on_dug(self, poses: np.ndarray, last: np.ndarray, offset: int = 0) -> tuple[np.ndarray, dict[int, set[int]]]:
@@ -249,10 +308,14 @@ class DigOrderCheck:
         bad = np.zeros(n, dtype=bool)
         if self.tree is None or n == 0:
             return bad
-        reach = [self.reached(*p) for p in poses]
+        reach = [self._reach(*p) for p in poses]
         # Scratch arrays over the whole grid, reset after use: no copy of ``last``.
         sc, mark = self._scratch, self._mark
-        for i, r in enumerate(reach):
+        for i, (r, maybe) in enumerate(reach):
+            if len(maybe):  # first reach of points nobody reached (as in :meth:`mark`)
+                m = maybe[~mark[maybe] & (last[maybe] == UNREACHED)]
+                sc[m] = _AFTER + i
+                mark[m] = True
             sc[r] = _AFTER + i  # appended poses come after every earlier one
             mark[r] = True
         for i, p in enumerate(poses):
@@ -260,8 +323,9 @@ class DigOrderCheck:
             if len(u):
                 li = np.where(mark[u], sc[u], last[u])
                 bad[i] = bool(((li != UNREACHED) & (li < _AFTER + i)).any())
-        for r in reach:
+        for r, maybe in reach:
             mark[r] = False
+            mark[maybe] = False
         return bad
 
 

@@ -88,7 +88,7 @@ class AreaContext:
         turn = cfg.turn_cost_m if cfg.turn_cost_m is not None else self.machine.turn_cost_m
         self.weights = Weights(c_p=cfg.c_p, c_n=cfg.c_n, c_a=cfg.c_a, turn_cost_m=turn, step=self.pose_spacing, detour_factor=cfg.detour_factor)
         self.phi = main_axis(self.polygon)
-        self.dig_check = DigOrderCheck(self.machine, self.polygon, cfg.coverage_sample_m)
+        self.dig_check = DigOrderCheck(self.machine, self.polygon, cfg.coverage_sample_m, cfg.dug_check_shrink_m, cfg.dug_check_margin_m, cfg.dug_check_sure_margin_m)
         self.dig_check.set_prior(self.prior)
 
 

@@ -184,7 +184,7 @@ def _repair_cross_area(machine, config, areas, plans, stands, order, static_part
             x0, y0, x1, y1 = areas[a].bounds
             near = (prior[:, 0] > x0 - reach) & (prior[:, 0] < x1 + reach) & (prior[:, 1] > y0 - reach) & (prior[:, 1] < y1 + reach)
             prior = prior[near]
-            check = DigOrderCheck(machine, areas[a], config.coverage_sample_m)
+            check = DigOrderCheck(machine, areas[a], config.coverage_sample_m, config.dug_check_shrink_m, config.dug_check_margin_m, config.dug_check_sure_margin_m)
             check.set_prior(prior)
             if check.base is not None and check.stands_on_dug(own, check.reach(own))[0].any():
                 before = unary_union([areas[b] for b in order[:n]])
