@@ -195,3 +195,22 @@ def test_street_network_of_narrow_strips_never_stands_on_dug_ground():
     m = _bench_check(site, plan)  # the benchmark's own raster: no collision, on the map, never on dug ground
     assert m.coverage >= 0.96, m.coverage  # 0.898 before (the fallback plan with closing stands only at the end)
     assert m.coverage_strict >= 0.8, m.coverage_strict  # 0.791 before
+
+
+@pytest.mark.parametrize("fid", ["way/791081533", "way/106669463", "way/37024471"])
+def test_slivers_at_a_dig_zone_edge_are_not_stood_on(fid):
+    """Exterior Foundations: ground 0-3 cm inside an earlier stand's dig zone and a few
+    cm outside every later one's - a sliver the planner's 0.25 m grid stepped over -
+    stood under a lane end (1-2 stands each on the benchmark's 0.2 m raster). Earlier
+    stands' zones now count 0.1 m grown; an inserted coverage stand is checked against
+    the whole sequence (way/37024471: its grown reach came before a stand on it)."""
+    from planning.bench.datasets import building_site, read_footprints
+
+    fp = read_footprints(DATA / "zurich_foundations_dev.geojson")
+    site = building_site("exterior", fid, fp.polygons[fp.ids.index(fid)])
+    plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
+    assert plan.metrics["n_on_dug_ground"] == 0
+    m = _bench_check(site, plan)
+    assert m.coverage >= 0.99 and m.coverage_strict >= 0.9
+    poses = np.array([[p.x, p.y, p.yaw] for p in plan.base_poses])
+    assert not on_dug_reference(site.dig, poses, sample=0.2, shrink=0.2).any()  # a grid independent of the planner's

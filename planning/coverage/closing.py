@@ -209,6 +209,11 @@ def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, dire
                     if (max_under[new] >= n_k).any() or not _clear_around(check, m, last, x, y, yaw, n_k):
                         continue
                     trial = pats[: k + 1] + [closing_pattern(pats[k].cell, x, y, yaw, w)] + pats[k + 1 :]
+                    # With a margin the first stand that maybe reaches a point counts:
+                    # one inserted early can move that earlier, so the whole sequence is
+                    # tested (only for candidates that pass the cheap tests above).
+                    if check.margin > 0 and check.violations(pattern_poses(trial)[0]).any():
+                        continue
                     pats, extra, added, done = trial, extra + det[k], added + 1, True
                     break
                 if done:

@@ -126,9 +126,10 @@ class DigOrderCheck:
 
     ``margin`` > 0 makes the test hold on any finer sampling of the ground (a
     benchmark's raster): a point counts as reached by a stand if the disk of that
-    radius round it touches the stand's dig zones, and as reached *again* by a later
-    stand only if the whole disk lies in them (sampled at the centre and 8 points in
-    polar steps of ``margin``). With ``margin`` ≥ the grid's half diagonal, a sliver
+    radius round it touches the stand's dig zones (each zone's range and bearing
+    limits widened), and as reached *again* by a later stand only if the disk of
+    ``sure_margin`` lies in them (sampled at the centre and 8 points in polar steps;
+    default 0: the exact zones). With ``margin`` ≥ the grid's half diagonal, a sliver
     of ground an earlier stand reaches by a few centimetres and a later one misses
     by as little - invisible on the grid - is seen at the grid point beside it.
     One reach array still carries both: a point's entry is the last stand that
@@ -220,24 +221,27 @@ class DigOrderCheck:
             inside = self._polar_in(r, a)
             return inside, np.zeros_like(inside)
         every = self._polar_in(r, a)
-        some = every.copy()
-        for d, out, op in ((self.margin, some, np.logical_or), (self.sure_margin, every, np.logical_and)):
-            if d <= 0:
-                continue
+        some = self._polar_in(r, a, self.margin) if self.margin > 0 else every
+        d = self.sure_margin
+        if d > 0:  # the disk round the point inside the zones: centre and 8 samples on it
             da = np.arcsin(np.minimum(1.0, d / np.maximum(r, d)))  # the disk's angular half-width at r
             for dr in (-d, 0.0, d):
                 for s in (-1.0, 0.0, 1.0):
                     if dr or s:
-                        op(out, self._polar_in(r + dr, a + s * da), out=out)
+                        every &= self._polar_in(r + dr, a + s * da)
         return every, some & ~every
 
-    def _polar_in(self, r: np.ndarray, a: np.ndarray) -> np.ndarray:
+    def _polar_in(self, r: np.ndarray, a: np.ndarray, grow: float = 0.0) -> np.ndarray:
         """In any dig zone, for points at range ``r`` and bearing ``a`` from the heading
-        (the sector test of :func:`planning.workspace.points_in_zone`)."""
+        (the sector test of :func:`planning.workspace.points_in_zone`); ``grow``: each
+        zone's range and bearing limits widened so it covers every point within that
+        distance of the zone (a slight superset at its corners)."""
         out = np.zeros(len(r), dtype=bool)
+        da = np.arcsin(np.minimum(1.0, grow / np.maximum(r, grow))) if grow > 0 else 0.0
         for z in self.zones:
-            aa = (a - z.angle_min) % (2 * math.pi) + z.angle_min
-            out |= (r >= z.r_min - 1e-9) & (r <= z.r_max + 1e-9) & (aa <= z.angle_max + 1e-9)
+            lo = z.angle_min - da
+            aa = (a - lo) % (2 * math.pi) + lo
+            out |= (r >= z.r_min - grow - 1e-9) & (r <= z.r_max + grow + 1e-9) & (aa <= z.angle_max + da + 1e-9)
         return out
 
     def mark(self, last: np.ndarray, x: float, y: float, yaw: float, index: int) -> None:
