@@ -214,3 +214,34 @@ def test_slivers_at_a_dig_zone_edge_are_not_stood_on(fid):
     assert m.coverage >= 0.99 and m.coverage_strict >= 0.9
     poses = np.array([[p.x, p.y, p.yaw] for p in plan.base_poses])
     assert not on_dug_reference(site.dig, poses, sample=0.2, shrink=0.2).any()  # a grid independent of the planner's
+
+
+@pytest.mark.slow
+def test_buildings_close_together_see_what_the_earlier_ones_dug():
+    """Crops window 46 (30 buildings): a lane between two buildings stood on ground a
+    neighbouring building's stands had reached (5 stands); making that ground no-stand
+    ground left the lane nowhere to go. Each area's exact test now starts from the
+    reach of the areas before it and the area is re-planned knowing it."""
+    from planning.bench.datasets import build_sites, read_footprints
+
+    fp = read_footprints(DATA / "zurich_buildings_all.geojson")
+    win = read_footprints(DATA / "zurich_crops_dev.geojson")
+    k = win.ids.index("46")
+    win.ids, win.polygons = [win.ids[k]], [win.polygons[k]]
+    (site,) = build_sites("crops", fp, win)
+    plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
+    m = _bench_check(site, plan)
+    assert m.coverage >= 0.99 and m.coverage_strict >= 0.99
+
+
+@pytest.mark.slow
+def test_a_strip_is_visited_before_the_one_reaching_under_its_lane_ends():
+    """Exterior Crops window 95 with θ = φ (one orientation, few alternatives): lane
+    ends of a 26-stand lane stood on ground the parallel strip visited before had
+    reached, and no closing stand had free ground to stand on (25 stands on dug
+    ground). The closing repair visits that strip's cell first."""
+    site = _exterior_crop("95")
+    plan = plan_areas(site.dig, M, PlannerConfig(optimize_orientation=False), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
+    assert plan.metrics["n_on_dug_ground"] == 0
+    m = _bench_check(site, plan)
+    assert m.coverage >= 0.9, m.coverage  # 0.91 measured; the θ = φ ablation leaves some streets to neighbours
