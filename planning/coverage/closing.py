@@ -47,17 +47,24 @@ def closing_pattern(cell: int, x: float, y: float, yaw: float, weights) -> Patte
     return _assemble(cell, "closing", alpha, [ev], False, -1, weights)
 
 
-def add_closing_stands(ctx, patterns: list[Pattern], max_stands: int = 40, directions: int = 24) -> tuple[list[Pattern], int, float]:
-    """``patterns`` with closing stands inserted; the stands still on dug ground; the
-    extra transition length (m) the closing stands add."""
-    check: DigOrderCheck = ctx.dig_check
-    m = ctx.machine
+def _stand_geometry(m):  # noqa: ANN001 - MachineProfile
+    """Where a closing stand may put a target: the front zone, its radii, the front-side
+    zones and their radii, the dig reach in bearing and the yaw offsets to try."""
     fz = front_zone(m)
     radii = (0.5 * (fz.r_min + fz.r_max), fz.r_min + 0.25, fz.r_max - 0.25)
     sides = [z for z in m.zones if z.dig and z is not fz]
     side_radii = (4.5, 5.5, 6.5) if not sides else tuple(np.linspace(max(z.r_min for z in sides) + 0.5, min(z.r_max for z in sides) - 0.5, 3))
     reach = max((z.angle_max for z in m.zones if z.dig), default=fz.angle_max)
     yaw_offsets = [0.0] + [s * f * reach for f in (0.35, 0.7) for s in (1, -1)]
+    return fz, radii, sides, side_radii, reach, yaw_offsets
+
+
+def add_closing_stands(ctx, patterns: list[Pattern], max_stands: int = 40, directions: int = 24) -> tuple[list[Pattern], int, float]:
+    """``patterns`` with closing stands inserted; the stands still on dug ground; the
+    extra transition length (m) the closing stands add."""
+    check: DigOrderCheck = ctx.dig_check
+    m = ctx.machine
+    fz, radii, sides, side_radii, reach, yaw_offsets = _stand_geometry(m)
     pats = list(patterns)
     extra = 0.0
     for _ in range(max_stands):
@@ -234,12 +241,7 @@ def _ring(ctx, gx: float, gy: float, x0: float, y0: float, directions: int = 24)
     """Stands facing the point (gx, gy): the front zone's radii straight ahead, the
     front-side zones' turned; bearings nearest the one towards (x0, y0) first."""
     m = ctx.machine
-    fz = front_zone(m)
-    radii = (0.5 * (fz.r_min + fz.r_max), fz.r_min + 0.25, fz.r_max - 0.25)
-    sides = [z for z in m.zones if z.dig and z is not fz]
-    side_radii = (4.5, 5.5, 6.5) if not sides else tuple(np.linspace(max(z.r_min for z in sides) + 0.5, min(z.r_max for z in sides) - 0.5, 3))
-    reach = max((z.angle_max for z in m.zones if z.dig), default=fz.angle_max)
-    yaw_offsets = [0.0] + [s * f * reach for f in (0.35, 0.7) for s in (1, -1)]
+    fz, radii, sides, side_radii, reach, yaw_offsets = _stand_geometry(m)
     phi0 = math.atan2(y0 - gy, x0 - gx)
     offs = np.concatenate([[0.0], np.repeat(np.arange(1, directions // 2 + 1), 2) * np.tile([1, -1], directions // 2)])[:directions]
     out = []
