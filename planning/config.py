@@ -58,6 +58,11 @@ class PlannerConfig(BaseModel):
     dug_check_margin_m: float = Field(0.1, ge=0)
     dug_check_sure_margin_m: float = Field(0.0, ge=0)
     dug_check_shrink_m: float = Field(0.1, ge=0)
+    # The final audit of the whole sequence in the plane (no grid): residues of dug
+    # ground under a stand thinner than twice this are float noise; at most this many
+    # closing stands are added for what it finds.
+    dug_audit_tolerance_m: float = Field(0.001, gt=0)
+    dug_audit_max_stands: int = Field(40, ge=0)
     verify_max_thetas: int = Field(8, ge=1)  # best orientations tried against the exact dug-ground test
     verify_max_rounds: int = Field(30, ge=0)  # DP re-runs per orientation after ruling out offending patterns
 

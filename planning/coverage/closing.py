@@ -64,7 +64,6 @@ def add_closing_stands(ctx, patterns: list[Pattern], max_stands: int = 40, direc
     extra transition length (m) the closing stands add."""
     check: DigOrderCheck = ctx.dig_check
     m = ctx.machine
-    fz, radii, sides, side_radii, reach, yaw_offsets = _stand_geometry(m)
     pats = list(patterns)
     extra = 0.0
     for _ in range(max_stands):
@@ -79,15 +78,7 @@ def add_closing_stands(ctx, patterns: list[Pattern], max_stands: int = 40, direc
         k = int(owner[i])
         n_before = int((owner <= k).sum())  # the closing stand's index in the sequence
         # Candidates round the ground, those nearest the lane end first.
-        phi0 = math.atan2(poses[i, 1] - gy, poses[i, 0] - gx)
-        offs = np.concatenate([[0.0], np.repeat(np.arange(1, directions // 2 + 1), 2) * np.tile([1, -1], directions // 2)])[:directions]
-        cands = []
-        for yo in yaw_offsets:  # the ground straight ahead first, then in a front-side zone
-            for d in offs * (2 * math.pi / directions):
-                for r in (radii if abs(yo) < fz.angle_max else side_radii):
-                    a = phi0 + d
-                    cx, cy = gx + r * math.cos(a), gy + r * math.sin(a)
-                    cands.append((cx, cy, math.atan2(gy - cy, gx - cx) + yo))
+        cands = ring_stands(m, gx, gy, float(poses[i, 0]), float(poses[i, 1]), directions)
         fps = np.array([footprint_polygon(m, x, y, yaw, True) for x, y, yaw in cands], dtype=object)
         free = ~ctx.static.hits(fps)
         total = int(counts.sum())
@@ -234,18 +225,17 @@ def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, dire
     return pats, extra, added
 
 
-__all__ += ["add_coverage_stands"]
+__all__ += ["add_coverage_stands", "ring_stands"]
 
 
-def _ring(ctx, gx: float, gy: float, x0: float, y0: float, directions: int = 24) -> list[tuple[float, float, float]]:
+def ring_stands(m, gx: float, gy: float, x0: float, y0: float, directions: int = 24) -> list[tuple[float, float, float]]:  # noqa: ANN001
     """Stands facing the point (gx, gy): the front zone's radii straight ahead, the
     front-side zones' turned; bearings nearest the one towards (x0, y0) first."""
-    m = ctx.machine
     fz, radii, sides, side_radii, reach, yaw_offsets = _stand_geometry(m)
     phi0 = math.atan2(y0 - gy, x0 - gx)
     offs = np.concatenate([[0.0], np.repeat(np.arange(1, directions // 2 + 1), 2) * np.tile([1, -1], directions // 2)])[:directions]
     out = []
-    for yo in yaw_offsets:
+    for yo in yaw_offsets:  # the ground straight ahead first, then in a front-side zone
         for d in offs * (2 * math.pi / directions):
             for r in radii if abs(yo) < fz.angle_max else side_radii:
                 a = phi0 + d
@@ -294,7 +284,7 @@ def close_pattern(ctx, last: np.ndarray, n0: int, cands: list[Pattern], max_base
                 return p, closing
             if len(closing) == max_stands:
                 break
-            cand = _ring(ctx, float(check.px[g].mean()), float(check.py[g].mean()), *poses[first, :2])
+            cand = ring_stands(ctx.machine, float(check.px[g].mean()), float(check.py[g].mean()), *poses[first, :2])
             fps = np.array([footprint_polygon(ctx.machine, x, y, yaw, True) for x, y, yaw in cand], dtype=object)
             free = ~ctx.static.hits(fps)
             index = n0 + len(poses) + len(closing)  # the closing stand's number in the sequence

@@ -55,6 +55,12 @@ def angle_diff(a: float, b: float) -> float:
     return min(d, math.pi - d)
 
 
+def weights_of(machine: MachineProfile, cfg: PlannerConfig) -> Weights:
+    """The corner DP's cost weights (eq. 2-3) for a machine and planner configuration."""
+    turn = cfg.turn_cost_m if cfg.turn_cost_m is not None else machine.turn_cost_m
+    return Weights(c_p=cfg.c_p, c_n=cfg.c_n, c_a=cfg.c_a, turn_cost_m=turn, step=pose_spacing(machine), detour_factor=cfg.detour_factor)
+
+
 @dataclass
 class AreaContext:
     """Everything the per-θ evaluation of one area needs (geometry in the planner's local frame)."""
@@ -85,8 +91,7 @@ class AreaContext:
         self.pose_spacing = pose_spacing(self.machine)
         self.footprints = Footprints(self.machine, margin=True)
         cfg = self.config
-        turn = cfg.turn_cost_m if cfg.turn_cost_m is not None else self.machine.turn_cost_m
-        self.weights = Weights(c_p=cfg.c_p, c_n=cfg.c_n, c_a=cfg.c_a, turn_cost_m=turn, step=self.pose_spacing, detour_factor=cfg.detour_factor)
+        self.weights = weights_of(self.machine, cfg)
         self.phi = main_axis(self.polygon)
         self.dig_check = DigOrderCheck(self.machine, self.polygon, cfg.coverage_sample_m, cfg.dug_check_shrink_m, cfg.dug_check_margin_m, cfg.dug_check_sure_margin_m)
         self.dig_check.set_prior(self.prior)

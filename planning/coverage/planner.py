@@ -28,11 +28,14 @@ from planning.config import PlannerConfig
 from planning.coverage import PlanningInfeasible
 from planning.coverage.areas import dig_areas, regions_from_grid
 from planning.coverage.collision import DUG_TOL, Blocker, DigOrderCheck, footprint_overlaps
+from planning.coverage.closing import closing_pattern
+from planning.coverage.corner_dp import pattern_poses
+from planning.coverage.dug_ground import DugGroundAudit, closing_stand, shifted_stand
 from planning.coverage.dumping import DumpReach
 from planning.coverage.lanes import lane_to_world
-from planning.coverage.orientation import AreaContext, ThetaPlan, main_axis, optimise_orientation, order_areas
+from planning.coverage.orientation import AreaContext, ThetaPlan, main_axis, optimise_orientation, order_areas, weights_of
 from planning.plan import Area, BasePose, Cell, Lane, Plan
-from planning.workspace import footprint_half_extents, lane_spacing, points_in_dig_zones, pose_spacing
+from planning.workspace import footprint_half_extents, footprint_polygon, lane_spacing, points_in_dig_zones, pose_spacing
 from sitemap.grid import SiteGrid
 from sitemap.machine import MachineProfile
 
@@ -143,6 +146,8 @@ def plan_areas(
                     # Kept as planned alone; the metrics count its stands on dug ground.
         dug_before.append(areas[i])
     _repair_cross_area(machine, config, areas, plans, stands, order, static_parts, dumpr)
+    audit = DugGroundAudit(machine, dig_l, config.dug_check_shrink_m, config.dug_audit_tolerance_m)
+    audit_warnings, n_on_dug = _audit_dug_ground(audit, machine, config, plans, stands, order, static)
 
     plan = Plan(
         crs=CRS.from_user_input(crs) if crs is not None else None,  # type: ignore[arg-type]
@@ -156,7 +161,9 @@ def plan_areas(
         plan.warnings.extend(plans[i].warnings)
     plan.warnings.extend(_narrow_cell_warnings(plan, ox, oy, machine, config))
     plan.warnings.extend(_unplanned_area_warnings(plan, areas, [i for i, tp in enumerate(plans) if tp is None], ox, oy, machine, config))
+    plan.warnings.extend(audit_warnings)
     _metrics(plan, areas, ox, oy, machine, config, plans, order)
+    plan.metrics["n_on_dug_ground"] = n_on_dug
     plan.metrics["plan_time_s"] = time.perf_counter() - t0
     return plan
 
@@ -197,6 +204,99 @@ def _repair_cross_area(machine, config, areas, plans, stands, order, static_part
                 except PlanningInfeasible:
                     pass
         done.extend(own.tolist())
+
+
+def _audit_dug_ground(audit: DugGroundAudit, machine, config: PlannerConfig, plans, stands, order, static: Blocker) -> tuple[list[str], int]:
+    """The final audit of the whole sequence (all areas, execution order) in the plane
+    (:mod:`planning.coverage.dug_ground`): a stand on ground dug before it - a sliver
+    the search's grid stepped over - gets a closing stand after the last stand over
+    that ground, at a pattern end. Returns warnings and the stands left on dug ground."""
+    weights = weights_of(machine, config)
+
+    def sequence():
+        rows, ends, where = [], [], []
+        for a in order:
+            poses, owner = pattern_poses(plans[a].patterns)
+            n0 = sum(len(r) for r in rows)
+            rows.append(poses)
+            for k in range(len(plans[a].patterns)):
+                ends.append(n0 + int(np.searchsorted(owner, k, side="right")))
+                where.append((a, k))
+        return np.concatenate(rows) if rows else np.empty((0, 3)), np.asarray(ends, dtype=np.int64), where
+
+    def free(cands):
+        fps = np.array([footprint_polygon(machine, x, y, yaw, True) for x, y, yaw in cands], dtype=object)
+        return ~static.hits(fps) if static else np.ones(len(cands), dtype=bool)
+
+    seq, ends, where = sequence()
+    pending = [r.index for r in audit.residues(seq)]
+    touched: set[int] = set()
+    failed: list[int] = []
+    budget = config.dug_audit_max_stands
+    while pending:
+        i = pending.pop(0)
+        res = audit.residues(seq, only=[i])
+        while res and budget > 0:
+            found = closing_stand(audit, seq, res[0], ends, free)
+            if found is None:
+                if _shift_stand(audit, plans, where, ends, seq, i, free):
+                    touched.add(where[int(np.searchsorted(ends, i, side="right"))][0])
+                    budget -= 1
+                    seq, ends, where = sequence()
+                    res = audit.residues(seq, only=[i])
+                    continue
+                break
+            at, (x, y, yaw) = found
+            a, k = where[int(np.flatnonzero(ends == at)[0])]
+            pats = plans[a].dp.patterns
+            prev = pats[k].exit
+            nxt = pats[k + 1].entry if k + 1 < len(pats) else None
+            pats.insert(k + 1, closing_pattern(pats[k].cell, x, y, yaw, weights))
+            extra = math.dist(prev, (x, y)) + (math.dist((x, y), nxt) - math.dist(prev, nxt) if nxt is not None else 0.0)
+            plans[a].terms["path_length_m"] = plans[a].terms.get("path_length_m", 0.0) + extra
+            touched.add(a)
+            budget -= 1
+            seq, ends, where = sequence()
+            pending = [p + 1 if p >= at else p for p in pending]
+            i = i + 1 if i >= at else i
+            res = audit.residues(seq, only=[i])
+        if res:
+            failed.append(i)
+    for a in touched:
+        stands[a] = _stands(plans[a])
+    left = audit.residues(seq) if failed else []
+    warnings = []
+    if left:
+        warnings.append(
+            f"{len(left)} base pose(s) stand on ground an earlier pose digs and no later one reaches "
+            f"(first: pose {left[0].index}); no closing stand was found for them"
+        )
+    return warnings, len(left)
+
+
+def _shift_stand(audit: DugGroundAudit, plans, where, ends, seq: np.ndarray, i: int, free) -> bool:
+    """Move stand ``i`` along its lane, by up to half the pose spacing, off the dug
+    ground under it (:func:`shifted_stand`); True if it moved."""
+    p = int(np.searchsorted(ends, i, side="right"))  # the pattern holding stand i
+    a, k = where[p]
+    pat = plans[a].dp.patterns[k]
+    j = i - (int(ends[p - 1]) if p > 0 else 0)
+    steps = np.arange(0.1, 0.5 * pose_spacing(audit.machine) + 1e-9, 0.1)
+    du = np.ravel(np.column_stack([steps, -steps]))  # nearest first
+    for r in pat.runs:
+        if j >= len(r.u):
+            j -= len(r.u)
+            continue
+        # The lane axis (u) in the plane; a stand keeps its lane and heading.
+        c, s = math.cos(pat.alpha), math.sin(pat.alpha)
+        pick = shifted_stand(audit, seq, i, np.column_stack([du * c, du * s]), free)
+        if pick is None:
+            return False
+        u = np.array(r.u, dtype=np.float64)
+        u[j] += float(du[pick])
+        r.u = u
+        return True
+    return False
 
 
 def _narrow_cell_warnings(plan: Plan, ox: float, oy: float, machine: MachineProfile, config: PlannerConfig) -> list[str]:
@@ -349,7 +449,6 @@ def measure_coverage(
 def _metrics(plan: Plan, areas, ox, oy, machine, config: PlannerConfig, plans: list[ThetaPlan], order) -> None:
     poses = [(p.x - ox, p.y - oy, p.yaw) for p in plan.base_poses]
     strict, paper = measure_coverage(areas, machine, poses, config.coverage_sample_m)
-    on_dug = DigOrderCheck(machine, unary_union(areas), config.coverage_sample_m).violations(np.array(poses))
     inter = 0.0
     for a, b in zip(order, order[1:]):
         last = [p for p in plan.base_poses if p.area_id == order.index(a)][-1]
@@ -371,7 +470,6 @@ def _metrics(plan: Plan, areas, ox, oy, machine, config: PlannerConfig, plans: l
             "lane_spacing_m": lane_spacing(machine),
             "pose_spacing_m": pose_spacing(machine),
             "lanes_extended": int(sum(1 for ln in plan.lanes if ln.extended_m > 0)),
-            "n_on_dug_ground": int(on_dug.sum()),
         }
     )
 

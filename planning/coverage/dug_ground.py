@@ -1,0 +1,262 @@
+"""The final audit of a plan: no base pose stands on dug ground, tested in the plane.
+
+Which stand digs a patch of ground is the local planner's choice; the only safe
+reading of a pose sequence is that a patch is dug by the *last* stand whose dig
+zones reach it. Stand ``i`` is then on dug ground iff its footprint covers dig
+ground that an earlier stand reaches and no later one does:
+
+    R_i = F_i ∩ D ∩ (∪_{j<i} Z_j) \\ (∪_{k>i} Z_k)  ≠ ∅
+
+The planner's search tests this on a grid of points (:class:`DigOrderCheck`, fast
+enough for thousands of candidate patterns); a grid cannot see a sliver thinner than
+its spacing, and a benchmark's raster (or the ground itself) may. This module
+evaluates ``R_i`` with polygons: earlier stands' zones as polygons that contain the
+exact annular sectors, later stands' as polygons they contain, so a stand that
+passes passes on every sampling of the ground, down to ``tolerance`` (residues
+thinner than that are float noise along shared edges). It runs once on the finished
+sequence of all areas, and a failing stand gets a closing stand inserted after the
+last stand over its residue that digs the residue from free ground
+(:func:`repair_dug_ground`).
+
+No geometry library offers "last reacher" regions; the set algebra is shapely's.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely.geometry.base import BaseGeometry
+
+from planning.coverage.closing import ring_stands
+from planning.workspace import footprint_half_extents
+from sitemap.machine import MachineProfile, Zone
+
+
+def _sector(zone: Zone, segments: int, outer: bool, eps: float) -> np.ndarray:
+    """Ring (K × 2, machine frame) of a polygon containing (``outer``) or contained in
+    the zone's annular sector, with ``eps`` of slack either way."""
+    span = zone.angle_max - zone.angle_min
+    n = max(2, int(math.ceil(segments * span / (2 * math.pi))))
+    sec = 1.0 / math.cos(span / (2 * n))  # a chord of the circle lies this factor inside its vertices
+    if outer:
+        r_out, r_in = (zone.r_max + eps) * sec, max(zone.r_min - eps, 0.0)
+        da = eps / max(zone.r_min, 1e-3) if zone.r_min > 0 else 0.0
+    else:
+        r_out, r_in = zone.r_max - eps, (zone.r_min + eps) * sec if zone.r_min > 0 else 0.0
+        da = -eps / max(zone.r_min, 1e-3) if zone.r_min > 0 else 0.0
+    a = np.linspace(zone.angle_min - da, zone.angle_max + da, n + 1)
+    ring = [np.column_stack([r_out * np.cos(a), r_out * np.sin(a)])]
+    # The outer polygon's inner chords cut inside r_min (it grows); the inner one's
+    # vertices sit outside r_min by the secant factor so its chords stay outside.
+    ring.append(np.column_stack([r_in * np.cos(a[::-1]), r_in * np.sin(a[::-1])]) if r_in > 0 else np.zeros((1, 2)))
+    return np.vstack(ring)
+
+
+def _place(ring: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """Polygons of ``ring`` (machine frame) at each pose (N × 3)."""
+    c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+    x = poses[:, None, 0] + c * ring[None, :, 0] - s * ring[None, :, 1]
+    y = poses[:, None, 1] + s * ring[None, :, 0] + c * ring[None, :, 1]
+    xy = np.stack([x, y], axis=-1)
+    return shapely.polygons(np.concatenate([xy, xy[:, :1]], axis=1))
+
+
+@dataclass
+class Residue:
+    """Dug ground under stand ``index`` and the earlier stands that reach it."""
+
+    index: int
+    geometry: BaseGeometry
+    reachers: list[int]
+
+
+class DugGroundAudit:
+    """``R_i`` of every stand of a sequence over the dig ground ``dig``.
+
+    ``shrink``: the footprint (no safety margin) shrinks by this, so touching dug
+    ground at its edge does not count; ``tolerance``: residues that vanish when shrunk
+    by it are float noise; ``segments``: polygon vertices per full circle of a zone arc.
+    """
+
+    def __init__(self, machine: MachineProfile, dig: BaseGeometry, shrink: float = 0.1, tolerance: float = 1e-3, segments: int = 360) -> None:
+        self.machine = machine
+        self.dig = dig
+        shapely.prepare(dig)
+        self.tolerance = float(tolerance)
+        zones = [z for z in machine.zones if z.dig]
+        if not zones:
+            raise ValueError("machine profile has no dig zone")
+        eps = 1e-6
+        self._outer = [_sector(z, segments, True, eps) for z in zones]
+        self._inner = [_sector(z, segments, False, eps) for z in zones]
+        hl, hw = footprint_half_extents(machine, margin=False)
+        hl, hw = max(hl - shrink, 1e-3), max(hw - shrink, 1e-3)
+        self._fp = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
+
+    # -- geometry of a sequence ------------------------------------------------------------
+
+    def footprints(self, poses: np.ndarray) -> np.ndarray:
+        return _place(self._fp, poses)
+
+    def zones(self, poses: np.ndarray, outer: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Dig-zone polygons of the poses (grown if ``outer``, else shrunk) and the pose of each."""
+        rings = self._outer if outer else self._inner
+        polys = np.concatenate([_place(r, poses) for r in rings]) if len(poses) else np.empty(0, dtype=object)
+        owner = np.tile(np.arange(len(poses)), len(rings))
+        return polys, owner
+
+    def _residue(self, fp, earlier: np.ndarray, later: np.ndarray) -> BaseGeometry | None:
+        """``fp ∩ D ∩ ∪ earlier \\ ∪ later`` if it is more than float noise, else None."""
+        if not len(earlier):
+            return None
+        e = shapely.intersection(fp, shapely.union_all(earlier))
+        if e.is_empty or e.area == 0.0:
+            return None
+        x0, y0, x1, y1 = e.bounds
+        e = shapely.intersection(e, shapely.clip_by_rect(self.dig, x0, y0, x1, y1))
+        if e.is_empty or e.area == 0.0:
+            return None
+        if len(later):
+            e = shapely.difference(e, shapely.union_all(later))
+        if e.is_empty or shapely.buffer(e, -self.tolerance).is_empty:
+            return None
+        return e
+
+    def residues(self, poses: np.ndarray, only: list[int] | None = None) -> list[Residue]:
+        """Every stand of ``poses`` (N × 3, execution order) that stands on dug ground
+        (of the stands ``only``, if given)."""
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        if len(poses) < 2:
+            return []
+        fps = self.footprints(poses)
+        sel = np.arange(len(poses)) if only is None else np.asarray(sorted(set(only)), dtype=np.int64)
+        outer, own_o = self.zones(poses, True)
+        inner, own_i = self.zones(poses, False)
+        fi, zq = shapely.STRtree(outer).query(fps[sel], predicate="intersects")
+        fi = sel[fi]
+        keep = own_o[zq] < fi
+        fi, zq = fi[keep], zq[keep]
+        li, lq = shapely.STRtree(inner).query(fps[sel], predicate="intersects")
+        li = sel[li]
+        keep = own_i[lq] > li
+        li, lq = li[keep], lq[keep]
+        later_of: dict[int, np.ndarray] = {}
+        if len(li):
+            o = np.argsort(li, kind="stable")
+            li, lq = li[o], lq[o]
+            starts = np.flatnonzero(np.r_[True, li[1:] != li[:-1]])
+            for a, b in zip(starts, np.r_[starts[1:], len(li)]):
+                later_of[int(li[a])] = lq[a:b]
+        out: list[Residue] = []
+        if not len(fi):
+            return out
+        o = np.argsort(fi, kind="stable")
+        fi, zq = fi[o], zq[o]
+        starts = np.flatnonzero(np.r_[True, fi[1:] != fi[:-1]])
+        for a, b in zip(starts, np.r_[starts[1:], len(fi)]):
+            i = int(fi[a])
+            later = later_of.get(i, np.empty(0, dtype=np.int64))
+            r = self._residue(fps[i], outer[zq[a:b]], inner[later])
+            if r is not None:
+                reach = sorted({int(own_o[q]) for q in zq[a:b] if shapely.intersects(outer[q], r)})
+                out.append(Residue(i, r, reach))
+        return out
+
+    def inserted_ok(self, poses: np.ndarray, at: int, stand: tuple[float, float, float], target: BaseGeometry) -> bool:
+        """Would ``stand``, inserted before index ``at``, dig all of ``target`` and stand on
+        no dug ground itself? (A stand inserted never puts another on dug ground: it only
+        makes ground it reaches dug later.)"""
+        s = np.asarray([stand], dtype=np.float64)
+        inner_s, _ = self.zones(s, False)
+        left = shapely.difference(target, shapely.union_all(inner_s))
+        if not (left.is_empty or shapely.buffer(left, -self.tolerance).is_empty):
+            return False
+        fp = self.footprints(s)[0]
+        before, after = poses[:at], poses[at:]
+        x, y = stand[0], stand[1]
+        near = self.machine.r_max + float(np.hypot(*self._fp[0])) + 1.0
+
+        def close(p: np.ndarray) -> np.ndarray:
+            return p[np.hypot(p[:, 0] - x, p[:, 1] - y) < near] if len(p) else p
+
+        e, _ = self.zones(close(before), True)
+        later, _ = self.zones(close(after), False)
+        e = e[shapely.intersects(e, fp)] if len(e) else e
+        later = later[shapely.intersects(later, fp)] if len(later) else later
+        return self._residue(fp, e, later) is None
+
+
+def closing_stand(
+    audit: DugGroundAudit,
+    poses: np.ndarray,
+    residue: Residue,
+    boundaries: np.ndarray,
+    free: Callable[[list[tuple[float, float, float]]], np.ndarray],
+) -> tuple[int, tuple[float, float, float]] | None:
+    """A stand that digs ``residue`` after every stand over it, and where it goes:
+    (insertion index, one of ``boundaries`` - the indices where a stand may be
+    inserted, pattern ends), stand. ``free`` says which candidate stands are clear of
+    obstacles and no-drive ground. None if no candidate works.
+
+    The stand must come after the last stand whose footprint covers the residue (else
+    that one would stand on what it digs); candidates ring the residue (front zone
+    ahead, front-side zones turned) and repeat the earlier stands that reach it, the
+    nearest to the stand before the insertion first.
+    """
+    fps = audit.footprints(poses)
+    over = np.flatnonzero(shapely.intersects(fps, residue.geometry))
+    last_over = int(max(over.max(), residue.index)) if len(over) else residue.index
+    later = boundaries[boundaries > last_over]
+    if not len(later):
+        return None
+    at = int(later[0])
+    g = residue.geometry.representative_point()
+    prev = poses[at - 1]
+    cands = ring_stands(audit.machine, g.x, g.y, float(prev[0]), float(prev[1]))
+    cands += [tuple(map(float, poses[j])) for j in residue.reachers]
+    ok = free(cands)
+    cands = [c for c, f in zip(cands, ok) if f]
+    cands.sort(key=lambda c: math.hypot(c[0] - prev[0], c[1] - prev[1]))
+    for c in cands:
+        if audit.inserted_ok(poses, at, c, residue.geometry):
+            return at, c
+    return None
+
+
+def shifted_stand(
+    audit: DugGroundAudit,
+    poses: np.ndarray,
+    index: int,
+    shifts: np.ndarray,
+    free: Callable[[list[tuple[float, float, float]]], np.ndarray],
+) -> int | None:
+    """Which of ``shifts`` moves stand ``index`` (K × 2 world offsets, smallest first)
+    so that it no longer stands on dug ground and no stand near it newly does (the
+    first such, in the given order); None if none does. The fallback where every closing stand would stand on dug ground
+    itself (late in a sequence, everything round a sliver is dug)."""
+    x, y, yaw = map(float, poses[index])
+    hd = float(np.hypot(*audit._fp[0]))
+    step = float(np.abs(shifts).max()) if len(shifts) else 0.0
+    d = np.hypot(poses[:, 0] - x, poses[:, 1] - y)
+    near = np.flatnonzero(d < 2 * (audit.machine.r_max + hd) + 2 * step)
+    judged = [int(k) for k, j in enumerate(near) if d[j] < audit.machine.r_max + hd + step]
+    me = int(np.flatnonzero(near == index)[0])
+    sub = poses[near].copy()
+    before = {r.index for r in audit.residues(sub, only=judged)}
+    cands = [(x + dx, y + dy, yaw) for dx, dy in shifts]
+    ok = free(cands)
+    for k, (c, f) in enumerate(zip(cands, ok)):
+        if not f:
+            continue
+        sub[me] = c
+        after = {r.index for r in audit.residues(sub, only=judged)}
+        if me not in after and after <= before:
+            return k
+    return None
+
+
+__all__ = ["DugGroundAudit", "Residue", "closing_stand", "shifted_stand"]
