@@ -44,6 +44,7 @@ class PlannerConfig(BaseModel):
     subroutines: list[Subroutine] = Field(default_factory=lambda: ["along", "across", "along_oneway"])
     flip_last_lane: bool = True  # also try the last lane of a cell in the flipped direction (Fig. 7)
     truncate_blocked_lane_ends: bool = True  # drop end poses that would collide, instead of rejecting the lane
+    cell_axis_lanes: bool = True  # a cell no θ / θ + 90° lane fits in gets lanes along its own main axis
     shift_lanes: bool = True  # also try lanes shifted sideways within their dig width (stand beside narrow cells)
     min_cell_area_m2: float = Field(20.0, ge=0)  # smaller Boustrophedon cells are merged into a neighbour
     lane_sample_m: float = Field(0.2, gt=0)  # lateral sampling of a cell's cross-sections when placing poses
@@ -52,6 +53,9 @@ class PlannerConfig(BaseModel):
     # Extra stands for patches of ground no dig zone reaches (lane ends against walls),
     # each worth it by eq. 3's weights (it digs at least c_n / c_a m²).
     coverage_stands: bool = True
+    # ... and, once every area is planned, stands anywhere on the site for the ground no
+    # dig zone reaches (gaps the areas' sweeps leave: oblique streets, passages).
+    gap_stands: bool = True
     # The exact dug-ground test: zones of earlier stands grown, of later ones shrunk by
     # this (≥ the half diagonal of coverage_sample_m: then no finer raster finds a stand
     # on dug ground the grid missed); footprint (no safety margin) shrunk by the other.

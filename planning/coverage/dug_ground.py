@@ -87,6 +87,7 @@ class DugGroundAudit:
         self.dig = dig
         shapely.prepare(dig)
         self.tolerance = float(tolerance)
+        self.shrink = float(shrink)
         zones = [z for z in machine.zones if z.dig]
         if not zones:
             raise ValueError("machine profile has no dig zone")
@@ -166,6 +167,50 @@ class DugGroundAudit:
                 out.append(Residue(i, r, reach))
         return out
 
+    def change_ok(self, poses: np.ndarray, stand: tuple[float, float, float], *, at: int | None = None, replace: int | None = None) -> bool:
+        """Would inserting ``stand`` before index ``at`` (or putting it in place of stand
+        ``replace``) leave it on no dug ground and put no other stand newly on dug ground?
+
+        Only stands near it can change: its own footprint sees stands within reach, and
+        a stand's verdict changes only if the new stand's zones touch its footprint, so
+        the test runs on the stands within twice that of it."""
+        x, y = float(stand[0]), float(stand[1])
+        reach = self.machine.r_max + float(np.hypot(*self._fp[0]))
+        d = np.hypot(poses[:, 0] - x, poses[:, 1] - y) if len(poses) else np.empty(0)
+        if replace is not None:
+            d[replace] = 0.0
+        near = np.flatnonzero(d < 2 * reach + 1.0)
+        sub = poses[near]
+        judged = [k for k, j in enumerate(near) if d[j] < reach + 1.0]
+        before = {r.index for r in self.residues(sub, only=judged)} if len(sub) > 1 else set()
+        if replace is not None:
+            me = int(np.flatnonzero(near == replace)[0])
+            sub = sub.copy()
+            sub[me] = stand
+            after = {r.index for r in self.residues(sub, only=judged)}
+            return me not in after and after <= before - {me}
+        me = int(np.searchsorted(near, at))
+        sub = np.insert(sub, me, np.asarray(stand, dtype=np.float64), axis=0)
+        shift = [k + 1 if k >= me else k for k in judged]
+        after = {r.index for r in self.residues(sub, only=[me, *shift])}
+        return me not in after and after <= {k + 1 if k >= me else k for k in before}
+
+    def first_reacher(self, poses: np.ndarray, stand: tuple[float, float, float]) -> int:
+        """Index of the first stand whose dig zones (grown) reach dig ground under
+        ``stand``'s footprint; ``len(poses)`` if none does."""
+        fp = self.footprints(np.asarray([stand], dtype=np.float64))[0]
+        x0, y0, x1, y1 = fp.bounds
+        g = shapely.intersection(fp, shapely.clip_by_rect(self.dig, x0, y0, x1, y1))
+        if g.is_empty or g.area == 0.0:
+            return len(poses)
+        reach = self.machine.r_max + float(np.hypot(*self._fp[0]))
+        near = np.flatnonzero(np.hypot(poses[:, 0] - stand[0], poses[:, 1] - stand[1]) < reach + 1.0)
+        if not len(near):
+            return len(poses)
+        z, own = self.zones(poses[near], True)
+        hit = shapely.intersects(z, g)
+        return int(near[own[hit]].min()) if hit.any() else len(poses)
+
     def inserted_ok(self, poses: np.ndarray, at: int, stand: tuple[float, float, float], target: BaseGeometry) -> bool:
         """Would ``stand``, inserted before index ``at``, dig all of ``target`` and stand on
         no dug ground itself? (A stand inserted never puts another on dug ground: it only
@@ -234,27 +279,15 @@ def shifted_stand(
     shifts: np.ndarray,
     free: Callable[[list[tuple[float, float, float]]], np.ndarray],
 ) -> int | None:
-    """Which of ``shifts`` moves stand ``index`` (K × 2 world offsets, smallest first)
+    """Which of ``shifts`` (K × 2 world offsets, smallest first) moves stand ``index``
     so that it no longer stands on dug ground and no stand near it newly does (the
-    first such, in the given order); None if none does. The fallback where every closing stand would stand on dug ground
-    itself (late in a sequence, everything round a sliver is dug)."""
+    first such); None if none does. The fallback where every closing stand would stand
+    on dug ground itself (late in a sequence, everything round a sliver is dug)."""
     x, y, yaw = map(float, poses[index])
-    hd = float(np.hypot(*audit._fp[0]))
-    step = float(np.abs(shifts).max()) if len(shifts) else 0.0
-    d = np.hypot(poses[:, 0] - x, poses[:, 1] - y)
-    near = np.flatnonzero(d < 2 * (audit.machine.r_max + hd) + 2 * step)
-    judged = [int(k) for k, j in enumerate(near) if d[j] < audit.machine.r_max + hd + step]
-    me = int(np.flatnonzero(near == index)[0])
-    sub = poses[near].copy()
-    before = {r.index for r in audit.residues(sub, only=judged)}
     cands = [(x + dx, y + dy, yaw) for dx, dy in shifts]
     ok = free(cands)
     for k, (c, f) in enumerate(zip(cands, ok)):
-        if not f:
-            continue
-        sub[me] = c
-        after = {r.index for r in audit.residues(sub, only=judged)}
-        if me not in after and after <= before:
+        if f and audit.change_ok(poses, c, replace=index):
             return k
     return None
 

@@ -15,7 +15,9 @@ exit→entry distances).
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 
 import networkx as nx
@@ -134,6 +136,18 @@ def _alpha(subroutine: str, theta: float) -> float:
     return theta if subroutine.startswith("along") else theta + math.pi / 2
 
 
+def _own_axis(cfg: PlannerConfig, cell: Polygon, theta: float, cand: list[Pattern]) -> Iterator[tuple[str, float]]:
+    """The cell's own main axis as a last lane direction - a generator, so it is looked
+    at only after the θ and θ + 90° lanes: used when none of their patterns fits (a
+    street crossing the sweep obliquely, narrower than a stand's length both ways)."""
+    if not cfg.cell_axis_lanes or any(p.feasible for p in cand):
+        return
+    a = main_axis(cell)
+    off = (a - theta) % (math.pi / 2)
+    if min(off, math.pi / 2 - off) >= math.radians(10):  # else as good as the lanes tried
+        yield ("axis", a)
+
+
 def _needs_shift(hit) -> bool:
     """Whether sideways-shifted lanes are worth trying: always for a single lane (a shifted
     lane can be shorter: the dig zones reach further ahead off the lane's axis), for
@@ -166,8 +180,8 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
     for c in order:
         cache: dict[tuple[float, int], tuple[CellLanes, list[tuple[RunEval, RunEval]]] | None] = {}
         cand: list[Pattern] = []
-        for sub in cfg.subroutines:
-            a = _alpha(sub, theta)
+        subs = [(sub, _alpha(sub, theta)) for sub in cfg.subroutines]
+        for sub, a in itertools.chain(subs, _own_axis(cfg, cells[c], theta, cand)):
             for side in (0, 1, -1, 0.5, -0.5) if cfg.shift_lanes else (0,):
                 if side and not _needs_shift(cache.get((a, 0))):
                     continue  # centred lanes are clean: shifting cannot do better

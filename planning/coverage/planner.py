@@ -31,6 +31,7 @@ from planning.coverage.collision import DUG_TOL, Blocker, DigOrderCheck, footpri
 from planning.coverage.closing import closing_pattern
 from planning.coverage.corner_dp import pattern_poses
 from planning.coverage.dug_ground import DugGroundAudit, closing_stand, shifted_stand
+from planning.coverage.gap_stands import GapConfig, add_gap_stands
 from planning.coverage.dumping import DumpReach
 from planning.coverage.lanes import lane_to_world
 from planning.coverage.orientation import AreaContext, ThetaPlan, main_axis, optimise_orientation, order_areas, weights_of
@@ -147,7 +148,14 @@ def plan_areas(
         dug_before.append(areas[i])
     _repair_cross_area(machine, config, areas, plans, stands, order, static_parts, dumpr)
     audit = DugGroundAudit(machine, dig_l, config.dug_check_shrink_m, config.dug_audit_tolerance_m)
-    audit_warnings, n_on_dug = _audit_dug_ground(audit, machine, config, plans, stands, order, static)
+    seq = _Sequence(machine, config, plans, order, static)
+    n_gap = 0
+    if config.gap_stands:
+        gap = GapConfig(sample_m=config.coverage_sample_m, min_gain_m2=weights_of(machine, config).c_n / max(weights_of(machine, config).c_a, 1e-9))
+        n_gap = add_gap_stands(machine, dig_l, audit, seq.poses, seq.ends, seq.free, seq.insert, static.parts, gap)
+    audit_warnings, n_on_dug = _audit_dug_ground(audit, seq, config.dug_audit_max_stands)
+    for a in seq.touched:
+        stands[a] = _stands(plans[a])
 
     plan = Plan(
         crs=CRS.from_user_input(crs) if crs is not None else None,  # type: ignore[arg-type]
@@ -164,6 +172,7 @@ def plan_areas(
     plan.warnings.extend(audit_warnings)
     _metrics(plan, areas, ox, oy, machine, config, plans, order)
     plan.metrics["n_on_dug_ground"] = n_on_dug
+    plan.metrics["n_gap_stands"] = n_gap
     plan.metrics["plan_time_s"] = time.perf_counter() - t0
     return plan
 
@@ -206,65 +215,104 @@ def _repair_cross_area(machine, config, areas, plans, stands, order, static_part
         done.extend(own.tolist())
 
 
-def _audit_dug_ground(audit: DugGroundAudit, machine, config: PlannerConfig, plans, stands, order, static: Blocker) -> tuple[list[str], int]:
+class _Sequence:
+    """The stands of all areas in execution order, and inserting a one-stand pattern
+    after a pattern end (closing and gap stands) or moving a stand along its lane."""
+
+    def __init__(self, machine: MachineProfile, config: PlannerConfig, plans, order, static: Blocker) -> None:
+        self.machine, self.plans, self.order, self.static = machine, plans, order, static
+        self.weights = weights_of(machine, config)
+        self.touched: set[int] = set()  # areas whose patterns changed
+        self._build()
+
+    def _build(self) -> None:
+        rows, ends, where = [], [], []
+        n0 = 0
+        for a in self.order:
+            poses, owner = pattern_poses(self.plans[a].patterns)
+            rows.append(poses)
+            for k in range(len(self.plans[a].patterns)):
+                ends.append(n0 + int(np.searchsorted(owner, k, side="right")))
+                where.append((a, k))
+            n0 += len(poses)
+        self.poses = np.concatenate(rows) if rows else np.empty((0, 3))
+        self.ends = np.asarray(ends, dtype=np.int64)
+        self.where = where
+
+    def free(self, cands: list[tuple[float, float, float]]) -> np.ndarray:
+        """Which stands are clear of obstacles and no-drive ground (footprint with margin)."""
+        if not cands:
+            return np.zeros(0, dtype=bool)
+        fps = np.array([footprint_polygon(self.machine, x, y, yaw, True) for x, y, yaw in cands], dtype=object)
+        return ~self.static.hits(fps) if self.static else np.ones(len(cands), dtype=bool)
+
+    def insert(self, at: int, stand: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """A one-stand pattern after the pattern ending at index ``at`` (the first such)."""
+        x, y, yaw = stand
+        a, k = self.where[int(np.flatnonzero(self.ends == at)[0])]
+        pats = self.plans[a].dp.patterns
+        prev = pats[k].exit
+        nxt = pats[k + 1].entry if k + 1 < len(pats) else None
+        pats.insert(k + 1, closing_pattern(pats[k].cell, x, y, yaw, self.weights))
+        extra = math.dist(prev, (x, y)) + (math.dist((x, y), nxt) - math.dist(prev, nxt) if nxt is not None else 0.0)
+        self.plans[a].terms["path_length_m"] = self.plans[a].terms.get("path_length_m", 0.0) + extra
+        self.touched.add(a)
+        self._build()
+        return self.poses, self.ends
+
+    def shift(self, audit: DugGroundAudit, i: int) -> bool:
+        """Move stand ``i`` along its lane, by up to half the pose spacing, off the dug
+        ground under it (:func:`shifted_stand`); True if it moved."""
+        p = int(np.searchsorted(self.ends, i, side="right"))  # the pattern holding stand i
+        a, k = self.where[p]
+        pat = self.plans[a].dp.patterns[k]
+        j = i - (int(self.ends[p - 1]) if p > 0 else 0)
+        steps = np.arange(0.1, 0.5 * pose_spacing(self.machine) + 1e-9, 0.1)
+        du = np.ravel(np.column_stack([steps, -steps]))  # nearest first
+        for r in pat.runs:
+            if j >= len(r.u):
+                j -= len(r.u)
+                continue
+            # The lane axis (u) in the plane; a stand keeps its lane and heading.
+            c, s = math.cos(pat.alpha), math.sin(pat.alpha)
+            pick = shifted_stand(audit, self.poses, i, np.column_stack([du * c, du * s]), self.free)
+            if pick is None:
+                return False
+            u = np.array(r.u, dtype=np.float64)
+            u[j] += float(du[pick])
+            r.u = u
+            self.touched.add(a)
+            self._build()
+            return True
+        return False
+
+
+def _audit_dug_ground(audit: DugGroundAudit, seq: _Sequence, max_stands: int) -> tuple[list[str], int]:
     """The final audit of the whole sequence (all areas, execution order) in the plane
     (:mod:`planning.coverage.dug_ground`): a stand on ground dug before it - a sliver
     the search's grid stepped over - gets a closing stand after the last stand over
-    that ground, at a pattern end. Returns warnings and the stands left on dug ground."""
-    weights = weights_of(machine, config)
-
-    def sequence():
-        rows, ends, where = [], [], []
-        for a in order:
-            poses, owner = pattern_poses(plans[a].patterns)
-            n0 = sum(len(r) for r in rows)
-            rows.append(poses)
-            for k in range(len(plans[a].patterns)):
-                ends.append(n0 + int(np.searchsorted(owner, k, side="right")))
-                where.append((a, k))
-        return np.concatenate(rows) if rows else np.empty((0, 3)), np.asarray(ends, dtype=np.int64), where
-
-    def free(cands):
-        fps = np.array([footprint_polygon(machine, x, y, yaw, True) for x, y, yaw in cands], dtype=object)
-        return ~static.hits(fps) if static else np.ones(len(cands), dtype=bool)
-
-    seq, ends, where = sequence()
-    pending = [r.index for r in audit.residues(seq)]
-    touched: set[int] = set()
+    that ground, at a pattern end, or else moves along its lane. Returns warnings and
+    the number of stands left on dug ground."""
+    pending = [r.index for r in audit.residues(seq.poses)]
     failed: list[int] = []
-    budget = config.dug_audit_max_stands
+    budget = max_stands
     while pending:
         i = pending.pop(0)
-        res = audit.residues(seq, only=[i])
+        res = audit.residues(seq.poses, only=[i])
         while res and budget > 0:
-            found = closing_stand(audit, seq, res[0], ends, free)
-            if found is None:
-                if _shift_stand(audit, plans, where, ends, seq, i, free):
-                    touched.add(where[int(np.searchsorted(ends, i, side="right"))][0])
-                    budget -= 1
-                    seq, ends, where = sequence()
-                    res = audit.residues(seq, only=[i])
-                    continue
-                break
-            at, (x, y, yaw) = found
-            a, k = where[int(np.flatnonzero(ends == at)[0])]
-            pats = plans[a].dp.patterns
-            prev = pats[k].exit
-            nxt = pats[k + 1].entry if k + 1 < len(pats) else None
-            pats.insert(k + 1, closing_pattern(pats[k].cell, x, y, yaw, weights))
-            extra = math.dist(prev, (x, y)) + (math.dist((x, y), nxt) - math.dist(prev, nxt) if nxt is not None else 0.0)
-            plans[a].terms["path_length_m"] = plans[a].terms.get("path_length_m", 0.0) + extra
-            touched.add(a)
             budget -= 1
-            seq, ends, where = sequence()
-            pending = [p + 1 if p >= at else p for p in pending]
-            i = i + 1 if i >= at else i
-            res = audit.residues(seq, only=[i])
+            found = closing_stand(audit, seq.poses, res[0], seq.ends, seq.free)
+            if found is not None:
+                at, stand = found
+                seq.insert(at, stand)
+                pending = [p + 1 if p >= at else p for p in pending]
+                i = i + 1 if i >= at else i
+            elif not seq.shift(audit, i):
+                break
+            res = audit.residues(seq.poses, only=[i])
         if res:
             failed.append(i)
-    for a in touched:
-        stands[a] = _stands(plans[a])
-    left = audit.residues(seq) if failed else []
+    left = audit.residues(seq.poses) if failed else []
     warnings = []
     if left:
         warnings.append(
@@ -272,31 +320,6 @@ def _audit_dug_ground(audit: DugGroundAudit, machine, config: PlannerConfig, pla
             f"(first: pose {left[0].index}); no closing stand was found for them"
         )
     return warnings, len(left)
-
-
-def _shift_stand(audit: DugGroundAudit, plans, where, ends, seq: np.ndarray, i: int, free) -> bool:
-    """Move stand ``i`` along its lane, by up to half the pose spacing, off the dug
-    ground under it (:func:`shifted_stand`); True if it moved."""
-    p = int(np.searchsorted(ends, i, side="right"))  # the pattern holding stand i
-    a, k = where[p]
-    pat = plans[a].dp.patterns[k]
-    j = i - (int(ends[p - 1]) if p > 0 else 0)
-    steps = np.arange(0.1, 0.5 * pose_spacing(audit.machine) + 1e-9, 0.1)
-    du = np.ravel(np.column_stack([steps, -steps]))  # nearest first
-    for r in pat.runs:
-        if j >= len(r.u):
-            j -= len(r.u)
-            continue
-        # The lane axis (u) in the plane; a stand keeps its lane and heading.
-        c, s = math.cos(pat.alpha), math.sin(pat.alpha)
-        pick = shifted_stand(audit, seq, i, np.column_stack([du * c, du * s]), free)
-        if pick is None:
-            return False
-        u = np.array(r.u, dtype=np.float64)
-        u[j] += float(du[pick])
-        r.u = u
-        return True
-    return False
 
 
 def _narrow_cell_warnings(plan: Plan, ox: float, oy: float, machine: MachineProfile, config: PlannerConfig) -> list[str]:
