@@ -205,6 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--datasets", default=",".join(PAPER), help="comma-separated subset of the five datasets")
     ap.add_argument("--out", type=Path, default=None, help="results JSON (default bench/results/planner.json for the default run, planner_full[_DATASETS].json otherwise)")
     ap.add_argument("--md", type=Path, default=SECTION, help="BENCHMARKS section (markdown)")
+    ap.add_argument("--no-fixed-axis", action="store_true", help="skip the θ = φ ablation (full runs: it adds about a third)")
     ap.add_argument("--render", action="store_true", help="only rewrite the markdown section from the recorded results")
     args = ap.parse_args(argv)
     if args.render:
@@ -241,6 +242,8 @@ def main(argv: list[str] | None = None) -> int:
             sites, sources = _sites(ds, args.limit, args.crop_limit, args.full)
             notes.append(attribution(*sources))
             for label, planner, opt in RUNS:
+                if args.no_fixed_axis and planner == "full" and not opt:
+                    continue
                 spec = RunSpec(planner, machine, PlannerConfig(optimize_orientation=opt) if planner == "full" else None)
                 t0 = time.perf_counter()
                 res = run_sites(sites, spec, client=client)

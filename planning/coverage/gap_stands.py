@@ -175,8 +175,8 @@ def add_gap_stands(
             reached = (ras.dig[r0:r1, c0:c1] & ~todo).astype(np.float32)
             clean = np.stack([correlate(reached, q, mode="same", method="fft") < 0.5 for q in w_under]) if reached.any() else np.ones_like(good)
             placed = False
-            for want_clean, tries in ((True, cfg.tries), (False, cfg.tries // 3)):
-                kk, rr, cc = np.nonzero(good & (clean if want_clean else ~clean))
+            for mask, tries in ((clean, cfg.tries), (~clean, cfg.tries // 3)):
+                kk, rr, cc = np.nonzero(good & mask)
                 order = np.argsort(-gains[kk, rr, cc], kind="stable")
                 cands, keys = [], []
                 for q in order:
@@ -217,7 +217,7 @@ def _principal_axis(ix: np.ndarray, iy: np.ndarray) -> float:
     if len(ix) < 3:
         return 0.0
     c = np.cov(np.vstack([ix, iy]).astype(np.float64))
-    w, v = np.linalg.eigh(c)
+    _, v = np.linalg.eigh(c)
     return float(math.atan2(v[1, -1], v[0, -1]))
 
 
