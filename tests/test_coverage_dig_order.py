@@ -140,7 +140,7 @@ def test_coverage_stand_digs_the_patch_a_lane_end_leaves_against_a_wall():
     fid = "way/89902507"
     site = building_site("exterior", fid, fp.polygons[fp.ids.index(fid)])
     common = dict(obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
-    without = _bench_check(site, plan_areas(site.dig, M, PlannerConfig(coverage_stands=False), **common))
+    without = _bench_check(site, plan_areas(site.dig, M, PlannerConfig(coverage_stands=False, gap_stands=False), **common))
     plan = plan_areas(site.dig, M, PlannerConfig(), **common)
     with_stands = _bench_check(site, plan)
     assert with_stands.coverage_strict >= 0.98 > without.coverage_strict

@@ -150,6 +150,9 @@ def plan_areas(
     audit = DugGroundAudit(machine, dig_l, config.dug_check_shrink_m, config.dug_audit_tolerance_m)
     seq = _Sequence(machine, config, plans, order, static)
     n_gap = 0
+    # Repair first, while there is room round the slivers; gap stands never put a stand
+    # on dug ground, the second audit confirms it.
+    _audit_dug_ground(audit, seq, config.dug_audit_max_stands)
     if config.gap_stands:
         gap = GapConfig(sample_m=config.coverage_sample_m, min_gain_m2=weights_of(machine, config).c_n / max(weights_of(machine, config).c_a, 1e-9))
         n_gap = add_gap_stands(machine, dig_l, audit, seq.poses, seq.ends, seq.free, seq.insert, static.parts, gap)
