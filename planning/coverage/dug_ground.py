@@ -97,18 +97,39 @@ class DugGroundAudit:
         hl, hw = footprint_half_extents(machine, margin=False)
         hl, hw = max(hl - shrink, 1e-3), max(hw - shrink, 1e-3)
         self._fp = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
+        self._cache: dict[str, dict[tuple[float, float, float], list]] = {}
 
     # -- geometry of a sequence ------------------------------------------------------------
 
     def footprints(self, poses: np.ndarray) -> np.ndarray:
-        return _place(self._fp, poses)
+        return self._cached(poses, "fp", [self._fp])
 
     def zones(self, poses: np.ndarray, outer: bool) -> tuple[np.ndarray, np.ndarray]:
-        """Dig-zone polygons of the poses (grown if ``outer``, else shrunk) and the pose of each."""
+        """Dig-zone polygons of the poses (grown if ``outer``, else shrunk) and the pose
+        of each (zone-major: all poses' first zone, then the second, ...)."""
         rings = self._outer if outer else self._inner
-        polys = np.concatenate([_place(r, poses) for r in rings]) if len(poses) else np.empty(0, dtype=object)
+        polys = self._cached(poses, "outer" if outer else "inner", rings)
         owner = np.tile(np.arange(len(poses)), len(rings))
         return polys, owner
+
+    def _cached(self, poses: np.ndarray, kind: str, rings: list[np.ndarray]) -> np.ndarray:
+        """Polygons of ``rings`` placed at each pose, zone-major; each pose's placed
+        once (the repairs test the same stands in many combinations)."""
+        cache = self._cache.setdefault(kind, {})
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        keys = [tuple(p) for p in poses.tolist()]
+        missing = [k for k in dict.fromkeys(keys) if k not in cache]
+        if missing:
+            arr = np.asarray(missing, dtype=np.float64)
+            placed = [_place(r, arr) for r in rings]
+            for j, k in enumerate(missing):
+                cache[k] = [pl[j] for pl in placed]
+        if not keys:
+            return np.empty(0, dtype=object)
+        out = np.empty(len(rings) * len(keys), dtype=object)
+        for r in range(len(rings)):
+            out[r * len(keys) : (r + 1) * len(keys)] = [cache[k][r] for k in keys]
+        return out
 
     def _residue(self, fp, earlier: np.ndarray, later: np.ndarray) -> BaseGeometry | None:
         """``fp ∩ D ∩ ∪ earlier \\ ∪ later`` if it is more than float noise, else None."""
@@ -169,7 +190,14 @@ class DugGroundAudit:
 
     def change_ok(self, poses: np.ndarray, stand: tuple[float, float, float], *, at: int | None = None, replace: int | None = None) -> bool:
         """Would inserting ``stand`` before index ``at`` (or putting it in place of stand
-        ``replace``) leave it on no dug ground and put no other stand newly on dug ground?
+        ``replace``) leave it on no dug ground and put no other stand newly on dug ground?"""
+        if replace is not None:
+            return self.first_ok(poses, stand, [], replace=replace) is not None
+        return self.first_ok(poses, stand, [at]) is not None
+
+    def first_ok(self, poses: np.ndarray, stand: tuple[float, float, float], ats: list[int], replace: int | None = None) -> int | None:
+        """The first of the insertion indices ``ats`` where :meth:`change_ok` holds (or,
+        with ``replace``, that index if replacing the stand there is fine); None if none.
 
         Only stands near it can change: its own footprint sees stands within reach, and
         a stand's verdict changes only if the new stand's zones touch its footprint, so
@@ -188,12 +216,15 @@ class DugGroundAudit:
             sub = sub.copy()
             sub[me] = stand
             after = {r.index for r in self.residues(sub, only=judged)}
-            return me not in after and after <= before - {me}
-        me = int(np.searchsorted(near, at))
-        sub = np.insert(sub, me, np.asarray(stand, dtype=np.float64), axis=0)
-        shift = [k + 1 if k >= me else k for k in judged]
-        after = {r.index for r in self.residues(sub, only=[me, *shift])}
-        return me not in after and after <= {k + 1 if k >= me else k for k in before}
+            return replace if me not in after and after <= before - {me} else None
+        for at in ats:
+            me = int(np.searchsorted(near, at))
+            trial = np.insert(sub, me, np.asarray(stand, dtype=np.float64), axis=0)
+            shift = [k + 1 if k >= me else k for k in judged]
+            after = {r.index for r in self.residues(trial, only=[me, *shift])}
+            if me not in after and after <= {k + 1 if k >= me else k for k in before}:
+                return at
+        return None
 
     def first_reacher(self, poses: np.ndarray, stand: tuple[float, float, float]) -> int:
         """Index of the first stand whose dig zones (grown) reach dig ground under

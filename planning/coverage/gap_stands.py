@@ -47,8 +47,8 @@ class GapConfig:
     yaws: int = 16  # headings tried
     min_gain_m2: float = 2.0
     max_stands: int = 200
-    tries: int = 24  # best free candidates tried per round
-    positions: int = 3  # pattern ends tried per candidate (and the sequence's end)
+    tries: int = 12  # best free candidates tried per round (a third as many on dug ground)
+    positions: int = 2  # pattern ends tried per candidate (and the sequence's end)
 
 
 class _Raster:
@@ -196,14 +196,15 @@ def add_gap_stands(
                         break
                     tried += 1
                     first = audit.first_reacher(poses, c)
-                    for at in _positions(poses, ends, c, cfg.positions, first):
-                        if (at == len(poses) and first == len(poses)) or audit.change_ok(poses, c, at=at):
-                            poses, ends = insert(at, c)
-                            ras.mark(machine, c)
-                            added += 1
-                            placed = True
-                            break
-                    if placed:
+                    mid = [a for a in _positions(poses, ends, c, cfg.positions, first) if a != len(poses)]
+                    at = audit.first_ok(poses, c, mid) if mid else None
+                    if at is None and first == len(poses):
+                        at = len(poses)  # at the end, a stand nothing reaches under is fine
+                    if at is not None:
+                        poses, ends = insert(at, c)
+                        ras.mark(machine, c)
+                        added += 1
+                        placed = True
                         break
                 if placed:
                     break
