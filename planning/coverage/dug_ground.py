@@ -195,34 +195,46 @@ class DugGroundAudit:
             return self.first_ok(poses, stand, [], replace=replace) is not None
         return self.first_ok(poses, stand, [at]) is not None
 
-    def first_ok(self, poses: np.ndarray, stand: tuple[float, float, float], ats: list[int], replace: int | None = None) -> int | None:
+    def first_ok(self, poses: np.ndarray, stand: tuple[float, float, float], ats: list[int], replace: int | None = None, fix: int | None = None) -> int | None:
         """The first of the insertion indices ``ats`` where :meth:`change_ok` holds (or,
-        with ``replace``, that index if replacing the stand there is fine); None if none.
+        with ``replace``, that index if putting ``stand`` in place of the stand there is
+        fine: it stands on no dug ground, or, with ``fix``, stand ``fix`` no longer
+        does); None if none. No stand may come to stand on dug ground, nor on more of
+        it than before.
 
         Only stands near it can change: its own footprint sees stands within reach, and
         a stand's verdict changes only if the new stand's zones touch its footprint, so
         the test runs on the stands within twice that of it."""
         x, y = float(stand[0]), float(stand[1])
-        reach = self.machine.r_max + float(np.hypot(*self._fp[0]))
+        reach = self.machine.r_max + float(np.hypot(*self._fp[0])) + 2.0  # + a moved stand's shift
         d = np.hypot(poses[:, 0] - x, poses[:, 1] - y) if len(poses) else np.empty(0)
         if replace is not None:
             d[replace] = 0.0
-        near = np.flatnonzero(d < 2 * reach + 1.0)
+        near = np.flatnonzero(d < 2 * reach)
         sub = poses[near]
-        judged = [k for k, j in enumerate(near) if d[j] < reach + 1.0]
-        before = {r.index for r in self.residues(sub, only=judged)} if len(sub) > 1 else set()
+        judged = [k for k, j in enumerate(near) if d[j] < reach]
+        before = {r.index: r.geometry.area for r in self.residues(sub, only=judged)} if len(sub) > 1 else {}
+
+        def no_worse(after: dict[int, float], base: dict[int, float]) -> bool:
+            return all(k in base and a <= base[k] * (1 + 1e-9) + 1e-12 for k, a in after.items())
+
         if replace is not None:
             me = int(np.flatnonzero(near == replace)[0])
             sub = sub.copy()
             sub[me] = stand
-            after = {r.index for r in self.residues(sub, only=judged)}
-            return replace if me not in after and after <= before - {me} else None
+            after = {r.index: r.geometry.area for r in self.residues(sub, only=judged)}
+            if fix is None:
+                ok = me not in after and no_worse(after, before)
+            else:
+                f = int(np.flatnonzero(near == fix)[0]) if fix in near else -1
+                ok = f >= 0 and f not in after and no_worse(after, before)
+            return replace if ok else None
         for at in ats:
             me = int(np.searchsorted(near, at))
             trial = np.insert(sub, me, np.asarray(stand, dtype=np.float64), axis=0)
             shift = [k + 1 if k >= me else k for k in judged]
-            after = {r.index for r in self.residues(trial, only=[me, *shift])}
-            if me not in after and after <= {k + 1 if k >= me else k for k in before}:
+            after = {r.index: r.geometry.area for r in self.residues(trial, only=[me, *shift])}
+            if me not in after and no_worse(after, {k + 1 if k >= me else k: a for k, a in before.items()}):
                 return at
         return None
 
@@ -309,16 +321,18 @@ def shifted_stand(
     index: int,
     shifts: np.ndarray,
     free: Callable[[list[tuple[float, float, float]]], np.ndarray],
+    fix: int | None = None,
 ) -> int | None:
     """Which of ``shifts`` (K × 2 world offsets, smallest first) moves stand ``index``
-    so that it no longer stands on dug ground and no stand near it newly does (the
-    first such); None if none does. The fallback where every closing stand would stand
-    on dug ground itself (late in a sequence, everything round a sliver is dug)."""
+    so that it no longer stands on dug ground (or, with ``fix``, stand ``fix`` no longer
+    does: ``index`` reaches under it) and no stand near it comes to (the first such);
+    None if none does. The fallback where every closing stand would stand on dug ground
+    itself (late in a sequence, everything round a sliver is dug)."""
     x, y, yaw = map(float, poses[index])
     cands = [(x + dx, y + dy, yaw) for dx, dy in shifts]
     ok = free(cands)
     for k, (c, f) in enumerate(zip(cands, ok)):
-        if f and audit.change_ok(poses, c, replace=index):
+        if f and audit.first_ok(poses, c, [], replace=index, fix=fix) is not None:
             return k
     return None
 

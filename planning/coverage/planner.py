@@ -263,9 +263,10 @@ class _Sequence:
         self._build()
         return self.poses, self.ends
 
-    def shift(self, audit: DugGroundAudit, i: int) -> bool:
+    def shift(self, audit: DugGroundAudit, i: int, fix: int | None = None) -> bool:
         """Move stand ``i`` along its lane, by up to half the pose spacing, off the dug
-        ground under it (:func:`shifted_stand`); True if it moved."""
+        ground under it - or, with ``fix``, so that it no longer reaches the dug ground
+        under stand ``fix`` (:func:`shifted_stand`); True if it moved."""
         p = int(np.searchsorted(self.ends, i, side="right"))  # the pattern holding stand i
         a, k = self.where[p]
         pat = self.plans[a].dp.patterns[k]
@@ -278,7 +279,7 @@ class _Sequence:
                 continue
             # The lane axis (u) in the plane; a stand keeps its lane and heading.
             c, s = math.cos(pat.alpha), math.sin(pat.alpha)
-            pick = shifted_stand(audit, self.poses, i, np.column_stack([du * c, du * s]), self.free)
+            pick = shifted_stand(audit, self.poses, i, np.column_stack([du * c, du * s]), self.free, fix)
             if pick is None:
                 return False
             u = np.array(r.u, dtype=np.float64)
@@ -310,8 +311,8 @@ def _audit_dug_ground(audit: DugGroundAudit, seq: _Sequence, max_stands: int) ->
                 seq.insert(at, stand)
                 pending = [p + 1 if p >= at else p for p in pending]
                 i = i + 1 if i >= at else i
-            elif not seq.shift(audit, i):
-                break
+            elif not seq.shift(audit, i) and not any(seq.shift(audit, j, fix=i) for j in res[0].reachers):
+                break  # neither a closing stand, nor moving it or an earlier stand reaching under it
             res = audit.residues(seq.poses, only=[i])
         if res:
             failed.append(i)
