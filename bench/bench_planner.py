@@ -56,11 +56,13 @@ def _sites(dataset: str, limit: int | None, crop_limit: int | None, full: bool):
     if dataset in CROP_DATASETS:
         fp = read_footprints(DATA / "zurich_buildings_all.geojson")
         win = read_footprints(DATA / "zurich_crops_dev.geojson")
+        # Smallest windows first (a 1 km crop holds a thousand buildings: minutes to
+        # hours a site), so an interrupted full run has done the small ones.
+        order = sorted(range(len(win.polygons)), key=lambda i: win.polygons[i].area)
         if not full and crop_limit is not None:
-            # The smallest windows: a 1 km crop holds a thousand buildings (minutes a site).
-            order = sorted(range(len(win.polygons)), key=lambda i: win.polygons[i].area)[:crop_limit]
-            win.ids = [win.ids[i] for i in order]
-            win.polygons = [win.polygons[i] for i in order]
+            order = order[:crop_limit]
+        win.ids = [win.ids[i] for i in order]
+        win.polygons = [win.polygons[i] for i in order]
         return build_sites(dataset, fp, win), (fp, win)
     fp = read_footprints(DATA / "zurich_foundations_dev.geojson")
     return build_sites(dataset, fp, limit=None if full else limit), (fp,)
@@ -206,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="results JSON (default bench/results/planner.json for the default run, planner_full[_DATASETS].json otherwise)")
     ap.add_argument("--md", type=Path, default=SECTION, help="BENCHMARKS section (markdown)")
     ap.add_argument("--no-fixed-axis", action="store_true", help="skip the θ = φ ablation (full runs: it adds about a third)")
+    ap.add_argument("--journal", type=Path, default=None, help="append each finished site here (JSON lines) and skip the sites already in it: a long run resumes where it stopped (default for --full: the results file with .journal.jsonl; delete it when the planner changes)")
     ap.add_argument("--render", action="store_true", help="only rewrite the markdown section from the recorded results")
     args = ap.parse_args(argv)
     if args.render:
@@ -234,6 +237,8 @@ def main(argv: list[str] | None = None) -> int:
             tag = ("full" if args.full else "subset") + ("" if datasets == list(PAPER) else "_" + "+".join(datasets))
             args.out = RESULTS.with_name(f"planner_{tag}.json")
     machine = MachineProfile()
+    journal = args.journal if args.journal is not None else (args.out.with_suffix(".journal.jsonl") if args.full else None)
+    done = _read_journal(journal)
     summaries: list[dict[str, Any]] = []
     notes: list[str | None] = []
     t_all = time.perf_counter()
@@ -246,9 +251,15 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 spec = RunSpec(planner, machine, PlannerConfig(optimize_orientation=opt) if planner == "full" else None)
                 t0 = time.perf_counter()
-                res = run_sites(sites, spec, client=client)
+                have = done.get((ds, label), {})
+                todo = [x for x in sites if x.id not in have]
+                new = run_sites(todo, spec, client=client, on_done=_journal_writer(journal, ds, label))
+                by_id = {**have, **{r["id"]: r for r in new}}
+                res = [by_id[x.id] for x in sites if x.id in by_id]
                 s = summarize(res, ds, spec, notes[-1])
                 s["wall_s"] = time.perf_counter() - t0
+                if have:
+                    s["resumed_sites"] = len(have)  # from the journal: wall_s covers the rest only
                 summaries.append(s)
                 console.print(f"{TITLES[ds]:<34} {label:<12} {len(sites):>4} sites  success {100 * (s['success_rate'] or 0):5.1f} %  {s['wall_s']:6.1f} s wall")
     wall = time.perf_counter() - t_all
@@ -288,6 +299,42 @@ def main(argv: list[str] | None = None) -> int:
     render(args.md, primary=args.out)
     console.print(f"wrote {args.out} and {args.md}")
     return 0
+
+
+def _read_journal(path: Path | None) -> dict[tuple[str, str], dict[str, dict[str, Any]]]:
+    """(dataset, run label) -> site id -> result row, from a journal of finished sites."""
+    out: dict[tuple[str, str], dict[str, dict[str, Any]]] = {}
+    if path is None or not path.exists():
+        return out
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut off when the run was killed
+        out.setdefault((rec["dataset"], rec["run"]), {})[rec["row"]["id"]] = rec["row"]
+    return out
+
+
+def _journal_writer(path: Path | None, dataset: str, label: str):
+    """A callback appending each finished site to the journal (flushed: a kill loses at most one line)."""
+    if path is None:
+        return None
+    from planning.io.plan_json import json_safe
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+    def write(row: dict[str, Any]) -> None:
+        with path.open("ab+") as f:
+            f.seek(0, os.SEEK_END)
+            if f.tell():
+                f.seek(-1, os.SEEK_END)
+                cut = f.read(1) != b"\n"  # a line cut off by a kill: start a fresh one
+            else:
+                cut = False
+            text = ("\n" if cut else "") + json.dumps(json_safe({"dataset": dataset, "run": label, "row": row}), allow_nan=False) + "\n"
+            f.write(text.encode())
+
+    return write
 
 
 def render(md: Path = SECTION, primary: Path | None = None) -> None:

@@ -110,3 +110,23 @@ def test_bench_planner_script_writes_results_and_section(tmp_path: Path):
     assert all(r["sites"] == 2 for r in doc["runs"]) and set(doc["ratios"]["foundations"]) >= {"S_p", "S_w", "coverage"}
     text = md.read_text()
     assert "| Foundations | full | 2 |" in text and "19.89" in text and "© OpenStreetMap contributors, ODbL 1.0" in text
+
+
+def test_planner_bench_journal_resumes_and_survives_a_cut_line(tmp_path):
+    """A long run appends each finished site; a rerun skips them, and a last line cut
+    off by a kill is ignored."""
+    from bench.bench_planner import _journal_writer, _read_journal
+
+    path = tmp_path / "run.journal.jsonl"
+    write = _journal_writer(path, "crops", "full")
+    write({"id": "63", "success": True, "plan_time_s": 1.5, "S_p": float("nan")})
+    write({"id": "42", "success": False, "plan_time_s": 2.0})
+    with path.open("a") as f:
+        f.write('{"dataset": "crops", "run": "full", "row": {"id": "9')  # killed mid-line
+    done = _read_journal(path)
+    assert set(done) == {("crops", "full")}
+    assert set(done[("crops", "full")]) == {"63", "42"}
+    write({"id": "95", "success": True, "plan_time_s": 3.0})  # the resumed run goes on
+    assert set(_read_journal(path)[("crops", "full")]) == {"63", "42", "95"}
+    assert done[("crops", "full")]["63"]["S_p"] is None  # NaN is not JSON
+    assert _read_journal(tmp_path / "missing.jsonl") == {}
