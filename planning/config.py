@@ -56,6 +56,7 @@ class PlannerConfig(BaseModel):
     # ... and, once every area is planned, stands anywhere on the site for the ground no
     # dig zone reaches (gaps the areas' sweeps leave: oblique streets, passages).
     gap_stands: bool = True
+    gap_stands_per_ha: float = Field(100.0, ge=0)  # at most this many gap stands a hectare of dig area (at least 200)
     # The exact dug-ground test: zones of earlier stands grown, of later ones shrunk by
     # this (≥ the half diagonal of coverage_sample_m: then no finer raster finds a stand
     # on dug ground the grid missed); footprint (no safety margin) shrunk by the other.

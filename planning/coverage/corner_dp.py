@@ -126,17 +126,10 @@ def evaluate_runs(
     return out
 
 
-def evaluate_run(
-    run: LaneRun,
-    alpha: float,
-    footprints: Footprints,
-    static: Blocker,
-    dug: Blocker,
-    dump: DumpReach | None,
-    truncate: bool,
-) -> RunEval:
-    """Pull in blocked end stands, reject lanes blocked in the middle, then check dumping."""
-    return evaluate_runs([run], alpha, footprints, static, dug, dump, truncate)[0]
+def evaluate_run(run: LaneRun, *args, **kwargs) -> RunEval:  # noqa: ANN002, ANN003 - evaluate_runs' arguments
+    """Pull in blocked end stands, reject lanes blocked in the middle, then check dumping
+    (:func:`evaluate_runs` for one run)."""
+    return evaluate_runs([run], *args, **kwargs)[0]
 
 
 def _blocked(run: LaneRun, alpha: float, truncate: bool, hit_static: np.ndarray, hit_dug: np.ndarray) -> tuple[RunEval, slice | None, list[tuple[str, float, float]]]:

@@ -427,12 +427,8 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64, c
                 # coverage stands); it gets no lanes of its own.
                 dropped.append(allowed[k][0].cell)
                 del allowed[k], blockers[k]
-                fixed = [[q] for q in prefix] + allowed[k:]
-                dp = corner_dp(fixed, blockers, ctx.weights)
-                if not math.isfinite(dp.cost):
+                if not _rerun_dp(ctx, tp, prefix, allowed[k:], blockers):
                     break
-                tp.dp = dp
-                _score(ctx, tp)
                 continue
         if not ok:
             fail = (k, blamed[0] if blamed else k)
@@ -441,15 +437,21 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, max_backtrack: int = 64, c
         if closing:
             allowed[k + 1 : k + 1] = [[c] for c in closing]
             blockers[k + 1 : k + 1] = [blockers[k]] * len(closing)
-        fixed = [[q] for q in prefix] + allowed[k:]
-        dp = corner_dp(fixed, blockers, ctx.weights)
-        if not math.isfinite(dp.cost):
+        if not _rerun_dp(ctx, tp, prefix, allowed[k:], blockers):
             break
-        tp.dp = dp
-        _score(ctx, tp)
     tp.dp = original
     _score(ctx, tp)
     return fail
+
+
+def _rerun_dp(ctx: AreaContext, tp: ThetaPlan, prefix: list[Pattern], rest: list[list[Pattern]], blockers) -> bool:
+    """The DP over the fixed ``prefix`` and the candidates ``rest``; into ``tp`` if feasible."""
+    dp = corner_dp([[q] for q in prefix] + rest, blockers, ctx.weights)
+    if not math.isfinite(dp.cost):
+        return False
+    tp.dp = dp
+    _score(ctx, tp)
+    return True
 
 
 def _visit_before(ctx: AreaContext, tp: ThetaPlan, allowed, blockers, prefix, k: int, blamed: list[int], full, blocker_of, swapped) -> bool:

@@ -154,7 +154,9 @@ def plan_areas(
     # on dug ground, the second audit confirms it.
     _audit_dug_ground(audit, seq, config.dug_audit_max_stands)
     if config.gap_stands:
-        gap = GapConfig(sample_m=config.coverage_sample_m, min_gain_m2=weights_of(machine, config).c_n / max(weights_of(machine, config).c_a, 1e-9))
+        w = weights_of(machine, config)
+        budget = max(200, int(config.gap_stands_per_ha * dig_l.area / 1e4))
+        gap = GapConfig(sample_m=config.coverage_sample_m, min_gain_m2=w.c_n / max(w.c_a, 1e-9), max_stands=budget)
         n_gap = add_gap_stands(machine, dig_l, audit, seq.poses, seq.ends, seq.free, seq.insert, static.parts, gap)
     audit_warnings, n_on_dug = _audit_dug_ground(audit, seq, config.dug_audit_max_stands)
     for a in seq.touched:
