@@ -245,3 +245,16 @@ def test_a_strip_is_visited_before_the_one_reaching_under_its_lane_ends():
     assert plan.metrics["n_on_dug_ground"] == 0
     m = _bench_check(site, plan)
     assert m.coverage >= 0.9, m.coverage  # 0.91 measured; the θ = φ ablation leaves some streets to neighbours
+
+
+@pytest.mark.slow
+def test_a_cell_no_lane_fits_without_dug_ground_is_left_to_its_neighbours():
+    """Exterior Crops window 73 with θ = φ: one cell's lanes all either collide or stand
+    on cells dug before it, so the only orientation was infeasible and the site failed.
+    In the lenient retry the cell is left to its neighbours and the gap stands."""
+    site = _exterior_crop("73")
+    plan = plan_areas(site.dig, M, PlannerConfig(optimize_orientation=False), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
+    assert plan.metrics["n_on_dug_ground"] == 0
+    assert any("left to their neighbours' stands and the gap stands" in w for w in plan.warnings)
+    m = _bench_check(site, plan)
+    assert m.coverage >= 0.98, m.coverage  # 0.992 measured

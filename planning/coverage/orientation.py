@@ -84,6 +84,7 @@ class AreaContext:
     # The θ plan with the fewest stands on dug ground seen by the repair (count, plan):
     # what is returned, with a warning, when no plan passes the exact test.
     fewest_on_dug: tuple[int, ThetaPlan] | None = field(init=False, default=None)
+    lenient: bool = field(init=False, default=False)  # leave cells to neighbours on dug-ground failures too (:func:`_search`)
     theta_cache: dict = field(init=False, default_factory=dict, repr=False)  # θ -> (cells, corners, tree, root)
     lanes_cache: dict = field(init=False, default_factory=dict, repr=False)  # (θ, cell, α, side) -> CellLanes
 
@@ -177,6 +178,10 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
     dug = Blocker(None)
     dug_union = None
     skipped: list[int] = []
+    # Cells no pattern fits are left to their neighbours: those whose stands all
+    # collide (a passage between buildings); in the lenient retry also those whose
+    # stands would stand on cells dug before them (see :func:`_search`).
+    leave = ("collision", "dug ground") if ctx.lenient else ("collision",)
     for c in order:
         cache: dict[tuple[float, int], tuple[CellLanes, list[tuple[RunEval, RunEval]]] | None] = {}
         cand: list[Pattern] = []
@@ -203,7 +208,7 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
                 if sub.endswith("_oneway") and lanes.n_lanes == 1:
                     continue  # same as the zig-zag with one lane
                 cand.extend(build_patterns(c, sub, lanes, evals, corners[c], ctx.weights, cfg.flip_last_lane))
-        if not any(p.feasible for p in cand) and all(p.reason is None or p.reason[0] == "collision" for p in cand):
+        if not any(p.feasible for p in cand) and all(p.reason is None or p.reason[0] in leave for p in cand):
             # Too narrow for the footprint (a passage between buildings): no lanes of
             # its own; the neighbours' stands dig what they reach of it, the exact
             # dug-ground test keeps later stands off that ground, and the rest is
@@ -614,6 +619,11 @@ def optimise_orientation(ctx: AreaContext, thetas: list[float] | None = None) ->
         if added:
             tp.dp = replace(tp.dp, patterns=pats, transitions_m=tp.dp.transitions_m + extra, transition_turns=tp.dp.transition_turns + added)
             _score(ctx, tp)
+    if ctx.lenient:
+        tp.warnings.append(
+            f"area {ctx.area_id}: at no orientation do lanes fit every cell without standing on ground dug "
+            "before; such cells are left to their neighbours' stands and the gap stands"
+        )
     return tp
 
 
@@ -646,6 +656,14 @@ def _search(ctx: AreaContext, thetas: list[float] | None = None) -> ThetaPlan:
                 tried.append(tp)
                 if tp.feasible:
                     feasible.append(tp)
+    if not feasible and not ctx.lenient:
+        # No θ lays lanes in every cell: some cell's stands all collide or stand on
+        # cells dug before it (one orientation only - the θ = φ ablation - or a street
+        # network). Rather than fail the site, such cells are left to their neighbours
+        # and the gap stands, with a warning; sites that plan without it are unchanged.
+        ctx.lenient = True
+        retry = [evaluate_theta(ctx, t.theta) for t in tried]
+        feasible = [t for t in retry if t.feasible]
     if not feasible:
         raise _infeasible(ctx, tried)
     ranked = sorted(feasible, key=lambda t: (t.J, t.theta))
