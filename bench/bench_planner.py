@@ -296,6 +296,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     doc = {"benchmark": "planner", **{k: v for k, v in meta.items()}, "machine_profile": machine.model_dump(mode="json"), "paper": PAPER, "runs": summaries}
     write_text_atomic(args.out, json.dumps(json_safe(doc), indent=1, allow_nan=False) + "\n")
+    if journal is not None and journal.exists():
+        journal.unlink()  # every site is in the results now; a stale journal would skip them next time
     render(args.md, primary=args.out)
     console.print(f"wrote {args.out} and {args.md}")
     return 0
