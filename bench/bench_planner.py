@@ -114,7 +114,12 @@ def goals(summaries: list[dict[str, Any]]) -> list[tuple[str, bool | None, str]]
 
 def _run_line(meta: dict[str, Any]) -> str:
     datasets = meta.get("datasets") or list(PAPER)
-    cmd = "python -m bench.bench_planner" + (" --full" if meta["full"] else "") + ("" if list(datasets) == list(PAPER) else f" --datasets {','.join(datasets)}")
+    runs = meta.get("runs") or []
+    no_phi = bool(runs) and not any(r["planner"] == "full" and not r["orientation_optimization"] for r in runs)
+    cmd = (
+        "python -m bench.bench_planner" + (" --full" if meta["full"] else "") + (" --no-fixed-axis" if no_phi else "")
+        + ("" if list(datasets) == list(PAPER) else f" --datasets {','.join(datasets)}")
+    )
     scope = "Every site." if meta["full"] else f"Subset: the first {meta['limit']} buildings of each building dataset, the {meta['crop_limit']} smallest crop windows (`--full` for all)."
     return f"`{cmd}` — {meta['when']}, {meta['machine_info']}, {meta['workers']} single-threaded dask workers, {meta['wall_s']:.0f} s wall. {scope}"
 
