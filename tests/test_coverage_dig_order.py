@@ -117,13 +117,7 @@ def test_exterior_crops_window_63_never_stands_on_dug_ground():
     """Exterior Crops window 63 (one 8200 m² street network between buildings): lane ends
     against walls stood on ground a neighbouring strip had reached (20 stands); the
     forward repair and closing stands clear them all."""
-    from planning.bench.datasets import build_sites, read_footprints
-
-    fp = read_footprints(DATA / "zurich_buildings_all.geojson")
-    win = read_footprints(DATA / "zurich_crops_dev.geojson")
-    k = win.ids.index("63")
-    win.ids, win.polygons = [win.ids[k]], [win.polygons[k]]
-    (site,) = build_sites("exterior-crops", fp, win)
+    site = _crop_site("exterior-crops", "63")
     plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
     assert plan.metrics["n_on_dug_ground"] == 0
     m = _bench_check(site, plan)
@@ -163,15 +157,20 @@ def test_slivers_between_the_check_grid_and_the_boundary_are_not_stood_on(fid):
         assert not on_dug_reference(site.dig, poses, sample=sample, shrink=0.2).any()
 
 
-def _exterior_crop(window: str):
+def _crop_site(dataset: str, window: str):
+    """One crop window of the benchmark's ``crops`` / ``exterior-crops`` datasets."""
     from planning.bench.datasets import build_sites, read_footprints
 
     fp = read_footprints(DATA / "zurich_buildings_all.geojson")
     win = read_footprints(DATA / "zurich_crops_dev.geojson")
     k = win.ids.index(window)
     win.ids, win.polygons = [win.ids[k]], [win.polygons[k]]
-    (site,) = build_sites("exterior-crops", fp, win)
+    (site,) = build_sites(dataset, fp, win)
     return site
+
+
+def _exterior_crop(window: str):
+    return _crop_site("exterior-crops", window)
 
 
 @pytest.mark.slow
@@ -222,13 +221,7 @@ def test_buildings_close_together_see_what_the_earlier_ones_dug():
     neighbouring building's stands had reached (5 stands); making that ground no-stand
     ground left the lane nowhere to go. Each area's exact test now starts from the
     reach of the areas before it and the area is re-planned knowing it."""
-    from planning.bench.datasets import build_sites, read_footprints
-
-    fp = read_footprints(DATA / "zurich_buildings_all.geojson")
-    win = read_footprints(DATA / "zurich_crops_dev.geojson")
-    k = win.ids.index("46")
-    win.ids, win.polygons = [win.ids[k]], [win.polygons[k]]
-    (site,) = build_sites("crops", fp, win)
+    site = _crop_site("crops", "46")
     plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
     m = _bench_check(site, plan)
     assert m.coverage >= 0.99 and m.coverage_strict >= 0.99
