@@ -251,3 +251,36 @@ def test_a_cell_no_lane_fits_without_dug_ground_is_left_to_its_neighbours():
     assert any("left to their neighbours' stands and the gap stands" in w for w in plan.warnings)
     m = _bench_check(site, plan)
     assert m.coverage >= 0.98, m.coverage  # 0.992 measured
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("window", "repair"), [("86", "chain"), ("86", "drop"), ("72", "chain")])
+def test_lane_end_among_other_areas_reach_is_not_stood_on(window, repair, monkeypatch):
+    """Crops window 86 (19 buildings): the last lane of a zig-zag between parking strips
+    ended on ground the previous lane and another area's stands had reached (3 stands,
+    4-13 m² under each); every closing stand round it stood on dug ground too and no
+    move cleared it. The audit now inserts a pair: a stand digging the residue from
+    dug ground, and one after it digging that. Without pairs (the last resort) it drops
+    those lane-end stands, testing that no other stand comes onto dug ground, and
+    gap stands take over what only they dug. Window 72 (29 buildings): a lane's last
+    two stands on a small dig patch three earlier lanes reach (2.7 and 7.1 m²), where
+    dropping them exposes more stands than it clears; the pair clears them."""
+    import functools
+
+    import planning.coverage.planner as planner_mod
+    from planning.coverage.dug_ground import closing_stand
+
+    if repair == "drop":
+        monkeypatch.setattr(planner_mod, "closing_stand", functools.partial(closing_stand, chain=0))
+    site = _crop_site("crops", window)
+    plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
+    assert plan.metrics["n_on_dug_ground"] == 0
+    m = _bench_check(site, plan)
+    if repair == "drop":
+        assert plan.metrics["n_dropped_stands"] >= 1 and any("dropped" in w for w in plan.warnings)
+        assert m.coverage >= 0.995 and m.coverage_strict >= 0.99, (m.coverage, m.coverage_strict)
+    else:
+        assert plan.metrics["n_dropped_stands"] == 0
+        assert m.coverage >= 0.999 and m.coverage_strict >= 0.999, (m.coverage, m.coverage_strict)
+    poses = np.array([[p.x, p.y, p.yaw] for p in plan.base_poses])
+    assert not on_dug_reference(site.dig, poses, sample=0.2, shrink=0.2).any()

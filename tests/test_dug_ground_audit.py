@@ -81,3 +81,38 @@ def test_sliver_between_grid_points_is_found_and_closed():
     assert m.coverage >= 0.99
     for sample in (0.2, 0.05):  # grids the planner never used
         assert not on_dug_reference(site.dig, poses, sample=sample, shrink=0.1).any()
+
+
+def test_removal_effect_is_the_whole_sequence_verdict():
+    """Dropping stands (the audit's last resort) is judged locally; its verdict must be
+    the one the whole sequence gives, and a drop it clears must leave no stand on dug
+    ground that was not before - on a 0.1 m grid the audit never used."""
+    area = box(0, 0, 80, 24)
+    audit = DugGroundAudit(M, area, shrink=0.1)
+    rng = np.random.default_rng(5)
+    n_clean = n_dirty = 0
+    for _ in range(4):
+        # Two lanes and scattered stands over a site longer than twice the reach, so
+        # the local test leaves stands out.
+        u = np.arange(2.0, 78.0, 2.5)
+        lanes = [np.column_stack([u, np.full_like(u, v), np.full_like(u, math.pi)]) for v in (5.0, 11.0)]
+        extra = np.column_stack([rng.uniform(0, 80, 8), rng.uniform(0, 24, 8), rng.uniform(-math.pi, math.pi, 8)])
+        poses = np.vstack([lanes[0], extra[:4], lanes[1], extra[4:]])
+        before = {r.index: r.geometry.area for r in audit.residues(poses)}
+        for _ in range(6):
+            lo = int(rng.integers(0, len(poses) - 3))
+            drop = list(range(lo, lo + int(rng.integers(1, 4))))
+            ok, change = audit.removal_effect(poses, drop)
+            trial = np.delete(poses, drop, axis=0)
+            after = {r.index: r.geometry.area for r in audit.residues(trial)}
+            idx = np.delete(np.arange(len(poses)), drop)  # trial index -> original index
+            whole_ok = all(int(idx[k]) in before and a <= before[int(idx[k])] * (1 + 1e-9) + 1e-12 for k, a in after.items())
+            assert ok == whole_ok
+            assert change == len(after) - len(before)
+            if ok:
+                n_clean += 1
+                grid = np.flatnonzero(on_dug_reference(area, trial, sample=0.1, shrink=0.1))
+                assert {int(idx[k]) for k in grid} <= set(before)
+            else:
+                n_dirty += 1
+    assert n_clean and n_dirty  # both verdicts were exercised

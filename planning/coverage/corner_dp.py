@@ -265,6 +265,12 @@ def _assemble(cell, subroutine, alpha, runs: list[RunEval], flipped, corner: int
     return p
 
 
+def with_runs(p: Pattern, runs: list[RunEval], w: Weights) -> Pattern:
+    """``p`` with other runs (stands dropped by the final audit): path, cost, entry
+    and exit recomputed."""
+    return _assemble(p.cell, p.subroutine, p.alpha, runs, p.flipped, p.corner, w)
+
+
 @dataclass
 class DPResult:
     patterns: list[Pattern]  # chosen pattern per cell, in visiting order
@@ -361,4 +367,4 @@ def _most_common(reasons: list[tuple[str, int]]) -> tuple[str, int]:
     return c, lane
 
 
-__all__ = ["DPResult", "Pattern", "RunEval", "Weights", "build_patterns", "corner_dp", "evaluate_run", "evaluate_runs", "pattern_poses"]
+__all__ = ["DPResult", "Pattern", "RunEval", "Weights", "build_patterns", "corner_dp", "evaluate_run", "evaluate_runs", "pattern_poses", "with_runs"]

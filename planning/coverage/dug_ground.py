@@ -238,6 +238,49 @@ class DugGroundAudit:
                 return at
         return None
 
+    def insertion(self, poses: np.ndarray, at: int, stands: list[tuple[float, float, float]]) -> tuple[list[float], bool]:
+        """Inserting ``stands`` (in order) before index ``at``: the area of dug ground
+        under each of them, and whether no other stand comes to stand on dug ground,
+        nor on more of it than before. Local, as :meth:`first_ok`."""
+        new = np.asarray(stands, dtype=np.float64).reshape(-1, 3)
+        reach = self.machine.r_max + float(np.hypot(*self._fp[0])) + 2.0
+        d = np.min(np.hypot(poses[:, None, 0] - new[None, :, 0], poses[:, None, 1] - new[None, :, 1]), axis=1) if len(poses) else np.empty(0)
+        near = np.flatnonzero(d < 2 * reach)
+        sub = poses[near]
+        judged = [k for k, j in enumerate(near) if d[j] < reach]
+        before = {r.index: r.geometry.area for r in self.residues(sub, only=judged)} if len(sub) > 1 else {}
+        me = int(np.searchsorted(near, at))
+        trial = np.insert(sub, me, new, axis=0) if len(sub) else new
+        m = len(new)
+        shift = {k: k + m if k >= me else k for k in judged}
+        after = {r.index: r.geometry.area for r in self.residues(trial, only=[*range(me, me + m), *shift.values()])}
+        base = {shift[k]: a for k, a in before.items()}
+        own = [after.pop(me + q, 0.0) for q in range(m)]
+        return own, all(k in base and a <= base[k] * (1 + 1e-9) + 1e-12 for k, a in after.items())
+
+    def removal_effect(self, poses: np.ndarray, drop: list[int]) -> tuple[bool, int]:
+        """What removing the stands ``drop`` does: (no other stand comes to stand on dug
+        ground, nor on more of it than before; the change in the number of stands on
+        dug ground, the removed ones included). Removing a stand takes away dig zones
+        that may have been the last to reach ground under an earlier stand. Local, as
+        :meth:`first_ok`: only stands within reach of a removed one can change."""
+        if not len(drop):
+            return True, 0
+        reach = self.machine.r_max + float(np.hypot(*self._fp[0])) + 2.0
+        gone = poses[np.asarray(drop, dtype=np.int64)]
+        d = np.min(np.hypot(poses[:, None, 0] - gone[None, :, 0], poses[:, None, 1] - gone[None, :, 1]), axis=1)
+        near = np.flatnonzero(d < 2 * reach)
+        sub = poses[near]
+        keep = ~np.isin(near, drop)
+        judged = [k for k, j in enumerate(near) if d[j] < reach and keep[k]]
+        before = {r.index: r.geometry.area for r in self.residues(sub, only=judged + np.flatnonzero(~keep).tolist())}
+        new_index = np.cumsum(keep) - 1  # index in the trial sequence of each kept stand
+        trial = sub[keep]
+        after = {r.index: r.geometry.area for r in self.residues(trial, only=[int(new_index[k]) for k in judged])} if len(trial) else {}
+        base = {int(new_index[k]): a for k, a in before.items() if keep[k]}
+        ok = all(k in base and a <= base[k] * (1 + 1e-9) + 1e-12 for k, a in after.items())
+        return ok, len(after) - len(before)
+
     def first_reacher(self, poses: np.ndarray, stand: tuple[float, float, float]) -> int:
         """Index of the first stand whose dig zones (grown) reach dig ground under
         ``stand``'s footprint; ``len(poses)`` if none does."""
@@ -254,28 +297,14 @@ class DugGroundAudit:
         hit = shapely.intersects(z, g)
         return int(near[own[hit]].min()) if hit.any() else len(poses)
 
-    def inserted_ok(self, poses: np.ndarray, at: int, stand: tuple[float, float, float], target: BaseGeometry) -> bool:
-        """Would ``stand``, inserted before index ``at``, dig all of ``target`` and stand on
-        no dug ground itself? (A stand inserted never puts another on dug ground: it only
-        makes ground it reaches dug later.)"""
-        s = np.asarray([stand], dtype=np.float64)
-        inner_s, _ = self.zones(s, False)
-        left = shapely.difference(target, shapely.union_all(inner_s))
-        if not (left.is_empty or shapely.buffer(left, -self.tolerance).is_empty):
-            return False
-        fp = self.footprints(s)[0]
-        before, after = poses[:at], poses[at:]
-        x, y = stand[0], stand[1]
-        near = self.machine.r_max + float(np.hypot(*self._fp[0])) + 1.0
+    def undug(self, stand: tuple[float, float, float], target: BaseGeometry) -> BaseGeometry:
+        """What of ``target`` the dig zones of ``stand`` do not surely reach (inner polygons)."""
+        inner_s, _ = self.zones(np.asarray([stand], dtype=np.float64), False)
+        return shapely.difference(target, shapely.union_all(inner_s))
 
-        def close(p: np.ndarray) -> np.ndarray:
-            return p[np.hypot(p[:, 0] - x, p[:, 1] - y) < near] if len(p) else p
-
-        e, _ = self.zones(close(before), True)
-        later, _ = self.zones(close(after), False)
-        e = e[shapely.intersects(e, fp)] if len(e) else e
-        later = later[shapely.intersects(later, fp)] if len(later) else later
-        return self._residue(fp, e, later) is None
+    def negligible(self, g: BaseGeometry) -> bool:
+        """Empty, or thinner than the tolerance everywhere."""
+        return g.is_empty or shapely.buffer(g, -self.tolerance).is_empty
 
 
 def closing_stand(
@@ -284,7 +313,9 @@ def closing_stand(
     residue: Residue,
     boundaries: np.ndarray,
     free: Callable[[list[tuple[float, float, float]]], np.ndarray],
-) -> tuple[int, tuple[float, float, float]] | None:
+    partial: int = 6,
+    chain: int = 12,
+) -> tuple[int, list[tuple[float, float, float]]] | None:
     """A stand that digs ``residue`` after every stand over it, and where it goes:
     (insertion index, one of ``boundaries`` - the indices where a stand may be
     inserted, pattern ends), stand. ``free`` says which candidate stands are clear of
@@ -293,7 +324,13 @@ def closing_stand(
     The stand must come after the last stand whose footprint covers the residue (else
     that one would stand on what it digs); candidates ring the residue (front zone
     ahead, front-side zones turned) and repeat the earlier stands that reach it, the
-    nearest to the stand before the insertion first.
+    nearest to the stand before the insertion first. It may stand on no dug ground
+    and put no stand after it on dug ground (:meth:`DugGroundAudit.first_ok`). When
+    no stand digs all of the residue (it is wider than a dig zone, or only part of it
+    is reachable from free ground), up to ``partial`` stands digging the most of it
+    are tried: the caller repeats, on what is left. Else a pair: a stand digging all
+    of it that stands on dug ground itself, then one that digs that (``chain``
+    candidates each). Returns the insertion index and the stands, in order.
     """
     fps = audit.footprints(poses)
     over = np.flatnonzero(shapely.intersects(fps, residue.geometry))
@@ -309,9 +346,37 @@ def closing_stand(
     ok = free(cands)
     cands = [c for c, f in zip(cands, ok) if f]
     cands.sort(key=lambda c: math.hypot(c[0] - prev[0], c[1] - prev[1]))
-    for c in cands:
-        if audit.inserted_ok(poses, at, c, residue.geometry):
-            return at, c
+    area = residue.geometry.area
+    left = [audit.undug(c, residue.geometry) for c in cands]
+    full = [c for c, lf in zip(cands, left) if audit.negligible(lf)]
+    gain = [area - lf.area for lf in left]
+    part = [cands[k] for k in np.argsort(gain, kind="stable")[::-1] if gain[k] >= max(0.05, 0.1 * area) and not audit.negligible(left[k])]
+    for c in full + part[:partial]:
+        if audit.first_ok(poses, c, [at]) is not None:
+            return at, [c]
+    # Everything round the residue is dug (a lane end among other lanes' reach): a
+    # stand digging all of it that stands on dug ground itself, and a second stand
+    # after it that clears that - the first's own residue is smaller and elsewhere.
+    firsts = []
+    for c in full[:chain]:
+        own, others_ok = audit.insertion(poses, at, [c])
+        if others_ok:
+            firsts.append((own[0], c))
+    firsts.sort(key=lambda t: t[0])
+    for _, c1 in firsts[:3]:
+        p1 = np.insert(poses, at, np.asarray(c1, dtype=np.float64), axis=0)
+        r1 = audit.residues(p1, only=[at])
+        if not r1:
+            continue
+        g1 = r1[0].geometry.representative_point()
+        ring = ring_stands(audit.machine, g1.x, g1.y, c1[0], c1[1])
+        ring = [c for c, f in zip(ring, free(ring)) if f]
+        ring = [c for c in ring if audit.negligible(audit.undug(c, r1[0].geometry))]
+        ring.sort(key=lambda c: math.hypot(c[0] - c1[0], c[1] - c1[1]))
+        for c2 in ring[:chain]:
+            own, others_ok = audit.insertion(poses, at, [c1, c2])
+            if others_ok and max(own) == 0.0:
+                return at, [c1, c2]
     return None
 
 

@@ -189,11 +189,11 @@ def add_gap_stands(
                 ok = free(cands)
                 tried = 0
                 for key, c, f in zip(keys, cands, ok):
+                    if f and tried >= tries:
+                        break  # untried: it stays a candidate for the next round
                     failed.add(key)
                     if not f:
                         continue
-                    if tried >= tries:
-                        break
                     tried += 1
                     first = audit.first_reacher(poses, c)
                     mid = [a for a in _positions(poses, ends, c, cfg.positions, first) if a != len(poses)]

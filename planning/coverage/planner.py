@@ -10,6 +10,7 @@ polygons from ``site.tif``'s bands first (:mod:`planning.coverage.areas`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -29,7 +30,7 @@ from planning.coverage import PlanningInfeasible
 from planning.coverage.areas import dig_areas, regions_from_grid
 from planning.coverage.collision import DUG_TOL, Blocker, DigOrderCheck, footprint_overlaps
 from planning.coverage.closing import closing_pattern
-from planning.coverage.corner_dp import pattern_poses
+from planning.coverage.corner_dp import pattern_poses, with_runs
 from planning.coverage.dug_ground import DugGroundAudit, closing_stand, shifted_stand
 from planning.coverage.gap_stands import GapConfig, add_gap_stands
 from planning.coverage.dumping import DumpReach
@@ -152,13 +153,18 @@ def plan_areas(
     n_gap = 0
     # Repair first, while there is room round the slivers; gap stands never put a stand
     # on dug ground, the second audit confirms it.
-    _audit_dug_ground(audit, seq, config.dug_audit_max_stands)
+    _, _, n_drop0 = _audit_dug_ground(audit, seq, config.dug_audit_max_stands)
     if config.gap_stands:
         w = weights_of(machine, config)
         budget = max(200, int(config.gap_stands_per_ha * dig_l.area / 1e4))
         gap = GapConfig(sample_m=config.coverage_sample_m, min_gain_m2=w.c_n / max(w.c_a, 1e-9), max_stands=budget)
         n_gap = add_gap_stands(machine, dig_l, audit, seq.poses, seq.ends, seq.free, seq.insert, static.parts, gap)
-    audit_warnings, n_on_dug = _audit_dug_ground(audit, seq, config.dug_audit_max_stands)
+    audit_warnings, n_on_dug, n_drop1 = _audit_dug_ground(audit, seq, config.dug_audit_max_stands)
+    if n_drop0 + n_drop1:
+        audit_warnings.append(
+            f"{n_drop0 + n_drop1} base pose(s) dropped: they stood on ground other stands dig earlier, and no closing "
+            "stand or move cleared it (the ground only they reached is left to gap stands)"
+        )
     for a in seq.touched:
         stands[a] = _stands(plans[a])
 
@@ -178,6 +184,7 @@ def plan_areas(
     _metrics(plan, areas, ox, oy, machine, config, plans, order)
     plan.metrics["n_on_dug_ground"] = n_on_dug
     plan.metrics["n_gap_stands"] = n_gap
+    plan.metrics["n_dropped_stands"] = n_drop0 + n_drop1
     plan.metrics["plan_time_s"] = time.perf_counter() - t0
     return plan
 
@@ -292,16 +299,94 @@ class _Sequence:
             return True
         return False
 
+    def drop(self, audit: DugGroundAudit, i: int, max_tries: int = 30) -> tuple[int, int, bool] | None:
+        """The last resort for stand ``i`` on dug ground: drop it with the fewest
+        neighbours of its lane run (or its whole pattern, if the area keeps another);
+        the ground only they reached is left to the gap stands. A drop that puts no
+        stand on dug ground is preferred (:meth:`DugGroundAudit.removal_effect`); else
+        the one that leaves the fewest stands on dug ground, if fewer than before (the
+        stands it exposes are repaired in turn, so the count only falls). Returns (first
+        dropped index, count, whether other stands may now be on dug ground), or None."""
+        p = int(np.searchsorted(self.ends, i, side="right"))
+        a, k = self.where[p]
+        pats = self.plans[a].dp.patterns
+        pat = pats[k]
+        g0 = int(self.ends[p - 1]) if p > 0 else 0
+        p0, j = g0, i - g0
+        for ri, r in enumerate(pat.runs):
+            if j < len(r.u):
+                break
+            j -= len(r.u)
+            g0 += len(r.u)
+        else:
+            return None
+        n, total = len(r.u), sum(len(q.u) for q in pat.runs)
+        ranges = [(g0 + lo, g0 + lo + size) for size in range(1, n + 1) for lo in range(max(0, j - size + 1), min(j, n - size) + 1)]
+        # Equal sizes: a run's ends first (the lane is shortened, not split).
+        ranges.sort(key=lambda t: (t[1] - t[0], t[0] > g0 and t[1] < g0 + n))
+        ranges = ranges[:max_tries]
+        if len(pats) > 1 and total > n:
+            ranges.append((p0, p0 + total))  # the whole pattern
+        best: tuple[int, int, int, bool] | None = None  # (change, lo, hi, clean)
+        for lo, hi in ranges:
+            if hi - lo >= total and len(pats) == 1:
+                continue  # an area keeps a pattern
+            ok, change = audit.removal_effect(self.poses, list(range(lo, hi)))
+            if ok:
+                best = (change, lo, hi, True)
+                break
+            if change < 0 and (best is None or change < best[0]):
+                best = (change, lo, hi, False)
+        if best is None:
+            return None
+        _, lo, hi, clean = best
+        self._remove(a, k, p0, lo, hi)
+        return lo, hi - lo, not clean
 
-def _audit_dug_ground(audit: DugGroundAudit, seq: _Sequence, max_stands: int) -> tuple[list[str], int]:
+    def _remove(self, a: int, k: int, p0: int, lo: int, hi: int) -> None:
+        """Remove the stands ``lo:hi`` (sequence indices) of pattern ``k`` of area ``a``,
+        which starts at index ``p0``; a pattern left without stands goes."""
+        pats = self.plans[a].dp.patterns
+        pat = pats[k]
+        runs, s0 = [], p0
+        for r in pat.runs:
+            idx = np.arange(s0, s0 + len(r.u))
+            s0 += len(r.u)
+            keep = (idx < lo) | (idx >= hi)
+            if keep.all():
+                runs.append(r)
+            elif keep.any():
+                runs.append(dataclasses.replace(r, u=np.asarray(r.u)[keep], covered=r.covered * keep.sum() / len(keep)))
+        prev = pats[k - 1].exit if k > 0 else None
+        nxt = pats[k + 1].entry if k + 1 < len(pats) else None
+
+        def legs(q) -> float:  # noqa: ANN001 - Pattern or None
+            if q is None:
+                return math.dist(prev, nxt) if prev and nxt else 0.0
+            return (math.dist(prev, q.entry) if prev else 0.0) + (math.dist(q.exit, nxt) if nxt else 0.0) + q.path_m
+
+        new = with_runs(pat, runs, self.weights) if runs else None
+        terms = self.plans[a].terms
+        terms["path_length_m"] = terms.get("path_length_m", 0.0) + legs(new) - legs(pat)
+        if new is None:
+            del pats[k]
+        else:
+            pats[k] = new
+        self.touched.add(a)
+        self._build()
+
+
+def _audit_dug_ground(audit: DugGroundAudit, seq: _Sequence, max_stands: int) -> tuple[list[str], int, int]:
     """The final audit of the whole sequence (all areas, execution order) in the plane
     (:mod:`planning.coverage.dug_ground`): a stand on ground dug before it - a sliver
     the search's grid stepped over - gets a closing stand after the last stand over
-    that ground, at a pattern end, or else moves along its lane. Returns warnings and
-    the number of stands left on dug ground."""
+    that ground, at a pattern end, or else moves along its lane, or else is dropped
+    with the fewest stands of its lane run. Returns warnings, the number of stands
+    left on dug ground and the number dropped."""
     pending = [r.index for r in audit.residues(seq.poses)]
     failed: list[int] = []
     budget = max_stands
+    n_dropped = 0
     while pending:
         i = pending.pop(0)
         res = audit.residues(seq.poses, only=[i])
@@ -309,23 +394,39 @@ def _audit_dug_ground(audit: DugGroundAudit, seq: _Sequence, max_stands: int) ->
             budget -= 1
             found = closing_stand(audit, seq.poses, res[0], seq.ends, seq.free)
             if found is not None:
-                at, stand = found
-                seq.insert(at, stand)
-                pending = [p + 1 if p >= at else p for p in pending]
-                i = i + 1 if i >= at else i
+                at, added = found
+                for q, stand in enumerate(added):
+                    seq.insert(at + q, stand)
+                m = len(added)
+                pending = [p + m if p >= at else p for p in pending]
+                failed = [p + m if p >= at else p for p in failed]
+                i = i + m if i >= at else i
             elif not seq.shift(audit, i) and not any(seq.shift(audit, j, fix=i) for j in res[0].reachers):
-                break  # neither a closing stand, nor moving it or an earlier stand reaching under it
+                # Neither a closing stand, nor moving it or an earlier stand reaching
+                # under it: everything round it is dug (a lane end among other areas'
+                # reach). Dropping stands of its lane never stands anything on dug ground.
+                gone = seq.drop(audit, i)
+                if gone is None:
+                    break
+                lo, cnt, exposed = gone
+                n_dropped += cnt
+                pending = [p - cnt if p >= lo + cnt else p for p in pending if not lo <= p < lo + cnt]
+                failed = [p - cnt if p >= lo + cnt else p for p in failed if not lo <= p < lo + cnt]
+                if exposed:  # stands the drop put on dug ground: repaired in turn
+                    pending = sorted(set(pending) | ({r.index for r in audit.residues(seq.poses)} - set(failed)))
+                res = []
+                break
             res = audit.residues(seq.poses, only=[i])
         if res:
             failed.append(i)
-    left = audit.residues(seq.poses) if failed else []
+    left = audit.residues(seq.poses)  # closing stands and drops are tested locally; this is the whole
     warnings = []
     if left:
         warnings.append(
             f"{len(left)} base pose(s) stand on ground an earlier pose digs and no later one reaches "
             f"(first: pose {left[0].index}); no closing stand was found for them"
         )
-    return warnings, len(left)
+    return warnings, len(left), n_dropped
 
 
 def _narrow_cell_warnings(plan: Plan, ox: float, oy: float, machine: MachineProfile, config: PlannerConfig) -> list[str]:
