@@ -56,6 +56,11 @@ def _sector(zone: Zone, segments: int, outer: bool, eps: float) -> np.ndarray:
     return np.vstack(ring)
 
 
+def _no_worse(after: dict[int, float], before: dict[int, float]) -> bool:
+    """Every stand on dug ground ``after`` a change (index -> area) was on as much before."""
+    return all(k in before and a <= before[k] * (1 + 1e-9) + 1e-12 for k, a in after.items())
+
+
 def _place(ring: np.ndarray, poses: np.ndarray) -> np.ndarray:
     """Polygons of ``ring`` (machine frame) at each pose (N × 3)."""
     c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
@@ -215,26 +220,21 @@ class DugGroundAudit:
         judged = [k for k, j in enumerate(near) if d[j] < reach]
         before = {r.index: r.geometry.area for r in self.residues(sub, only=judged)} if len(sub) > 1 else {}
 
-        def no_worse(after: dict[int, float], base: dict[int, float]) -> bool:
-            return all(k in base and a <= base[k] * (1 + 1e-9) + 1e-12 for k, a in after.items())
-
         if replace is not None:
             me = int(np.flatnonzero(near == replace)[0])
             sub = sub.copy()
             sub[me] = stand
             after = {r.index: r.geometry.area for r in self.residues(sub, only=judged)}
             if fix is None:
-                ok = me not in after and no_worse(after, before)
+                ok = me not in after and _no_worse(after, before)
             else:
                 f = int(np.flatnonzero(near == fix)[0]) if fix in near else -1
-                ok = f >= 0 and f not in after and no_worse(after, before)
+                ok = f >= 0 and f not in after and _no_worse(after, before)
             return replace if ok else None
+        one = np.asarray([stand], dtype=np.float64)
         for at in ats:
-            me = int(np.searchsorted(near, at))
-            trial = np.insert(sub, me, np.asarray(stand, dtype=np.float64), axis=0)
-            shift = [k + 1 if k >= me else k for k in judged]
-            after = {r.index: r.geometry.area for r in self.residues(trial, only=[me, *shift])}
-            if me not in after and no_worse(after, {k + 1 if k >= me else k: a for k, a in before.items()}):
+            own, others_ok = self._inserted(sub, near, judged, before, at, one)
+            if own[0] == 0.0 and others_ok:
                 return at
         return None
 
@@ -249,6 +249,11 @@ class DugGroundAudit:
         sub = poses[near]
         judged = [k for k, j in enumerate(near) if d[j] < reach]
         before = {r.index: r.geometry.area for r in self.residues(sub, only=judged)} if len(sub) > 1 else {}
+        return self._inserted(sub, near, judged, before, at, new)
+
+    def _inserted(self, sub, near, judged, before, at: int, new: np.ndarray) -> tuple[list[float], bool]:  # noqa: ANN001
+        """:meth:`insertion` on the local stands ``sub`` (indices ``near``), whose
+        ``judged`` ones had the residues ``before``."""
         me = int(np.searchsorted(near, at))
         trial = np.insert(sub, me, new, axis=0) if len(sub) else new
         m = len(new)
@@ -256,7 +261,7 @@ class DugGroundAudit:
         after = {r.index: r.geometry.area for r in self.residues(trial, only=[*range(me, me + m), *shift.values()])}
         base = {shift[k]: a for k, a in before.items()}
         own = [after.pop(me + q, 0.0) for q in range(m)]
-        return own, all(k in base and a <= base[k] * (1 + 1e-9) + 1e-12 for k, a in after.items())
+        return own, _no_worse(after, base)
 
     def removal_effect(self, poses: np.ndarray, drop: list[int]) -> tuple[bool, int]:
         """What removing the stands ``drop`` does: (no other stand comes to stand on dug
@@ -278,8 +283,7 @@ class DugGroundAudit:
         trial = sub[keep]
         after = {r.index: r.geometry.area for r in self.residues(trial, only=[int(new_index[k]) for k in judged])} if len(trial) else {}
         base = {int(new_index[k]): a for k, a in before.items() if keep[k]}
-        ok = all(k in base and a <= base[k] * (1 + 1e-9) + 1e-12 for k, a in after.items())
-        return ok, len(after) - len(before)
+        return _no_worse(after, base), len(after) - len(before)
 
     def first_reacher(self, poses: np.ndarray, stand: tuple[float, float, float]) -> int:
         """Index of the first stand whose dig zones (grown) reach dig ground under

@@ -404,7 +404,7 @@ def _audit_dug_ground(audit: DugGroundAudit, seq: _Sequence, max_stands: int) ->
             elif not seq.shift(audit, i) and not any(seq.shift(audit, j, fix=i) for j in res[0].reachers):
                 # Neither a closing stand, nor moving it or an earlier stand reaching
                 # under it: everything round it is dug (a lane end among other areas'
-                # reach). Dropping stands of its lane never stands anything on dug ground.
+                # reach). Drop stands of its lane; the count on dug ground only falls.
                 gone = seq.drop(audit, i)
                 if gone is None:
                     break
@@ -419,7 +419,7 @@ def _audit_dug_ground(audit: DugGroundAudit, seq: _Sequence, max_stands: int) ->
             res = audit.residues(seq.poses, only=[i])
         if res:
             failed.append(i)
-    left = audit.residues(seq.poses)  # closing stands and drops are tested locally; this is the whole
+    left = audit.residues(seq.poses)  # the whole sequence once more: the repairs were tested locally
     warnings = []
     if left:
         warnings.append(
