@@ -74,6 +74,51 @@ def _ratio(a: Any, b: Any) -> float | None:
     return float(a) / float(b)
 
 
+def paired_ratios(summaries: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Full planner ÷ zig-zag per dataset, paired: means over the sites both planners
+    planned (failed or not), so a baseline that succeeds only on the small sites is
+    not compared on those alone; the time ratio is of the medians over all sites."""
+    out: dict[str, dict[str, Any]] = {}
+    for full in summaries:
+        if full["planner"] != "full" or not full["orientation_optimization"]:
+            continue
+        ds = full["dataset"]
+        zz = next((s for s in summaries if s["dataset"] == ds and s["planner"] == "zigzag"), None)
+        if zz is None:
+            continue
+        # A row has scores when the planner returned poses (a failed check still scores).
+        a = {r["id"]: r for r in full["per_site"] if r.get("S_p") is not None}
+        b = {r["id"]: r for r in zz["per_site"] if r.get("S_p") is not None}
+        both = [k for k in a if k in b]
+        r: dict[str, Any] = {"paired_sites": len(both)}
+        for key in ("S_p", "S_w", "coverage", "coverage_strict"):
+            pairs = [(a[k][key], b[k][key]) for k in both if a[k].get(key) is not None and b[k].get(key) is not None]
+            r[key] = _ratio(sum(x for x, _ in pairs), sum(y for _, y in pairs)) if pairs else None
+        r["plan_time_s"] = _ratio(full["plan_time_s"]["median"], zz["plan_time_s"]["median"])
+        out[ds] = r
+    return out
+
+
+def _ratio_lines(summaries: list[dict[str, Any]], brief: bool = False) -> list[str]:
+    ratios = paired_ratios(summaries)
+    if not ratios:
+        return []
+    lines = [
+        "Full planner ÷ zig-zag, paired (as above):" if brief else
+        "Full planner ÷ zig-zag, paired: means over the sites both planned, success or not (below 1 is better for "
+        "S_p, S_w and time, above 1 for coverage; time: ratio of the medians):",
+        "",
+        "| dataset | paired sites | S_p | S_w | coverage | strict coverage | median time |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for ds, r in ratios.items():
+        lines.append(
+            f"| {TITLES[ds]} | {r['paired_sites']} | {_num(r['S_p'])} | {_num(r['S_w'])} | {_num(r['coverage'], 3)} | "
+            f"{_num(r['coverage_strict'], 3)} | {_num(r['plan_time_s'], 1)} |"
+        )
+    return lines
+
+
 def _m(d: dict[str, Any] | None) -> float | None:
     return None if d is None else d.get("mean")
 
@@ -120,8 +165,13 @@ def _run_line(meta: dict[str, Any]) -> str:
         "python -m bench.bench_planner" + (" --full" if meta["full"] else "") + (" --no-fixed-axis" if no_phi else "")
         + ("" if list(datasets) == list(PAPER) else f" --datasets {','.join(datasets)}")
     )
+    resumed = [f"{TITLES[r['dataset']]} {_label(r)} {r['resumed_sites']}" for r in runs if r.get("resumed_sites")]
+    if resumed:
+        scope_note = " Resumed from the journal of an interrupted run (sites done before; the wall times cover the rest): " + ", ".join(resumed) + "."
+    else:
+        scope_note = ""
     scope = "Every site." if meta["full"] else f"Subset: the first {meta['limit']} buildings of each building dataset, the {meta['crop_limit']} smallest crop windows (`--full` for all)."
-    return f"`{cmd}` — {meta['when']}, {meta['machine_info']}, {meta['workers']} single-threaded dask workers, {meta['wall_s']:.0f} s wall. {scope}"
+    return f"`{cmd}` — {meta['when']}, {meta['machine_info']}, {meta['workers']} single-threaded dask workers, {meta['wall_s']:.0f} s wall. {scope}{scope_note}"
 
 
 def _table_lines(summaries: list[dict[str, Any]]) -> list[str]:
@@ -170,9 +220,7 @@ def markdown(summaries: list[dict[str, Any]], meta: dict[str, Any], others: list
         "",
         _walls(summaries),
     ]
-    lines += ["", "Full planner ÷ zig-zag (means; below 1 is better for S_p, S_w and time, above 1 for coverage):", "", "| dataset | S_p | S_w | coverage | strict coverage | median time |", "|---|---:|---:|---:|---:|---:|"]
-    for ds, r in meta["ratios"].items():
-        lines.append(f"| {TITLES[ds]} | {_num(r['S_p'])} | {_num(r['S_w'])} | {_num(r['coverage'], 3)} | {_num(r['coverage_strict'], 3)} | {_num(r['plan_time_s'], 1)} |")
+    lines += ["", *_ratio_lines(summaries)]
     lines += ["", "Goals (issue 5), full planner with orientation optimisation:", ""]
     for name, ok, val in goals(summaries):
         mark = "n/a" if ok is None else ("✓" if ok else "✗")
@@ -188,6 +236,7 @@ def markdown(summaries: list[dict[str, Any]], meta: dict[str, Any], others: list
                 lines.append(f"- {TITLES[ds]}, {pl}, site `{r['id']}`: {(r.get('error') or '').splitlines()[0][:240]}")
     for doc in others or []:
         lines += ["", f"Also recorded (`{doc['file']}`): " + _run_line(doc), "", *_table_lines(doc["runs"]), "", _walls(doc["runs"])]
+        lines += ["", *_ratio_lines(doc["runs"], brief=True)]
         missed = [f"- ✗ {name} — {val}" for name, ok, val in goals(doc["runs"]) if ok is False]
         if missed:
             lines += ["", "Goals missed there:", "", *missed]
@@ -269,20 +318,15 @@ def main(argv: list[str] | None = None) -> int:
                 console.print(f"{TITLES[ds]:<34} {label:<12} {len(sites):>4} sites  success {100 * (s['success_rate'] or 0):5.1f} %  {s['wall_s']:6.1f} s wall")
     wall = time.perf_counter() - t_all
 
-    ratios: dict[str, dict[str, float | None]] = {}
-    for ds in datasets:
-        full = next(s for s in summaries if s["dataset"] == ds and s["planner"] == "full" and s["orientation_optimization"])
-        zz = next(s for s in summaries if s["dataset"] == ds and s["planner"] == "zigzag")
-        ratios[ds] = {k: _ratio(_m(full[k]), _m(zz[k])) for k in ("S_p", "S_w", "coverage", "coverage_strict")}
-        ratios[ds]["plan_time_s"] = _ratio(full["plan_time_s"]["median"], zz["plan_time_s"]["median"])
+    ratios = paired_ratios(summaries)
     console.print(results_table(summaries, title="Global planner benchmark (mean (std) over successful sites)"))
     from rich.table import Table
 
     rt = Table(title="full planner ÷ zig-zag")
-    for c in ("dataset", "S_p", "S_w", "coverage", "strict", "median time"):
+    for c in ("dataset", "paired", "S_p", "S_w", "coverage", "strict", "median time"):
         rt.add_column(c, justify="left" if c == "dataset" else "right")
     for ds, r in ratios.items():
-        rt.add_row(ds, _num(r["S_p"]), _num(r["S_w"]), _num(r["coverage"], 3), _num(r["coverage_strict"], 3), _num(r["plan_time_s"], 1))
+        rt.add_row(ds, str(r["paired_sites"]), _num(r["S_p"]), _num(r["S_w"]), _num(r["coverage"], 3), _num(r["coverage_strict"], 3), _num(r["plan_time_s"], 1))
     console.print(rt)
     note = "; ".join(dict.fromkeys(n for n in notes if n)) or "Building footprints © OpenStreetMap contributors, ODbL 1.0"
     console.print(f"[dim]{note}[/dim]")
