@@ -130,3 +130,24 @@ def test_planner_bench_journal_resumes_and_survives_a_cut_line(tmp_path):
     assert set(_read_journal(path)[("crops", "full")]) == {"63", "42", "95"}
     assert done[("crops", "full")]["63"]["S_p"] is None  # NaN is not JSON
     assert _read_journal(tmp_path / "missing.jsonl") == {}
+
+
+def test_planner_ratios_are_paired_over_the_sites_both_planned():
+    """A baseline that succeeds only on a small site is compared with the full planner
+    on every site both scored, not on its successes alone."""
+    from bench.bench_planner import paired_ratios
+
+    def run(planner, rows):
+        return {"dataset": "crops", "planner": planner, "orientation_optimization": planner == "full",
+                "plan_time_s": {"median": 2.0 if planner == "full" else 0.5}, "per_site": rows}
+
+    full = [{"id": "small", "S_p": 10.0, "S_w": 4.0, "coverage": 1.0, "coverage_strict": 1.0},
+            {"id": "large", "S_p": 90.0, "S_w": 4.0, "coverage": 1.0, "coverage_strict": 1.0},
+            {"id": "crashed", "S_p": None, "error": "planner error"}]
+    zz = [{"id": "small", "S_p": 10.0, "S_w": 5.0, "coverage": 0.9, "coverage_strict": 0.8, "success": True},
+          {"id": "large", "S_p": 60.0, "S_w": 5.0, "coverage": 0.9, "coverage_strict": 0.8, "success": False, "error": "on dug ground"},
+          {"id": "crashed", "S_p": 5.0, "S_w": 5.0, "coverage": 0.9, "coverage_strict": 0.8}]
+    r = paired_ratios([run("full", full), run("zigzag", zz)])["crops"]
+    assert r["paired_sites"] == 2
+    assert r["S_p"] == pytest.approx(100.0 / 70.0) and r["S_w"] == pytest.approx(0.8)
+    assert r["coverage"] == pytest.approx(1 / 0.9) and r["plan_time_s"] == pytest.approx(4.0)
