@@ -8,7 +8,8 @@ and the BENCHMARKS section ``bench/planner.md``.
 
 Default: the first ``--limit`` (20) sites of each building dataset and the
 ``--crop-limit`` (2) smallest crop windows, a few minutes on 2 cores; ``--full``:
-every site (663 buildings, 60 windows; hours).
+every site (663 buildings, 60 windows; hours), or with ``--crop-limit K`` every
+building and the K smallest windows (the large Exterior Crops windows take hours each).
 
     python -m bench.bench_planner [--full] [--limit N] [--crop-limit K] [--workers N] [--datasets a,b] [--render]
 """
@@ -46,6 +47,7 @@ TITLES = {
     "crops": "Crops",
     "exterior-crops": "Exterior Crops",
 }
+DEFAULT_CROP_LIMIT = 2  # crop windows of the default (subset) run
 # Runs per dataset: (label, planner, orientation optimisation)
 RUNS = [("full", "full", True), ("full, θ = φ", "full", False), ("zig-zag", "zigzag", False)]
 
@@ -59,13 +61,19 @@ def _sites(dataset: str, limit: int | None, crop_limit: int | None, full: bool):
         # Smallest windows first (a 1 km crop holds a thousand buildings: minutes to
         # hours a site), so an interrupted full run has done the small ones.
         order = sorted(range(len(win.polygons)), key=lambda i: win.polygons[i].area)
-        if not full and crop_limit is not None:
+        if crop_limit is not None:
             order = order[:crop_limit]
         win.ids = [win.ids[i] for i in order]
         win.polygons = [win.polygons[i] for i in order]
         return build_sites(dataset, fp, win), (fp, win)
     fp = read_footprints(DATA / "zurich_foundations_dev.geojson")
     return build_sites(dataset, fp, limit=None if full else limit), (fp,)
+
+
+def _n_windows() -> int:
+    from planning.bench.datasets import read_footprints
+
+    return len(read_footprints(DATA / "zurich_crops_dev.geojson").ids)
 
 
 def _ratio(a: Any, b: Any) -> float | None:
@@ -163,6 +171,7 @@ def _run_line(meta: dict[str, Any]) -> str:
     no_phi = bool(runs) and not any(r["planner"] == "full" and not r["orientation_optimization"] for r in runs)
     cmd = (
         "python -m bench.bench_planner" + (" --full" if meta["full"] else "") + (" --no-fixed-axis" if no_phi else "")
+        + (f" --crop-limit {meta['crop_limit']}" if meta["full"] and meta.get("crop_limit") else "")
         + ("" if list(datasets) == list(PAPER) else f" --datasets {','.join(datasets)}")
     )
     resumed = [f"{TITLES[r['dataset']]} {_label(r)} {r['resumed_sites']}" for r in runs if r.get("resumed_sites")]
@@ -170,7 +179,10 @@ def _run_line(meta: dict[str, Any]) -> str:
         scope_note = " Resumed from the journal of an interrupted run (sites done before; the wall times cover the rest): " + ", ".join(resumed) + "."
     else:
         scope_note = ""
-    scope = "Every site." if meta["full"] else f"Subset: the first {meta['limit']} buildings of each building dataset, the {meta['crop_limit']} smallest crop windows (`--full` for all)."
+    if meta["full"] and meta.get("crop_limit"):
+        scope = f"Every building site; the {meta['crop_limit']} smallest of the {meta.get('crop_windows_total', '?')} crop windows."
+    else:
+        scope = "Every site." if meta["full"] else f"Subset: the first {meta['limit']} buildings of each building dataset, the {meta['crop_limit']} smallest crop windows (`--full` for all)."
     return f"`{cmd}` — {meta['when']}, {meta['machine_info']}, {meta['workers']} single-threaded dask workers, {meta['wall_s']:.0f} s wall. {scope}{scope_note}"
 
 
@@ -256,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.bench_planner", description=__doc__.splitlines()[0])
     ap.add_argument("--full", action="store_true", help="every site of every dataset (hours)")
     ap.add_argument("--limit", type=int, default=20, help="sites per building dataset (default 20)")
-    ap.add_argument("--crop-limit", type=int, default=2, help="smallest crop windows per crop dataset (default 2)")
+    ap.add_argument("--crop-limit", type=int, default=None, help="smallest crop windows per crop dataset (default 2; with --full: all 60 unless given)")
     ap.add_argument("--workers", type=int, default=2, help="dask worker processes (default 2)")
     ap.add_argument("--datasets", default=",".join(PAPER), help="comma-separated subset of the five datasets")
     ap.add_argument("--out", type=Path, default=None, help="results JSON (default bench/results/planner.json for the default run, planner_full[_DATASETS].json otherwise)")
@@ -290,6 +302,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             tag = ("full" if args.full else "subset") + ("" if datasets == list(PAPER) else "_" + "+".join(datasets))
             args.out = RESULTS.with_name(f"planner_{tag}.json")
+    if args.crop_limit is None and not args.full:
+        args.crop_limit = DEFAULT_CROP_LIMIT
     machine = MachineProfile()
     journal = args.journal if args.journal is not None else (args.out.with_suffix(".journal.jsonl") if args.full else None)
     done = _read_journal(journal)
@@ -335,6 +349,7 @@ def main(argv: list[str] | None = None) -> int:
         "full": args.full,
         "limit": args.limit,
         "crop_limit": args.crop_limit,
+        "crop_windows_total": _n_windows(),
         "workers": args.workers,
         "wall_s": wall,
         "when": datetime.now(timezone.utc).strftime("%Y-%m-%d"),
@@ -345,8 +360,10 @@ def main(argv: list[str] | None = None) -> int:
     }
     doc = {"benchmark": "planner", **{k: v for k, v in meta.items()}, "machine_profile": machine.model_dump(mode="json"), "paper": PAPER, "runs": summaries}
     write_text_atomic(args.out, json.dumps(json_safe(doc), indent=1, allow_nan=False) + "\n")
-    if journal is not None and journal.exists():
-        journal.unlink()  # every site is in the results now; a stale journal would skip them next time
+    if journal is not None and journal.exists() and not (args.full and args.crop_limit):
+        # Every site is in the results now; a stale journal would skip them next time.
+        # A run limited to the smallest windows keeps it: a larger --crop-limit resumes.
+        journal.unlink()
     render(args.md, primary=args.out)
     console.print(f"wrote {args.out} and {args.md}")
     return 0

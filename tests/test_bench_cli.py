@@ -151,3 +151,15 @@ def test_planner_ratios_are_paired_over_the_sites_both_planned():
     assert r["paired_sites"] == 2
     assert r["S_p"] == pytest.approx(100.0 / 70.0) and r["S_w"] == pytest.approx(0.8)
     assert r["coverage"] == pytest.approx(1 / 0.9) and r["plan_time_s"] == pytest.approx(4.0)
+
+
+def test_full_planner_bench_can_stop_at_the_smallest_crop_windows():
+    """``--full --crop-limit K``: the K smallest windows, smallest first (a journalled
+    run of the large Exterior Crops windows resumes from there)."""
+    from bench.bench_planner import DATA, _n_windows, _sites
+    from planning.bench.datasets import read_footprints
+
+    win = read_footprints(DATA / "zurich_crops_dev.geojson")
+    smallest = [i for _, i in sorted((p.area, i) for p, i in zip(win.polygons, win.ids))][:3]
+    sites, _ = _sites("crops", None, 3, True)
+    assert [s.id for s in sites] == smallest and _n_windows() == 60
