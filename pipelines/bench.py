@@ -27,7 +27,7 @@ NO_ARGS_IS_HELP = True
 
 @user_errors("bench")
 def command(
-    footprints: Annotated[Path, typer.Argument(help="GeoJSON of building footprints (WGS84 polygons).", show_default=False)],
+    footprints: Annotated[Path, typer.Argument(help="GeoJSON of building footprints (WGS84 polygons, or a legacy crs member).", show_default=False)],
     dataset: Annotated[
         str, typer.Option("--dataset", help="foundations | exterior | exterior-traversable | crops | exterior-crops.", show_default=False)
     ],

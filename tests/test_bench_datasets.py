@@ -120,3 +120,25 @@ def test_shipped_copies_carry_the_odbl_attribution():
     assert "© OpenStreetMap contributors, ODbL 1.0" in (root / "README.md").read_text(encoding="utf-8")
     fp = read_footprints(root / "zurich_foundations_dev.geojson")
     assert len(fp.polygons) == 663 and "OpenStreetMap" in fp.attribution
+
+
+def test_footprints_in_a_legacy_crs_member_are_reprojected(tmp_path: Path):
+    """A QGIS export in the Swiss LV95 grid (legacy ``crs`` member, EPSG:2056) gives the
+    same sites as the WGS84 file: a 30 m square stays 900 m², where it was drawn."""
+    to_lv95 = Transformer.from_crs(UTM32, "EPSG:2056", always_xy=True)
+    sq = square(10, 20, 30)
+    lv95 = Polygon(np.array(to_lv95.transform(*np.asarray(sq.exterior.coords).T)).T)
+    p = tmp_path / "lv95.geojson"
+    p.write_text(json.dumps({
+        "type": "FeatureCollection",
+        "crs": {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::2056"}},
+        "features": [{"type": "Feature", "properties": {}, "geometry": mapping(lv95)}],
+    }))
+    (site,) = build_sites("foundations", read_footprints(p))
+    (ref,) = build_sites("foundations", read_footprints(write_fc(tmp_path / "wgs84.geojson", [sq])))
+    assert site.crs == ref.crs and abs(site.dig.area - 900.0) < 0.01
+    assert site.dig.hausdorff_distance(ref.dig) < 0.01  # pyproj's CH1903+ pipelines agree to mm
+    bad = tmp_path / "bad_crs.geojson"
+    bad.write_text(json.dumps({"type": "FeatureCollection", "crs": {"type": "name", "properties": {"name": "EPSG:999999"}}, "features": []}))
+    with pytest.raises(SitemapError, match="unknown crs"):
+        read_footprints(bad)

@@ -112,7 +112,8 @@ def _feature_id(feat: dict[str, Any], index: int) -> str:
 
 
 def read_footprints(path: str | Path) -> Footprints:
-    """Read the polygons of a GeoJSON FeatureCollection (or Feature / bare geometry)."""
+    """Read the polygons of a GeoJSON FeatureCollection (or Feature / bare geometry):
+    WGS84 lon/lat (RFC 7946), or in the CRS a legacy ``crs`` member names."""
     path = Path(path)
     if not path.exists():
         raise SitemapError("file not found", path)
@@ -128,6 +129,10 @@ def read_footprints(path: str | Path) -> Footprints:
         feats = [doc]
     else:
         feats = [{"type": "Feature", "geometry": doc, "properties": {}}]
+    from sitemap.layers.geojson import legacy_crs
+
+    crs = legacy_crs(doc, path)
+    to_wgs84 = transformer(crs, "EPSG:4326") if crs is not None else None
     ids: list[str] = []
     polys: list[BaseGeometry] = []
     for i, f in enumerate(feats):
@@ -143,6 +148,8 @@ def read_footprints(path: str | Path) -> Footprints:
             g = shapely.union_all([p for p in getattr(g, "geoms", [g]) if p.geom_type in ("Polygon", "MultiPolygon")])
         if g.is_empty:
             continue
+        if to_wgs84 is not None:  # a legacy crs member (e.g. a QGIS export in EPSG:2056)
+            g = shapely.transform(g, lambda xy: np.column_stack(to_wgs84.transform(xy[:, 0], xy[:, 1])))
         lon0, lat0, lon1, lat1 = g.bounds
         if not (-180 <= lon0 <= lon1 <= 180 and -90 <= lat0 <= lat1 <= 90):
             raise SitemapError(f"feature {i}: coordinates are not WGS84 longitude/latitude", path)

@@ -21,6 +21,25 @@ from sitemap.layers.kml import MAX_KML_BYTES, _read_limited
 _CRS84 = {"urn:ogc:def:crs:ogc:1.3:crs84", "urn:ogc:def:crs:epsg::4326", "epsg:4326", "crs84", "ogc:crs84"}
 
 
+def legacy_crs(doc: dict[str, Any], path: Path) -> str | None:
+    """The CRS a legacy ``crs`` member names (GeoJSON 2008, still written by some QGIS
+    exports), or None for RFC 7946 WGS84 lon/lat; an unknown name is an error."""
+    legacy = doc.get("crs")
+    if not isinstance(legacy, dict):
+        return None
+    name = str((legacy.get("properties") or {}).get("name", ""))
+    if not name or name.lower() in _CRS84:
+        return None
+    from pyproj import CRS
+    from pyproj.exceptions import CRSError
+
+    try:
+        CRS.from_user_input(name)
+    except CRSError:
+        raise SitemapError(f"unknown crs '{name}'", path) from None
+    return name
+
+
 def read_geojson(path: str | Path) -> Design:
     path = Path(path)
     raw = _read_limited(path)
@@ -34,19 +53,10 @@ def read_geojson(path: str | Path) -> Design:
     if not isinstance(doc, dict) or doc.get("type") not in ("FeatureCollection", "Feature"):
         raise SitemapError("expected a GeoJSON FeatureCollection or Feature (with a 'role' property)", path)
     crs, notes = "EPSG:4326", []
-    legacy = doc.get("crs")
-    if isinstance(legacy, dict):
-        name = str((legacy.get("properties") or {}).get("name", ""))
-        if name and name.lower() not in _CRS84:
-            from pyproj import CRS
-            from pyproj.exceptions import CRSError
-
-            try:
-                CRS.from_user_input(name)
-            except CRSError:
-                raise SitemapError(f"unknown crs '{name}'", path) from None
-            crs = name
-            notes.append(f"coordinates in the legacy crs member's {name}, not RFC 7946 WGS84")
+    legacy = legacy_crs(doc, path)
+    if legacy is not None:
+        crs = legacy
+        notes.append(f"coordinates in the legacy crs member's {legacy}, not RFC 7946 WGS84")
     features = doc.get("features") if doc["type"] == "FeatureCollection" else [doc]
     if not isinstance(features, list):
         raise SitemapError("'features' must be a list", path)
