@@ -212,6 +212,53 @@ def _walls(summaries: list[dict[str, Any]]) -> str:
     return "Wall time per run (all its sites, all workers): " + "; ".join(parts) + "." if parts else ""
 
 
+def _largest_records(docs: list[dict[str, Any]]) -> list[tuple[dict[str, Any], list[dict[str, Any]]]]:
+    """Per dataset (paper order), the recorded document whose full-planner run has the
+    most sites, with that document's runs of the dataset."""
+    out = []
+    for ds in PAPER:
+        best = None
+        for doc in docs:
+            full = [r for r in doc["runs"] if r["dataset"] == ds and r["planner"] == "full" and r["orientation_optimization"]]
+            if full and (best is None or full[0]["sites"] > best[0]):
+                best = (full[0]["sites"], doc)
+        if best is not None:
+            out.append((best[1], [r for r in best[1]["runs"] if r["dataset"] == ds]))
+    return out
+
+
+def _headline_lines(docs: list[dict[str, Any]]) -> list[str]:
+    """The largest record of each dataset in one table, and the goals checked on it."""
+    recs = _largest_records(docs)
+    if not recs:
+        return []
+    lines = [
+        "Largest record of each dataset, full planner with orientation optimisation (mean over successful sites; "
+        "the records themselves follow below):",
+        "",
+        "| dataset | sites | success | coverage | strict coverage | S_p | S_w (digbench) | time median / max [s] | zig-zag success | paper coverage | record |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    runs: list[dict[str, Any]] = []
+    for doc, rs in recs:
+        runs += rs
+        f = next(r for r in rs if r["planner"] == "full" and r["orientation_optimization"])
+        z = next((r for r in rs if r["planner"] == "zigzag"), None)
+        t = f["plan_time_s"]
+        zs = "–" if z is None or z["success_rate"] is None else f"{100 * z['success_rate']:.1f} %"
+        n = f"{f['sites']}" if doc.get("full") and not doc.get("crop_limit") else f"{f['sites']} (subset)"
+        lines.append(
+            f"| {TITLES[f['dataset']]} | {n} | {100 * (f['success_rate'] or 0):.1f} % | {_num(_m(f['coverage']), 3)} | "
+            f"{_num(_m(f['coverage_strict']), 3)} | {_num(_m(f['S_p']))} | {_num(_m(f['S_w_digbench']))} | {_num(t['median'])} / {_num(t['max'])} | "
+            f"{zs} | {_num(PAPER[f['dataset']]['coverage'], 3)} | `{doc.get('file', '')}` |"
+        )
+    lines += ["", "Goals (issue 5) on these records:", ""]
+    for name, ok, val in goals(runs):
+        mark = "n/a" if ok is None else ("✓" if ok else "✗")
+        lines.append(f"- {mark} {name} — {val}")
+    return lines
+
+
 def markdown(summaries: list[dict[str, Any]], meta: dict[str, Any], others: list[dict[str, Any]] | None = None) -> str:
     """The BENCHMARKS.md section: the five-dataset table beside the paper's values.
 
@@ -219,6 +266,10 @@ def markdown(summaries: list[dict[str, Any]], meta: dict[str, Any], others: list
     """
     lines = [
         "## Global planner: the paper's five datasets (Tables 2 and 3)",
+        "",
+        *_headline_lines([{**meta, "runs": summaries}, *(others or [])]),
+        "",
+        "### Default run (`make bench`)",
         "",
         _run_line(meta),
         "",
@@ -247,7 +298,7 @@ def markdown(summaries: list[dict[str, Any]], meta: dict[str, Any], others: list
             if seen[k] <= 5:
                 lines.append(f"- {TITLES[ds]}, {pl}, site `{r['id']}`: {(r.get('error') or '').splitlines()[0][:240]}")
     for doc in others or []:
-        lines += ["", f"Also recorded (`{doc['file']}`): " + _run_line(doc), "", *_table_lines(doc["runs"]), "", _walls(doc["runs"])]
+        lines += ["", f"### Also recorded: `{doc['file']}`", "", _run_line(doc), "", *_table_lines(doc["runs"]), "", _walls(doc["runs"])]
         lines += ["", *_ratio_lines(doc["runs"], brief=True)]
         missed = [f"- ✗ {name} — {val}" for name, ok, val in goals(doc["runs"]) if ok is False]
         if missed:
