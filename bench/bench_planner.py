@@ -70,6 +70,50 @@ def _sites(dataset: str, limit: int | None, crop_limit: int | None, full: bool):
     return build_sites(dataset, fp, limit=None if full else limit), (fp,)
 
 
+def _skipped_dig_areas(dataset: str, crop_limit: int) -> list[float]:
+    """Dig areas of the crop windows a ``--crop-limit`` run leaves out (for the time estimate)."""
+    from planning.bench.datasets import build_sites, read_footprints
+
+    fp = read_footprints(DATA / "zurich_buildings_all.geojson")
+    win = read_footprints(DATA / "zurich_crops_dev.geojson")
+    order = sorted(range(len(win.polygons)), key=lambda i: win.polygons[i].area)[crop_limit:]
+    win.ids = [win.ids[i] for i in order]
+    win.polygons = [win.polygons[i] for i in order]
+    return [s.dig_area_m2 for s in build_sites(dataset, fp, win)] if order else []
+
+
+def time_scaling(rows: list[dict[str, Any]]) -> tuple[float, float] | None:
+    """(b, c) of planning time t = c·A_d^b, a least-squares fit in log-log over the
+    sites (at least 8 with positive times), or None."""
+    import numpy as np
+
+    pts = [(r["dig_area_m2"], r["plan_time_s"]) for r in rows if r.get("plan_time_s") and r.get("dig_area_m2") and r["plan_time_s"] > 0]
+    if len(pts) < 8:
+        return None
+    a, t = np.log(np.array(pts)).T
+    b, log_c = np.polyfit(a, t, 1)
+    return float(b), float(np.exp(log_c))
+
+
+def _scaling_lines(runs: list[dict[str, Any]]) -> list[str]:
+    out = []
+    for r in runs:
+        if r["dataset"] not in ("crops", "exterior-crops") or r["planner"] != "full":
+            continue
+        fit = time_scaling(r["per_site"])
+        if fit is None:
+            continue
+        b, c = fit
+        line = f"{TITLES[r['dataset']]} {_label(r)}: planning time ∝ A_d^{b:.2f} over its {r['sites']} windows (log-log fit)"
+        skipped = r.get("skipped_dig_area_m2") or []
+        if skipped:
+            hours = sum(c * a**b for a in skipped) / 3600
+            line += (f"; the {len(skipped)} larger windows not run ({sum(skipped) / 1e6:.1f} M m² dug, up to "
+                     f"{max(skipped) / 1e3:.0f} k m²) would take about {hours:.0f} CPU-hours by that fit")
+        out.append(line + ".")
+    return out
+
+
 def _n_windows() -> int:
     from planning.bench.datasets import read_footprints
 
@@ -299,6 +343,9 @@ def markdown(summaries: list[dict[str, Any]], meta: dict[str, Any], others: list
                 lines.append(f"- {TITLES[ds]}, {pl}, site `{r['id']}`: {(r.get('error') or '').splitlines()[0][:240]}")
     for doc in others or []:
         lines += ["", f"### Also recorded: `{doc['file']}`", "", _run_line(doc), "", *_table_lines(doc["runs"]), "", _walls(doc["runs"])]
+        scaling = _scaling_lines(doc["runs"])
+        if scaling:
+            lines += ["", *scaling]
         lines += ["", *_ratio_lines(doc["runs"], brief=True)]
         missed = [f"- ✗ {name} — {val}" for name, ok, val in goals(doc["runs"]) if ok is False]
         if missed:
@@ -377,6 +424,8 @@ def main(argv: list[str] | None = None) -> int:
                 res = [by_id[x.id] for x in sites if x.id in by_id]
                 s = summarize(res, ds, spec, notes[-1])
                 s["wall_s"] = time.perf_counter() - t0
+                if args.full and args.crop_limit and ds in ("crops", "exterior-crops") and planner == "full":
+                    s["skipped_dig_area_m2"] = _skipped_dig_areas(ds, args.crop_limit)
                 if have:
                     s["resumed_sites"] = len(have)  # from the journal: wall_s covers the rest only
                 summaries.append(s)

@@ -163,3 +163,12 @@ def test_full_planner_bench_can_stop_at_the_smallest_crop_windows():
     smallest = [i for _, i in sorted((p.area, i) for p, i in zip(win.polygons, win.ids))][:3]
     sites, _ = _sites("crops", None, 3, True)
     assert [s.id for s in sites] == smallest and _n_windows() == 60
+
+
+def test_planning_time_scaling_fit_recovers_a_power_law():
+    from bench.bench_planner import time_scaling
+
+    rows = [{"dig_area_m2": a, "plan_time_s": 2.0 * a**1.5} for a in np.geomspace(1e3, 1e6, 12)]
+    b, c = time_scaling(rows)
+    assert b == pytest.approx(1.5) and c == pytest.approx(2.0)
+    assert time_scaling(rows[:5]) is None  # too few sites to fit
