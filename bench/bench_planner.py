@@ -24,7 +24,7 @@ import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "data" / "benchmarks"
@@ -111,6 +111,49 @@ def _scaling_lines(runs: list[dict[str, Any]]) -> list[str]:
             line += (f"; the {len(skipped)} larger windows not run ({sum(skipped) / 1e6:.1f} M m² dug, up to "
                      f"{max(skipped) / 1e3:.0f} k m²) would take about {hours:.0f} CPU-hours by that fit")
         out.append(line + ".")
+    return out
+
+
+CEILING_BELOW = 0.99  # sites whose coverage is below this get their coverage ceiling
+
+
+def add_ceilings(summaries: list[dict[str, Any]], sites_of: Callable[[str], list[Any]], machine: Any) -> None:
+    """For every site the full planner covers less than ``CEILING_BELOW`` of, the most
+    any planner could (:func:`planning.bench.metrics.coverage_ceiling`), into the
+    full run's summary as ``coverage_ceiling`` {site id: fraction}."""
+    from planning.bench.metrics import coverage_ceiling
+
+    for s in summaries:
+        if s["planner"] != "full" or not s["orientation_optimization"]:
+            continue
+        low = {r["id"] for r in s["per_site"] if r.get("coverage") is not None and r["coverage"] < CEILING_BELOW}
+        have = s.get("coverage_ceiling") or {}
+        todo = low - set(have)
+        if todo:
+            for site in sites_of(s["dataset"]):
+                if site.id in todo:
+                    have[site.id] = coverage_ceiling(site, machine)
+        if have:
+            s["coverage_ceiling"] = have
+
+
+def _ceiling_lines(runs: list[dict[str, Any]]) -> list[str]:
+    out = []
+    for r in runs:
+        ceil = r.get("coverage_ceiling")
+        if not ceil:
+            continue
+        rows = {x["id"]: x for x in r["per_site"]}
+        got = [rows[k]["coverage"] for k in ceil if k in rows and rows[k].get("coverage") is not None]
+        top = [ceil[k] for k in ceil if k in rows and rows[k].get("coverage") is not None]
+        if not got:
+            continue
+        out.append(
+            f"{TITLES[r['dataset']]} {_label(r)}: {len(got)} site(s) below {CEILING_BELOW:g} coverage; there the coverage is "
+            f"{sum(got) / len(got):.3f} (mean) of a ceiling of {sum(top) / len(top):.3f} - the dig cells within R_max of any "
+            "stand clear of obstacles and on the map (safety margin included); the rest no planner reaches "
+            "(passages narrower than the machine)."
+        )
     return out
 
 
@@ -327,6 +370,9 @@ def markdown(summaries: list[dict[str, Any]], meta: dict[str, Any], others: list
         "",
         _walls(summaries),
     ]
+    notes = _ceiling_lines(summaries) + _scaling_lines(summaries)
+    if notes:
+        lines += ["", *[f"- {n}" for n in notes]]
     lines += ["", *_ratio_lines(summaries)]
     lines += ["", "Goals (issue 5), full planner with orientation optimisation:", ""]
     for name, ok, val in goals(summaries):
@@ -343,9 +389,9 @@ def markdown(summaries: list[dict[str, Any]], meta: dict[str, Any], others: list
                 lines.append(f"- {TITLES[ds]}, {pl}, site `{r['id']}`: {(r.get('error') or '').splitlines()[0][:240]}")
     for doc in others or []:
         lines += ["", f"### Also recorded: `{doc['file']}`", "", _run_line(doc), "", *_table_lines(doc["runs"]), "", _walls(doc["runs"])]
-        scaling = _scaling_lines(doc["runs"])
-        if scaling:
-            lines += ["", *scaling]
+        notes = _ceiling_lines(doc["runs"]) + _scaling_lines(doc["runs"])
+        if notes:
+            lines += ["", *[f"- {n}" for n in notes]]
         lines += ["", *_ratio_lines(doc["runs"], brief=True)]
         missed = [f"- ✗ {name} — {val}" for name, ok, val in goals(doc["runs"]) if ok is False]
         if missed:
@@ -373,8 +419,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--md", type=Path, default=SECTION, help="BENCHMARKS section (markdown)")
     ap.add_argument("--no-fixed-axis", action="store_true", help="skip the θ = φ ablation (full runs: it adds about a third)")
     ap.add_argument("--journal", type=Path, default=None, help="append each finished site here (JSON lines) and skip the sites already in it: a long run resumes where it stopped (default for --full: the results file with .journal.jsonl; delete it when the planner changes)")
+    ap.add_argument("--ceilings", type=Path, nargs="*", default=None, metavar="RESULTS", help="only add the coverage ceilings of the low-coverage sites to these recorded results (no planning), then render")
     ap.add_argument("--render", action="store_true", help="only rewrite the markdown section from the recorded results")
     args = ap.parse_args(argv)
+    if args.ceilings is not None:
+        from planning.io.plan_json import json_safe
+        from sitemap.io.atomic import write_text_atomic
+        from sitemap.machine import MachineProfile
+
+        for f in args.ceilings:
+            doc = json.loads(f.read_text(encoding="utf-8"))
+            cache: dict[str, list[Any]] = {}
+
+            def sites_of(ds: str, doc: dict[str, Any] = doc, cache: dict[str, list[Any]] = cache) -> list[Any]:
+                if ds not in cache:
+                    cache[ds] = _sites(ds, doc.get("limit"), doc.get("crop_limit"), bool(doc.get("full")))[0]
+                return cache[ds]
+
+            add_ceilings(doc["runs"], sites_of, MachineProfile())
+            write_text_atomic(f, json.dumps(json_safe(doc), indent=1, allow_nan=False) + "\n")
+            print(f"added the coverage ceilings to {f}")
+        render(args.md)
+        return 0
     if args.render:
         render(args.md)
         print(f"wrote {args.md}")
@@ -407,10 +473,12 @@ def main(argv: list[str] | None = None) -> int:
     done = _read_journal(journal)
     summaries: list[dict[str, Any]] = []
     notes: list[str | None] = []
+    site_lists: dict[str, list[Any]] = {}
     t_all = time.perf_counter()
     with local_cluster(args.workers) as client:
         for ds in datasets:
             sites, sources = _sites(ds, args.limit, args.crop_limit, args.full)
+            site_lists[ds] = sites
             notes.append(attribution(*sources))
             for label, planner, opt in RUNS:
                 if args.no_fixed_axis and planner == "full" and not opt:
@@ -431,6 +499,8 @@ def main(argv: list[str] | None = None) -> int:
                 summaries.append(s)
                 console.print(f"{TITLES[ds]:<34} {label:<12} {len(sites):>4} sites  success {100 * (s['success_rate'] or 0):5.1f} %  {s['wall_s']:6.1f} s wall")
     wall = time.perf_counter() - t_all
+    built = {ds: sites for ds, sites in site_lists.items()}
+    add_ceilings(summaries, lambda ds: built[ds], machine)
 
     ratios = paired_ratios(summaries)
     console.print(results_table(summaries, title="Global planner benchmark (mean (std) over successful sites)"))

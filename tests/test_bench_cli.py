@@ -172,3 +172,26 @@ def test_planning_time_scaling_fit_recovers_a_power_law():
     b, c = time_scaling(rows)
     assert b == pytest.approx(1.5) and c == pytest.approx(2.0)
     assert time_scaling(rows[:5]) is None  # too few sites to fit
+
+
+def test_coverage_ceilings_are_added_for_the_low_coverage_sites_only():
+    from pyproj import CRS
+    from shapely.geometry import box
+
+    from bench.bench_planner import add_ceilings
+    from planning.bench.datasets import BenchSite
+    from sitemap.machine import MachineProfile
+
+    extent = box(-30, -20, 60, 20)
+    strip = box(0, -1, 40, 1)  # 2 m wide: only its mouth is within R_max of a free stand
+    sites = [
+        BenchSite("narrow", "exterior", CRS.from_epsg(32632), strip, extent.difference(strip.union(box(-30, -20, 0, 20))), extent),
+        BenchSite("open", "exterior", CRS.from_epsg(32632), box(0, 0, 20, 20)),
+    ]
+    rows = [{"id": "narrow", "coverage": 0.1, "success": True}, {"id": "open", "coverage": 1.0, "success": True}]
+    run = {"dataset": "exterior", "planner": "full", "orientation_optimization": True, "per_site": rows}
+    asked = []
+    add_ceilings([run], lambda ds: asked.append(ds) or sites, MachineProfile())
+    assert set(run["coverage_ceiling"]) == {"narrow"} and 0.1 < run["coverage_ceiling"]["narrow"] < 0.2
+    add_ceilings([run], lambda ds: pytest.fail("recomputed"), MachineProfile())  # kept, not recomputed
+    assert asked == ["exterior"]

@@ -86,3 +86,20 @@ def test_collisions_and_off_map_poses_fail():
 def test_no_poses_is_a_failure():
     m = evaluate(site(box(0, 0, 10, 10)), np.empty((0, 3)), M)
     assert not m.success and m.coverage == 0.0 and m.reasons == ["no base poses"]
+
+
+def test_coverage_ceiling_is_the_ground_a_free_stand_reaches():
+    """A 2 m wide strip running 40 m into a wall, open ground before it: no footprint
+    (5.6 m x 3.6 m with the margin) fits in the strip, so only its first R_max - 1.8 m
+    (a stand turned across the mouth) is within R_max of a free stand."""
+    from planning.bench.metrics import coverage_ceiling
+
+    m = MachineProfile()
+    strip = box(0, -1, 40, 1)
+    extent = box(-30, -20, 60, 20)
+    obstacles = extent.difference(strip.union(box(-30, -20, 0, 20)))
+    site = BenchSite("strip", "exterior", CRS.from_epsg(32632), strip, obstacles, extent)
+    expected = (m.r_max - 1.8) / 40.0  # stands up to x = -1.8 (half the margin width)
+    assert coverage_ceiling(site, m) == pytest.approx(expected, abs=0.02)
+    open_site = BenchSite("open", "foundations", CRS.from_epsg(32632), box(0, 0, 30, 20))
+    assert coverage_ceiling(open_site, m) == 1.0

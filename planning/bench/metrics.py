@@ -245,3 +245,58 @@ def evaluate(site: BenchSite, poses: np.ndarray, machine: MachineProfile, cfg: M
         reasons=reasons,
         first_on_dug=int(np.argmax(on_dug)) if on_dug.any() else None,
     )
+
+
+def coverage_ceiling(site: BenchSite, machine: MachineProfile, resolution: float = 0.1, headings: int = 16, margin: bool = True, max_cells: int = 16_000_000) -> float:
+    """The most the paper's coverage can be on ``site``: the fraction of dig cells within
+    ``R_max`` of some stand whose footprint (with the safety margin if ``margin``) lies
+    on the map, clear of obstacles, at one of ``headings`` headings. Ground no such stand
+    is that near - a passage between buildings narrower than the machine - no planner
+    can cover; a plan's coverage is read against this.
+
+    Free stands are found on a raster: the blocked ground (obstacles, beyond the map)
+    dilated by the footprint at each heading (an FFT convolution); the distance from
+    each dig cell to the nearest free stand is a Euclidean distance transform. The
+    raster errs on the generous side (cells blocked by their centre, the footprint
+    shrunk by half a cell), so the value is an upper bound up to the headings sampled.
+    """
+    from rasterio.features import rasterize
+    from scipy import ndimage
+    from scipy.signal import fftconvolve
+
+    from planning.workspace import footprint_half_extents
+
+    hl, hw = footprint_half_extents(machine, margin)
+    r_max = machine.r_max
+    dig = DigRaster.of(site.dig, 1.0, MetricsConfig().resolution_m, MetricsConfig().max_cells)
+    centres = dig.dig_centres()
+    if not len(centres):
+        return 0.0
+    pad = r_max + math.hypot(hl, hw) + 1.0
+    region = site.map_extent if site.map_extent is not None else site.dig
+    x0, y0, x1, y1 = region.bounds
+    x0, y0, x1, y1 = x0 - pad, y0 - pad, x1 + pad, y1 + pad
+    res = max(resolution, math.sqrt((x1 - x0) * (y1 - y0) / max_cells))
+    cols, rows = math.ceil((x1 - x0) / res), math.ceil((y1 - y0) / res)
+    t = Affine(res, 0.0, x0, 0.0, -res, y1)
+    shapes = [(site.obstacles, 1)] if site.obstacles is not None and not site.obstacles.is_empty else []
+    blocked = rasterize(shapes, out_shape=(rows, cols), transform=t, fill=0, dtype="uint8") if shapes else np.zeros((rows, cols), np.uint8)
+    if site.map_extent is not None:  # beyond the map
+        blocked |= rasterize([(site.map_extent, 1)], out_shape=(rows, cols), transform=t, fill=0, dtype="uint8") ^ 1
+    blocked_f = blocked.astype(np.float32)
+    # Footprint kernels: cell offsets whose centre lies in the rotated rectangle.
+    k = int(math.ceil((math.hypot(hl, hw) + res) / res))
+    ky, kx = np.mgrid[-k : k + 1, -k : k + 1] * res
+    free = np.zeros((rows, cols), dtype=bool)
+    for yaw in np.arange(headings) * math.pi / headings:  # a rectangle: [0, π) covers every heading
+        c, s = math.cos(yaw), math.sin(yaw)
+        u, v = kx * c + ky * s, -kx * s + ky * c
+        kernel = ((np.abs(u) <= hl - res / 2) & (np.abs(v) <= hw - res / 2)).astype(np.float32)
+        hits = fftconvolve(blocked_f, kernel, mode="same")
+        free |= hits < 0.5
+    if not free.any():
+        return 0.0
+    dist = ndimage.distance_transform_edt(~free) * res  # to the nearest free stand centre
+    cc = np.clip(((centres[:, 0] - t.c) / res).astype(int), 0, cols - 1)
+    rr = np.clip(((centres[:, 1] - t.f) / t.e).astype(int), 0, rows - 1)
+    return float((dist[rr, cc] <= r_max).mean())
