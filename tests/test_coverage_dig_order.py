@@ -284,3 +284,44 @@ def test_lane_end_among_other_areas_reach_is_not_stood_on(window, repair, monkey
         assert m.coverage >= 0.999 and m.coverage_strict >= 0.999, (m.coverage, m.coverage_strict)
     poses = np.array([[p.x, p.y, p.yaw] for p in plan.base_poses])
     assert not on_dug_reference(site.dig, poses, sample=0.2, shrink=0.2).any()
+
+
+def _marked_in_turn(check: DigOrderCheck, poses: np.ndarray, last: np.ndarray, offset: int) -> np.ndarray:
+    """The reach array by marking the poses one after another (:meth:`DigOrderCheck.mark`)."""
+    last = last.copy()
+    for i, (x, y, yaw) in enumerate(poses):
+        check.mark(last, x, y, yaw, offset + i)
+    return last
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.15])
+def test_prefix_reach_and_appended_verdicts_equal_marking_the_stands_in_turn(margin):
+    """A prefix swept once and continued, ``appended_violations`` (scratch arrays, no
+    copy) and ``stands_on_dug`` must give what marking the stands in turn gives - also
+    with maybe-reached points (``margin``) and stands of an earlier area (``PRIOR``)."""
+    from planning.coverage.collision import _AFTER, UNREACHED
+
+    area = box(0, 0, 24, 16)
+    rng = np.random.default_rng(11)
+    check = DigOrderCheck(M, area, sample=0.25, margin=margin, sure_margin=margin / 3)
+    check.set_prior(np.array([[-3.0, 8.0, 0.0], [27.0, 4.0, math.pi]]))
+    assert check.base is not None
+    for _ in range(5):
+        poses = np.column_stack([rng.uniform(0, 24, 16), rng.uniform(0, 16, 16), rng.uniform(-math.pi, math.pi, 16)])
+        start = check.base.copy()
+        ref = _marked_in_turn(check, poses, start, 0)
+        assert np.array_equal(check.reach(poses), ref)
+        for n0 in (0, 6, 15):
+            prefix = check.reach(poses[:n0])
+            assert np.array_equal(check.reach(poses[n0:], prefix, n0), ref)
+            appended = _marked_in_turn(check, poses[n0:], prefix, _AFTER)
+            want = np.array([
+                bool(((appended[u] != UNREACHED) & (appended[u] < _AFTER + k)).any())
+                for k, u in enumerate(check.under(*p) for p in poses[n0:])
+            ], dtype=bool)
+            assert check.appended_violations(prefix, poses[n0:]).tolist() == want.tolist()
+        bad, who = check.stands_on_dug(poses, ref)
+        for i, p in enumerate(poses):
+            li = ref[check.under(*p)]
+            earlier = set(li[(li != UNREACHED) & (li < i)].tolist())
+            assert bad[i] == bool(earlier) and who.get(i, set()) == earlier
