@@ -540,7 +540,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _read_journal(path: Path | None) -> dict[tuple[str, str], dict[str, dict[str, Any]]]:
-    """(dataset, run label) -> site id -> result row, from a journal of finished sites."""
+    """(dataset, run label) -> site id -> result row, from a journal of finished sites.
+
+    A site whose worker process died (``worker error``: killed for memory, say) is not
+    a result of the planner: it is left out, so a resumed run plans it again."""
     out: dict[tuple[str, str], dict[str, dict[str, Any]]] = {}
     if path is None or not path.exists():
         return out
@@ -549,7 +552,10 @@ def _read_journal(path: Path | None) -> dict[tuple[str, str], dict[str, dict[str
             rec = json.loads(line)
         except json.JSONDecodeError:
             continue  # a line cut off when the run was killed
-        out.setdefault((rec["dataset"], rec["run"]), {})[rec["row"]["id"]] = rec["row"]
+        row = rec["row"]
+        if str(row.get("error") or "").startswith("worker error"):
+            continue
+        out.setdefault((rec["dataset"], rec["run"]), {})[row["id"]] = row
     return out
 
 

@@ -126,6 +126,8 @@ def test_planner_bench_journal_resumes_and_survives_a_cut_line(tmp_path):
     done = _read_journal(path)
     assert set(done) == {("crops", "full")}
     assert set(done[("crops", "full")]) == {"63", "42"}
+    write({"id": "58", "success": False, "error": "worker error: KilledWorker: ...", "plan_time_s": None})
+    assert "58" not in _read_journal(path)[("crops", "full")]  # a dead worker is retried, not a result
     write({"id": "95", "success": True, "plan_time_s": 3.0})  # the resumed run goes on
     assert set(_read_journal(path)[("crops", "full")]) == {"63", "42", "95"}
     assert done[("crops", "full")]["63"]["S_p"] is None  # NaN is not JSON
