@@ -270,7 +270,7 @@ def _run_line(meta: dict[str, Any]) -> str:
         scope = f"Every building site; the {meta['crop_limit']} smallest of the {meta.get('crop_windows_total', '?')} crop windows."
     else:
         scope = "Every site." if meta["full"] else f"Subset: the first {meta['limit']} buildings of each building dataset, the {meta['crop_limit']} smallest crop windows (`--full` for all)."
-    return f"`{cmd}` — {meta['when']}, {meta['machine_info']}, {meta['workers']} single-threaded dask workers, {meta['wall_s']:.0f} s wall. {scope}{scope_note}"
+    return f"`{cmd}` — {meta['when']}, {meta['machine_info']}, {meta['workers']} single-threaded dask worker{'s' if meta['workers'] != 1 else ''}, {meta['wall_s']:.0f} s wall. {scope}{scope_note}"
 
 
 def _table_lines(summaries: list[dict[str, Any]]) -> list[str]:
@@ -295,7 +295,15 @@ def _table_lines(summaries: list[dict[str, Any]]) -> list[str]:
 
 def _walls(summaries: list[dict[str, Any]]) -> str:
     """Wall time of each run over all its sites (the 'whole set on 2 cores' goal)."""
-    parts = [f"{TITLES[s['dataset']]} {_label(s)} {s['wall_s']:.0f} s" for s in summaries if s.get("wall_s") is not None]
+    parts = []
+    for s in summaries:
+        if s.get("wall_s") is None:
+            continue
+        part = f"{TITLES[s['dataset']]} {_label(s)} {s['wall_s']:.0f} s"
+        total = (s.get("plan_time_s") or {}).get("total")
+        if s.get("resumed_sites") and total:
+            part += f" (resumed; its sites' planning times sum to {total / 3600:.1f} CPU-h)"
+        parts.append(part)
     return "Wall time per run (all its sites, all workers): " + "; ".join(parts) + "." if parts else ""
 
 
@@ -494,8 +502,9 @@ def main(argv: list[str] | None = None) -> int:
                 s["wall_s"] = time.perf_counter() - t0
                 if args.full and args.crop_limit and ds in ("crops", "exterior-crops") and planner == "full":
                     s["skipped_dig_area_m2"] = _skipped_dig_areas(ds, args.crop_limit)
-                if have:
-                    s["resumed_sites"] = len(have)  # from the journal: wall_s covers the rest only
+                resumed = sum(x.id in have for x in sites)
+                if resumed:
+                    s["resumed_sites"] = resumed  # from the journal: wall_s covers the rest only
                 summaries.append(s)
                 console.print(f"{TITLES[ds]:<34} {label:<12} {len(sites):>4} sites  success {100 * (s['success_rate'] or 0):5.1f} %  {s['wall_s']:6.1f} s wall")
     wall = time.perf_counter() - t_all
