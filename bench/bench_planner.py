@@ -26,6 +26,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
 
+from planning.bench.datasets import CROP_DATASETS
+
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "data" / "benchmarks"
 RESULTS = REPO / "bench" / "results" / "planner.json"
@@ -53,33 +55,35 @@ RUNS = [("full", "full", True), ("full, θ = φ", "full", False), ("zig-zag", "z
 
 
 def _sites(dataset: str, limit: int | None, crop_limit: int | None, full: bool):
-    from planning.bench.datasets import CROP_DATASETS, build_sites, read_footprints
+    from planning.bench.datasets import build_sites, read_footprints
 
     if dataset in CROP_DATASETS:
-        fp = read_footprints(DATA / "zurich_buildings_all.geojson")
-        win = read_footprints(DATA / "zurich_crops_dev.geojson")
-        # Smallest windows first (a 1 km crop holds a thousand buildings: minutes to
-        # hours a site), so an interrupted full run has done the small ones.
-        order = sorted(range(len(win.polygons)), key=lambda i: win.polygons[i].area)
-        if crop_limit is not None:
-            order = order[:crop_limit]
-        win.ids = [win.ids[i] for i in order]
-        win.polygons = [win.polygons[i] for i in order]
+        fp, win = _windows_by_size(slice(None, crop_limit))
         return build_sites(dataset, fp, win), (fp, win)
     fp = read_footprints(DATA / "zurich_foundations_dev.geojson")
     return build_sites(dataset, fp, limit=None if full else limit), (fp,)
 
 
-def _skipped_dig_areas(dataset: str, crop_limit: int) -> list[float]:
-    """Dig areas of the crop windows a ``--crop-limit`` run leaves out (for the time estimate)."""
-    from planning.bench.datasets import build_sites, read_footprints
+def _windows_by_size(part: slice):
+    """(buildings, the crop windows sorted smallest first and sliced by ``part``).
+    Smallest first: a 1 km crop holds a thousand buildings (minutes to hours a site),
+    so an interrupted full run has done the small ones."""
+    from planning.bench.datasets import read_footprints
 
     fp = read_footprints(DATA / "zurich_buildings_all.geojson")
     win = read_footprints(DATA / "zurich_crops_dev.geojson")
-    order = sorted(range(len(win.polygons)), key=lambda i: win.polygons[i].area)[crop_limit:]
+    order = sorted(range(len(win.polygons)), key=lambda i: win.polygons[i].area)[part]
     win.ids = [win.ids[i] for i in order]
     win.polygons = [win.polygons[i] for i in order]
-    return [s.dig_area_m2 for s in build_sites(dataset, fp, win)] if order else []
+    return fp, win
+
+
+def _skipped_dig_areas(dataset: str, crop_limit: int) -> list[float]:
+    """Dig areas of the crop windows a ``--crop-limit`` run leaves out (for the time estimate)."""
+    from planning.bench.datasets import build_sites
+
+    fp, win = _windows_by_size(slice(crop_limit, None))
+    return [s.dig_area_m2 for s in build_sites(dataset, fp, win)] if win.ids else []
 
 
 def time_scaling(rows: list[dict[str, Any]]) -> tuple[float, float] | None:
@@ -98,7 +102,7 @@ def time_scaling(rows: list[dict[str, Any]]) -> tuple[float, float] | None:
 def _scaling_lines(runs: list[dict[str, Any]]) -> list[str]:
     out = []
     for r in runs:
-        if r["dataset"] not in ("crops", "exterior-crops") or r["planner"] != "full":
+        if r["dataset"] not in CROP_DATASETS or r["planner"] != "full":
             continue
         fit = time_scaling(r["per_site"])
         if fit is None:
@@ -500,7 +504,7 @@ def main(argv: list[str] | None = None) -> int:
                 res = [by_id[x.id] for x in sites if x.id in by_id]
                 s = summarize(res, ds, spec, notes[-1])
                 s["wall_s"] = time.perf_counter() - t0
-                if args.full and args.crop_limit and ds in ("crops", "exterior-crops") and planner == "full":
+                if args.full and args.crop_limit and ds in CROP_DATASETS and planner == "full":
                     s["skipped_dig_area_m2"] = _skipped_dig_areas(ds, args.crop_limit)
                 resumed = sum(x.id in have for x in sites)
                 if resumed:
@@ -508,8 +512,7 @@ def main(argv: list[str] | None = None) -> int:
                 summaries.append(s)
                 console.print(f"{TITLES[ds]:<34} {label:<12} {len(sites):>4} sites  success {100 * (s['success_rate'] or 0):5.1f} %  {s['wall_s']:6.1f} s wall")
     wall = time.perf_counter() - t_all
-    built = {ds: sites for ds, sites in site_lists.items()}
-    add_ceilings(summaries, lambda ds: built[ds], machine)
+    add_ceilings(summaries, site_lists.__getitem__, machine)
 
     ratios = paired_ratios(summaries)
     console.print(results_table(summaries, title="Global planner benchmark (mean (std) over successful sites)"))
