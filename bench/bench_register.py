@@ -50,7 +50,7 @@ def _cpu_s() -> float:
 def _worker_kiss(survey_dir: str) -> dict:
     from kiss_icp.kiss_icp import KissICP
 
-    from sitemap.io.survey import open_survey
+    from sitemap.io import open_survey
     from sitemap.registration.config import OdometryConfig
     from sitemap.registration.odometry import kiss_config
 
@@ -67,7 +67,7 @@ def _worker_kiss(survey_dir: str) -> dict:
 
 
 def _worker_odometry(survey_dir: str) -> dict:
-    from sitemap.io.survey import open_survey
+    from sitemap.io import open_survey
     from sitemap.registration.config import OdometryConfig
     from sitemap.registration.odometry import Odometry
 
@@ -156,7 +156,7 @@ def throughput(work: Path, sweeps: int, columns: int, beams: int, period: float 
 
 
 def robust_loss(work: Path) -> list[dict]:
-    from sitemap.io.survey import open_survey
+    from sitemap.io import open_survey
     from sitemap.registration.config import RegisterConfig
     from sitemap.registration.gps import anchor_frame, measurements
     from sitemap.registration.odometry import Odometry, to_sweep_times

@@ -83,7 +83,7 @@ def command(
     from sitemap.config import load_model
     from sitemap.errors import SitemapError
     from sitemap.io.map_laz import write_map_laz
-    from sitemap.io.survey import open_survey
+    from sitemap.io import open_survey
     from sitemap.io.trajectory_csv import write_trajectory_csv
     from sitemap.registration.config import RegisterConfig
     from sitemap.registration.pipeline import register

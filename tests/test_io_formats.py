@@ -17,7 +17,7 @@ from sitemap.io.kitti import read_kitti
 from sitemap.io.pcd import read_pcd
 from sitemap.io.ply import read_ply
 from sitemap.io.scan_las import read_las
-from sitemap.io.survey import make_sweep, point_times_s
+from sitemap.io.sweeps import make_sweep, point_times_s
 
 DATA = Path(__file__).parent / "data" / "io"
 

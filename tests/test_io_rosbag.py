@@ -17,7 +17,8 @@ except ImportError:  # tests/ imported as a package
 from sitemap.errors import SitemapError
 from sitemap.io.bagwrite import write_bag
 from sitemap.io.rosbag import decode_pointcloud2, navsatfix_columns
-from sitemap.io.survey import SurveyConfig, check_time_overlap, open_survey
+from sitemap.io import open_survey
+from sitemap.io.survey import SurveyConfig, check_time_overlap
 
 KINDS = {"ros1": "survey.bag", "ros2-sqlite3": "survey_sqlite3", "ros2-mcap": "survey_mcap"}
 

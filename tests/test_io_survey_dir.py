@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from sitemap.errors import SitemapError
-from sitemap.io.survey import SurveyConfig, check_time_overlap, open_survey
+from sitemap.io import open_survey
+from sitemap.io.survey import SurveyConfig, check_time_overlap
 
 T0 = 1718000000.0
 FORMATS = ("pcd-binary", "pcd-ascii", "pcd-compressed", "ply", "las", "laz", "bin")

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from sitemap.io.bagwrite import write_bag
-from sitemap.io.survey import check_time_overlap, open_survey
+from sitemap.io import open_survey
+from sitemap.io.survey import check_time_overlap
 
 FORMATS = ("pcd", "pcd-ascii", "ply", "las", "laz", "bin")
 

@@ -37,7 +37,7 @@ def test_ouster_os1_128_relative_poses():
 
 @pytest.fixture(scope="module")
 def two_sweeps(tmp_path_factory):
-    from sitemap.io.survey import open_survey
+    from sitemap.io import open_survey
     from sitemap.synth import SynthConfig, make_survey
 
     d = tmp_path_factory.mktemp("deskew")
@@ -70,7 +70,7 @@ def test_deskew_matches_per_point_truth(two_sweeps):
 def test_odometry_seeds_from_gps_distance_on_a_long_first_step(tmp_path):
     """Sweeps 2 m and 2 s apart, no motion prior yet: plain ICP stalls short of the step;
     restarting it at the GPS distance finds it."""
-    from sitemap.io.survey import open_survey
+    from sitemap.io import open_survey
     from sitemap.synth import SynthConfig, make_survey
 
     truth = make_survey(tmp_path, SynthConfig(duration_s=2.0, sweep_period_s=2.0, columns=512, speed_m_s=1.0, design_kml=False))

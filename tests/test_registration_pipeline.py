@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sitemap.io.survey import open_survey
+from sitemap.io import open_survey
 from sitemap.registration import register
 from sitemap.synth import GpsFaults, SynthConfig, make_survey
 
@@ -102,7 +102,7 @@ import sys
 from pathlib import Path
 import numpy as np
 from sitemap.io.bagwrite import write_bag
-from sitemap.io.survey import open_survey
+from sitemap.io import open_survey
 from sitemap.registration import RegisterConfig, register
 src, out = Path(sys.argv[1]), Path(sys.argv[2])
 cfg = RegisterConfig.model_validate({"odometry": {"max_num_threads": 1}, "loops": {"enabled": False}, "mapping": {"voxel_m": 0.2}})

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from sitemap.errors import SitemapError
-from sitemap.io.survey import RawCloud
+from sitemap.io.sweeps import RawCloud
 
 _RECORD = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("intensity", "<f4")])
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from sitemap.errors import SitemapError
-from sitemap.io.survey import RawCloud, pick_time_field
+from sitemap.io.sweeps import RawCloud, pick_time_field
 
 
 def read_pcd(path: str | Path) -> RawCloud:

@@ -20,15 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from sitemap.errors import SitemapError
-from sitemap.io.survey import (
-    RawCloud,
-    Survey,
-    SurveyConfig,
-    check_strictly_increasing,
-    load_survey_config,
-    make_sweep,
-    pick_time_field,
-)
+from sitemap.io.survey import Survey, SurveyConfig, load_survey_config
+from sitemap.io.sweeps import RawCloud, check_strictly_increasing, make_sweep, pick_time_field
 from sitemap.types import GpsFixes, Sweep
 
 CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"

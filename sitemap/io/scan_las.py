@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from sitemap.errors import SitemapError
-from sitemap.io.survey import RawCloud
+from sitemap.io.sweeps import RawCloud
 
 
 def read_las(path: str | Path) -> RawCloud:

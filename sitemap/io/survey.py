@@ -1,9 +1,11 @@
-"""Survey input: one API over a survey directory and ROS 1 / ROS 2 bags.
+"""The survey base class and its settings: what every survey reader implements.
 
-``open_survey(path)`` returns a :class:`Survey` that lists its sweeps cheaply,
-holds all GPS fixes, and streams sweeps one at a time in time order (it can be
-iterated again: registration reads twice). The formats are described in
-``docs/survey_input.md``.
+``sitemap.io.open_survey(path)`` (the factory, in the package) returns a
+:class:`Survey` that lists its sweeps cheaply, holds all GPS fixes, and streams
+sweeps one at a time in time order (it can be iterated again: registration reads
+twice). The formats are described in ``docs/survey_input.md``. The readers'
+shared helpers live in :mod:`sitemap.io.sweeps`, so readers import this module
+and that one, and nothing here imports a reader.
 """
 
 from __future__ import annotations
@@ -11,7 +13,6 @@ from __future__ import annotations
 import abc
 from collections.abc import Iterator
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -44,76 +45,6 @@ class SurveyConfig(BaseModel):
         if self.max_range_m <= self.min_range_m:
             raise ValueError("max_range_m must be greater than min_range_m")
         return self
-
-
-class RawCloud(NamedTuple):
-    """What a scan-file reader returns: coordinates and the raw per-point time column, if any."""
-
-    xyz: np.ndarray  # N x 3 float64, sensor frame, not yet cleaned
-    time: np.ndarray | None = None  # raw values of the time field, native dtype
-    time_field: str | None = None  # its name (see TIME_FIELDS)
-
-
-# Per-point time field names we recognise, in order of preference.
-TIME_FIELDS: tuple[str, ...] = ("time", "t", "timestamp", "offset_time")
-
-# A relative per-point time never exceeds a few seconds; anything beyond this is
-# an absolute time stamp (epoch seconds) and is made relative to the sweep time.
-_ABSOLUTE_TIME_S = 1.0e5
-
-
-def pick_time_field(names: list[str] | tuple[str, ...]) -> str | None:
-    """The per-point time field among ``names`` (case-sensitive, first of TIME_FIELDS)."""
-    for name in TIME_FIELDS:
-        if name in names:
-            return name
-    return None
-
-
-def point_times_s(values: np.ndarray, sweep_time: float) -> np.ndarray:
-    """Per-point times in seconds after ``sweep_time`` (float64).
-
-    Integer-typed fields are nanoseconds (Ouster ``t``, Livox ``offset_time``),
-    float fields seconds (Velodyne/Hesai ``time``/``timestamp``). Absolute stamps
-    (beyond 1e5 s) are made relative to the sweep time.
-    """
-    values = np.asarray(values)
-    if np.issubdtype(values.dtype, np.integer):
-        t = values.astype(np.float64) * 1e-9
-    else:
-        t = values.astype(np.float64)
-    finite = t[np.isfinite(t)]
-    if finite.size and np.median(np.abs(finite)) > _ABSOLUTE_TIME_S:
-        t = t - sweep_time
-    return t
-
-
-def make_sweep(raw: RawCloud, sweep_time: float, source: str, index: int) -> Sweep:
-    """A cleaned :class:`Sweep`: non-finite and all-zero points (no return) removed.
-
-    Range limits are not applied here: registration does that with the config.
-    """
-    xyz = np.asarray(raw.xyz, dtype=np.float64).reshape(-1, 3)
-    keep = np.isfinite(xyz).all(axis=1) & (xyz != 0.0).any(axis=1)
-    times = None
-    if raw.time is not None:
-        t = point_times_s(np.asarray(raw.time).reshape(-1), sweep_time)
-        keep &= np.isfinite(t)
-        times = t[keep]
-    return Sweep(time=float(sweep_time), points=np.ascontiguousarray(xyz[keep]), times=times, source=source, index=index)
-
-
-def check_strictly_increasing(times: np.ndarray, what: str, path: Path | str) -> None:
-    """SitemapError naming ``path`` unless ``times`` are finite and strictly increasing."""
-    times = np.asarray(times, dtype=np.float64)
-    if not np.all(np.isfinite(times)):
-        bad = int(np.flatnonzero(~np.isfinite(times))[0])
-        raise SitemapError(f"{what} {bad + 1} is not a finite time", path)
-    d = np.diff(times)
-    if np.any(d <= 0):
-        i = int(np.flatnonzero(d <= 0)[0])
-        kind = "duplicate" if d[i] == 0 else "non-monotonic"
-        raise SitemapError(f"{kind} {what}s: {what} {i + 2} ({times[i + 1]:.6f}) after {times[i]:.6f}", path)
 
 
 class Survey(abc.ABC):
@@ -162,37 +93,6 @@ def load_survey_config(path: Path) -> SurveyConfig:
     if not path.is_file():
         return SurveyConfig()
     return load_model(SurveyConfig, path)
-
-
-def open_survey(
-    path: str | Path,
-    cloud_topic: str | None = None,
-    gps_topic: str | None = None,
-    config: SurveyConfig | None = None,
-) -> Survey:
-    """Open a survey directory, a ROS 1 ``.bag``, or a ROS 2 bag (directory, ``.db3``, ``.mcap``).
-
-    ``config`` replaces the survey's own ``survey.yaml``. Topics are found by
-    message type unless named.
-    """
-    path = Path(path)
-    if not path.exists():
-        raise SitemapError("survey not found", path)
-    if path.is_dir() and not (path / "metadata.yaml").is_file():
-        from sitemap.io.survey_dir import SurveyDir
-
-        if cloud_topic or gps_topic:
-            raise SitemapError("topics can only be chosen for a bag, not a survey directory", path)
-        return SurveyDir(path, config=config)
-    if path.is_dir() or path.suffix.lower() in (".bag", ".db3", ".mcap"):
-        from sitemap.io.rosbag import RosBagSurvey
-
-        return RosBagSurvey(path, cloud_topic=cloud_topic, gps_topic=gps_topic, config=config)
-    raise SitemapError(
-        "unknown survey type: expected a survey directory (scans/, gps.csv), "
-        "a ROS 1 .bag, or a ROS 2 bag (directory, .db3 or .mcap)",
-        path,
-    )
 
 
 def check_time_overlap(survey: Survey) -> None:

@@ -15,7 +15,8 @@ import numpy as np
 
 from sitemap.errors import SitemapError
 from sitemap.io.gps_csv import read_gps_csv
-from sitemap.io.survey import RawCloud, Survey, SurveyConfig, check_strictly_increasing, load_survey_config, make_sweep
+from sitemap.io.survey import Survey, SurveyConfig, load_survey_config
+from sitemap.io.sweeps import RawCloud, check_strictly_increasing, make_sweep
 from sitemap.types import Sweep
 
 

@@ -1,6 +1,6 @@
 """Registration: LiDAR sweeps + GPS -> georeferenced trajectory and map (``sitemap register``).
 
-    from sitemap.io.survey import open_survey
+    from sitemap.io import open_survey
     from sitemap.registration import RegisterConfig, register
     result = register(open_survey("survey/"), RegisterConfig())
     result.trajectory      # Trajectory, ECEF, a pose a used sweep

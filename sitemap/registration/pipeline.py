@@ -22,6 +22,7 @@ import numpy as np
 
 from sitemap.errors import SitemapError
 from sitemap.georef import LocalFrame
+from sitemap.io.survey import Survey, check_time_overlap
 from sitemap.registration import se3
 from sitemap.registration.config import RegisterConfig
 from sitemap.registration.gps import GpsMeasurements, align, anchor_frame, fix_residuals, interpolate, measurements, outages, spikes, to_keyframes
@@ -88,9 +89,8 @@ def _no_progress(task: str, done: int, total: int) -> None:
     pass
 
 
-def register(survey, config: RegisterConfig | None = None, progress: ProgressFn | None = None) -> RegistrationResult:  # noqa: ANN001 - Survey
-    """Register ``survey`` (a :class:`sitemap.io.survey.Survey`); SitemapError for bad input."""
-    from sitemap.io.survey import check_time_overlap
+def register(survey: Survey, config: RegisterConfig | None = None, progress: ProgressFn | None = None) -> RegistrationResult:
+    """Register ``survey``; SitemapError for bad input."""
 
     cfg = config or RegisterConfig()
     progress = progress or _no_progress
@@ -131,7 +131,7 @@ def register(survey, config: RegisterConfig | None = None, progress: ProgressFn 
 
 
 def georeference(
-    survey,  # noqa: ANN001 - Survey
+    survey: Survey,
     run: OdometryRun,
     frame: LocalFrame,
     meas: GpsMeasurements,
@@ -191,7 +191,7 @@ def georeference(
 
 
 def odometry_pass(
-    survey,  # noqa: ANN001 - Survey
+    survey: Survey,
     odo: Odometry,
     cfg: RegisterConfig,
     progress: ProgressFn = _no_progress,
@@ -310,7 +310,7 @@ class _PendingSubmap:
         return Submap(self.keyframe, self.time, self.path, pts)
 
 
-def _too_many_bad(survey, dropped: list[dict[str, str]], n: int, frac: float) -> None:  # noqa: ANN001
+def _too_many_bad(survey: Survey, dropped: list[dict[str, str]], n: int, frac: float) -> None:
     bad = [(s, r) for s, r in survey.skipped] + [(d["source"], d["reason"]) for d in dropped]
     src, reason = bad[0]
     raise SitemapError(
@@ -320,7 +320,7 @@ def _too_many_bad(survey, dropped: list[dict[str, str]], n: int, frac: float) ->
 
 
 def map_pass(
-    survey,  # noqa: ANN001 - Survey
+    survey: Survey,
     odo: Odometry,
     run: OdometryRun,
     enu_poses: np.ndarray,
@@ -363,7 +363,7 @@ def _stats(res: np.ndarray) -> dict[str, Any]:
     }
 
 
-def _report(survey, cfg: RegisterConfig, geo: Georeferenced, run: OdometryRun, n_voxels: int, n_points: int, timings: dict[str, float]) -> dict[str, Any]:  # noqa: ANN001
+def _report(survey: Survey, cfg: RegisterConfig, geo: Georeferenced, run: OdometryRun, n_voxels: int, n_points: int, timings: dict[str, float]) -> dict[str, Any]:
     frame, meas, active, graph, attempts, breaks, rounds = geo.frame, geo.meas, geo.active, geo.graph, geo.attempts, geo.breaks, geo.rounds
     enu_poses = geo.poses
     span = (float(run.times[0]), float(run.times[-1]))  # reference times (GPS is matched to these)
