@@ -42,7 +42,10 @@ def _measure(cmd: list[str], env: dict | None = None) -> dict:
     """Wall time, CPU time and peak RSS (MiB) of a command and its children."""
     import resource
 
-    import psutil
+    try:
+        import psutil
+    except ImportError:  # the bench extra, not a runtime dependency
+        raise SystemExit("bench: psutil is missing; pip install -e '.[bench]'") from None
 
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
