@@ -10,6 +10,8 @@ import importlib
 
 import typer
 
+from pipelines.stages import STAGES
+
 app = typer.Typer(
     name="sitemap",
     help="LiDAR survey of a construction site -> georeferenced maps -> excavation plans.\n\n"
@@ -24,19 +26,10 @@ app = typer.Typer(
     rich_markup_mode="rich",
 )
 
-# (command name, module in pipelines/) in pipeline order. A module that is not there
-# yet is skipped, so the CLI always starts.
-STAGES: list[tuple[str, str]] = [
-    ("synth", "pipelines.synth"),
-    ("register", "pipelines.register"),
-    ("rasterize", "pipelines.rasterize"),
-    ("layers", "pipelines.layers"),
-    ("plan", "pipelines.plan"),
-    ("run", "pipelines.run"),
-    ("bench", "pipelines.bench"),
-]
-
-for _name, _module in STAGES:
+# One sub-command a stage of pipelines.stages, in pipeline order. A module that is
+# not there yet is skipped, so the CLI always starts.
+for _stage in STAGES:
+    _name, _module = _stage.name, _stage.module
     try:
         _mod = importlib.import_module(_module)
     except ModuleNotFoundError as _exc:

@@ -45,7 +45,7 @@ def command(
     from planning.coverage import PlanningInfeasible
     from planning.coverage.planner import plan_site
     from planning.io.plan_geojson import plan_to_geojson
-    from planning.io.plan_json import json_safe, sample_heights, to_json
+    from planning.io.plan_json import json_safe, to_json
     from planning.io.plan_kml import plan_to_kml
     from planning.io.plan_png import render_plan
     from sitemap.config import load_model
@@ -80,8 +80,7 @@ def command(
     plan_time = time.perf_counter() - t0
     if not plan.base_poses:
         raise SitemapError("the planner returned no base poses", site_tif)
-    if "elevation" in grid:
-        sample_heights(plan, grid["elevation"], grid.transform)
+    if "elevation" in grid:  # plan_site set each pose's height from the elevation band
         missing = sum(p.height is None for p in plan.base_poses)
         if missing:
             plan.warnings.append(f"{missing} base pose(s) without a ground height (no valid elevation in site.tif)")

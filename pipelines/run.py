@@ -17,6 +17,7 @@ from typing import Annotated, Optional
 import typer
 
 from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_errors
+from pipelines.site import SiteDir
 
 NO_ARGS_IS_HELP = True
 
@@ -32,14 +33,21 @@ def _survey_inputs(survey: Path) -> list[Path]:
     return [survey]
 
 
-def _stages(survey: Path, design: Path, site, config: Path | None) -> list[tuple[str, list[str], list[Path], list[Path]]]:
-    """(name, CLI args, inputs, outputs) for each stage, in pipeline order."""
+def _stages(survey: Path, design: Path, site: SiteDir, config: Path | None) -> list[tuple[str, list[str], list[Path], list[Path]]]:
+    """(name, CLI args, inputs, outputs) for each stage of pipelines.stages.PIPELINE, in order."""
+    from pipelines.stages import PIPELINE
+
     extra = [config] if config is not None else []
+    args = {"survey": [str(survey)], "design": [str(design)]}
+    inputs = {"survey": _survey_inputs(survey), "design": [design]}
     return [
-        ("register", ["register", str(survey)], _survey_inputs(survey) + extra, [site.map_laz, site.trajectory_csv]),
-        ("rasterize", ["rasterize", str(site.map_laz)], [site.map_laz] + extra, [site.terrain_tif]),
-        ("layers", ["layers", str(design)], [design, site.terrain_tif] + extra, [site.site_tif]),
-        ("plan", ["plan"], [site.site_tif] + extra, [site.plan_json]),
+        (
+            s.name,
+            [s.name] + [a for k in s.run_args for a in (args[k] if k in args else [str(site.file(k))])],
+            [p for k in s.run_inputs for p in (inputs[k] if k in inputs else [site.file(k)])] + extra,
+            [site.file(k) for k in s.run_outputs],
+        )
+        for s in PIPELINE
     ]
 
 
@@ -55,7 +63,7 @@ def command(
     verbose: VerboseOpt = False,
 ) -> None:
     from pipelines.cli import app
-    from pipelines.site import SiteDir, up_to_date
+    from pipelines.site import up_to_date
     from sitemap.errors import SitemapError
 
     ui = Ui(quiet, verbose)

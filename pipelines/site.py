@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pipelines.stages import SITE_FILES
 from sitemap.errors import SitemapError
 from sitemap.io.atomic import write_text_atomic
 
@@ -28,75 +29,21 @@ class SiteDir:
                 raise SitemapError(f"cannot create site directory ({exc.strerror})", root) from exc
         return cls(root)
 
-    # register
-    @property
-    def map_laz(self) -> Path:
-        return self.root / "map.laz"
-
-    @property
-    def trajectory_csv(self) -> Path:
-        return self.root / "trajectory.csv"
-
-    @property
-    def register_report(self) -> Path:
-        return self.root / "register_report.json"
-
-    # rasterize
-    @property
-    def terrain_tif(self) -> Path:
-        return self.root / "terrain.tif"
-
-    @property
-    def terrain_png(self) -> Path:
-        return self.root / "terrain.png"
-
-    @property
-    def rasterize_report(self) -> Path:
-        return self.root / "rasterize_report.json"
-
-    # layers
-    @property
-    def site_tif(self) -> Path:
-        return self.root / "site.tif"
-
-    @property
-    def site_png(self) -> Path:
-        return self.root / "site.png"
-
-    @property
-    def site_layers_kml(self) -> Path:
-        return self.root / "site_layers.kml"
-
-    @property
-    def layers_report(self) -> Path:
-        return self.root / "layers_report.json"
-
-    # plan
-    @property
-    def plan_dir(self) -> Path:
-        return self.root / "plan"
-
-    @property
-    def plan_json(self) -> Path:
-        return self.plan_dir / "plan.json"
-
-    @property
-    def plan_geojson(self) -> Path:
-        return self.plan_dir / "plan.geojson"
-
-    @property
-    def plan_kml(self) -> Path:
-        return self.plan_dir / "plan.kml"
-
-    @property
-    def plan_png(self) -> Path:
-        return self.plan_dir / "plan.png"
+    # One path attribute a file of pipelines.stages (map_laz, terrain_tif, site_tif,
+    # plan_json...), set below from the registry.
+    def file(self, attr: str) -> Path:
+        """The path of the site file ``attr`` (a key of :data:`pipelines.stages.SITE_FILES`)."""
+        return self.root / SITE_FILES[attr][0]
 
     def require(self, path: Path, stage: str) -> Path:
         """The input a stage needs, or a one-line error saying which stage makes it."""
         if not path.exists():
             raise SitemapError(f"missing; run `sitemap {stage}` first", path)
         return path
+
+
+for _attr in SITE_FILES:
+    setattr(SiteDir, _attr, property(lambda self, _a=_attr: self.file(_a), doc=f"SITE/{SITE_FILES[_attr][0]} (written by `sitemap {SITE_FILES[_attr][1]}`)"))
 
 
 def up_to_date(outputs: list[Path], inputs: list[Path]) -> bool:
