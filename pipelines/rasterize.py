@@ -19,6 +19,23 @@ import typer
 from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_errors
 
 
+# The library's parameter (as SitemapError.param names it) -> the option that sets it.
+OPTIONS = {"bounds": "--bounds", "scheduler": "--scheduler", "crs": "--crs", "resolution": "--resolution"}
+
+
+def parse_bounds(text: str) -> tuple[float, float, float, float]:
+    """``--bounds 'xmin,ymin,xmax,ymax'`` as four floats."""
+    from sitemap.errors import SitemapError
+
+    try:
+        vals = tuple(float(v) for v in text.replace(",", " ").split())
+    except ValueError:
+        vals = ()
+    if len(vals) != 4:
+        raise SitemapError(f"--bounds: expected 'xmin,ymin,xmax,ymax', got '{text}'")
+    return vals  # type: ignore[return-value]
+
+
 @user_errors("rasterize")
 def command(
     map_file: Annotated[Optional[Path], typer.Argument(metavar="[MAP.laz]", help="LAS/LAZ to grid (default: SITE/map.laz).", show_default=False)] = None,
@@ -47,7 +64,7 @@ def command(
     from sitemap.errors import SitemapError
     from sitemap.machine import MachineProfile
     from sitemap.raster.config import RasterConfig
-    from sitemap.raster.rasterize import BANDS, parse_bounds, rasterize
+    from sitemap.raster.rasterize import BANDS, rasterize
     from sitemap.raster.render import render_terrain
 
     ui = Ui(quiet, verbose)
@@ -80,7 +97,10 @@ def command(
                 tasks[label] = bar.add_task({"read": "read points", "cells": "cell statistics", "bands": "terrain bands"}.get(label, label), total=total)
             bar.update(tasks[label], completed=done, total=total)
 
-        result = rasterize(src, cfg, profile, bounds=box, workers=n_workers, scheduler=scheduler, tmp_dir=tmp_dir or sd.root, progress=progress)
+        try:
+            result = rasterize(src, cfg, profile, bounds=box, workers=n_workers, scheduler=scheduler, tmp_dir=tmp_dir or sd.root, progress=progress)
+        except SitemapError as exc:  # the library names its parameters; say which option sets them
+            raise exc.naming(OPTIONS) from None
     grid, report = result.grid, result.report
     t1 = time.perf_counter()
     grid.write(sd.terrain_tif, names=BANDS, cog=cog)

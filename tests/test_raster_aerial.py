@@ -101,8 +101,9 @@ def test_feet_reprojected_to_utm_metres():
 def test_no_crs_needs_crs_option(tmp_path):
     from sitemap.errors import SitemapError
 
-    with pytest.raises(SitemapError, match="no CRS record.*--crs"):
+    with pytest.raises(SitemapError, match="no CRS record.*set crs") as e:
         rasterize(DATA / "simple.las", RasterConfig(resolution=5.0))
+    assert e.value.param == "crs"
     # simple.las is an Autzen subset: with the CRS given it grids in it.
     wkt = open_cloud(DATA / "autzen_trim.laz").crs.to_wkt()
     r = rasterize(DATA / "simple.las", RasterConfig(resolution=5.0, crs=wkt))

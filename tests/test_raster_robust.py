@@ -136,12 +136,12 @@ def _assert_clean_failure(res, site: Path, needle: str):
 def test_bad_input(case, tmp_path, small_laz):
     site = tmp_path / "site"
     if case == "no_crs":
-        res, needle = _run([str(DATA / "simple.las"), "--site", str(site)]), "simple.las: has no CRS record"
+        res, needle = _run([str(DATA / "simple.las"), "--site", str(site)]), "simple.las: has no CRS record (neither WKT nor GeoTIFF VLR); set --crs"
     elif case == "empty":
         f = _empty_las(tmp_path / "empty.laz")
         res, needle = _run([str(f), "--site", str(site)]), "empty.laz: contains no points"
     elif case == "outside_bounds":
-        res, needle = _run([str(small_laz), "--site", str(site), "--bounds", "0,0,10,10"]), "map.laz: all"
+        res, needle = _run([str(small_laz), "--site", str(site), "--bounds", "0,0,10,10"]), "lie outside --bounds"
     elif case == "zero_resolution":
         res, needle = _run([str(small_laz), "--site", str(site), "--resolution", "0"]), "--resolution must be > 0"
     elif case == "negative_resolution":
@@ -158,6 +158,23 @@ def test_bad_input(case, tmp_path, small_laz):
         f.write_bytes(b"not a point cloud at all" * 10)
         res, needle = _run([str(f), "--site", str(site)]), "junk.laz: not a readable LAS/LAZ"
     _assert_clean_failure(res, site, needle)
+
+
+def test_library_errors_name_parameters_not_options(small_laz, tmp_path):
+    """The library says ``bounds``/``scheduler``; only the CLI says ``--bounds``/``--scheduler``."""
+    from sitemap.errors import SitemapError
+
+    with pytest.raises(SitemapError) as e:
+        rasterize(small_laz, RasterConfig(), bounds=(0.0, 0.0, 10.0, 10.0))
+    assert e.value.param == "bounds" and "outside bounds" in str(e.value) and "--" not in e.value.problem
+    with pytest.raises(SitemapError) as e:
+        rasterize(small_laz, RasterConfig(), bounds=(5.0, 0.0, 1.0, 10.0))
+    assert e.value.problem.startswith("bounds: need xmin < xmax") and "--" not in e.value.problem
+    with pytest.raises(SitemapError) as e:
+        rasterize(small_laz, RasterConfig(), scheduler="tcp://127.0.0.1:9", tmp_dir=tmp_path)
+    assert e.value.param == "scheduler" and "--" not in e.value.problem
+    res = _run([str(small_laz), "--site", str(tmp_path / "s"), "--scheduler", "tcp://127.0.0.1:9"])
+    _assert_clean_failure(res, tmp_path / "s", "--scheduler tcp://127.0.0.1:9: cannot connect")
 
 
 def test_output_is_directory_fails_cleanly(tmp_path, small_laz):

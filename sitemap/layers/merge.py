@@ -60,20 +60,28 @@ def cells_of(feature: SiteFeature, grid: SiteGrid, cfg: LayersConfig, warnings: 
     return cells
 
 
-def merge(terrain: SiteGrid, resolved: Resolved, cfg: LayersConfig) -> Merged:
-    grid = terrain
-    elevation = np.asarray(terrain["elevation"], dtype=np.float64)
-    base = elevation
-    if "ground" in terrain:  # bare earth where known: a depth is measured from the ground, not from a parked truck
-        ground = np.asarray(terrain["ground"], dtype=np.float64)
-        base = np.where(np.isfinite(ground), ground, elevation)
-    out = Merged(grid.like())
-    warnings = out.warnings
+@dataclass
+class MaskProduct:
+    """The excavation mask and the cells of every feature (flat indices)."""
+
+    mask: np.ndarray  # uint8 MaskCode per cell
+    cells: list[np.ndarray]  # flat cell indices of each feature
+
+
+@dataclass
+class TargetsProduct:
+    """The target height of every dig cell and what each dig polygon holds."""
+
+    target_elevation: np.ndarray  # float64; today's elevation outside the dig cells
+    dig: list[dict] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def paint_mask(grid: SiteGrid, resolved: Resolved, cfg: LayersConfig, warnings: list[str]) -> MaskProduct:
+    """The mask, lowest precedence first: neutral, dump, no-dump, then the boundary band, dig, no-go."""
     feats = resolved.features
     # Flat cell indices a feature: memory grows with the features' areas, not their number.
     cells = [np.flatnonzero(cells_of(f, grid, cfg, warnings)) for f in feats]
-
-    # -- the mask, lowest precedence first ------------------------------------------
     mask = np.zeros(grid.shape, dtype=np.uint8)
     by_code: dict[MaskCode, np.ndarray] = {}
     for f, c in zip(feats, cells):
@@ -92,15 +100,21 @@ def merge(terrain: SiteGrid, resolved: Resolved, cfg: LayersConfig) -> Merged:
     nogo = by_code.get(MaskCode.NOGO)
     if nogo is not None:
         mask[nogo] = MaskCode.NOGO
-    flat_mask = mask.reshape(-1)
+    return MaskProduct(mask, cells)
 
-    # -- targets and volumes per dig polygon -------------------------------------------
+
+def dig_targets(terrain: SiteGrid, resolved: Resolved, painted: MaskProduct, elevation: np.ndarray, base: np.ndarray) -> TargetsProduct:
+    """Target heights and cut volumes per dig polygon (the lower target where two overlap)."""
+    grid = terrain
+    flat_mask = painted.mask.reshape(-1)
     res_area = abs(grid.transform.a * grid.transform.e)
     map_box = box(*grid.bounds)
     target = np.full(grid.shape, np.inf)
     dig_count = np.zeros(grid.shape, np.int16)
     to_lonlat = _to_lonlat(grid)
-    for f, c in zip(feats, cells):
+    out = TargetsProduct(elevation)
+    warnings = out.warnings
+    for f, c in zip(resolved.features, painted.cells):
         if f.role is not Role.DIG:
             continue
         dig_count.reshape(-1)[c] += 1
@@ -137,26 +151,32 @@ def merge(terrain: SiteGrid, resolved: Resolved, cfg: LayersConfig) -> Merged:
         )
     if (dig_count > 1).any():
         warnings.append(f"dig areas overlap in {int((dig_count > 1).sum())} cell(s); the lower target is used there")
-    dig_cells = mask == MaskCode.DIG
+    dig_cells = painted.mask == MaskCode.DIG
     target_elevation = np.where(dig_cells & np.isfinite(target), target, elevation)
     target_elevation[dig_cells & ~np.isfinite(elevation)] = np.nan
+    out.target_elevation = target_elevation
+    return out
 
-    # -- dump capacity ------------------------------------------------------------------
-    for f, c in zip(feats, cells):
+
+def dump_areas(grid: SiteGrid, resolved: Resolved, painted: MaskProduct, cfg: LayersConfig) -> list[dict]:
+    """Area and fill capacity of each dump and neutral (temporary dump) polygon."""
+    res_area = abs(grid.transform.a * grid.transform.e)
+    flat_mask = painted.mask.reshape(-1)
+    out = []
+    for f, c in zip(resolved.features, painted.cells):
         if f.role in (Role.DUMP, Role.NEUTRAL):
-            code = ROLE_CODE[f.role]
-            n = int(np.count_nonzero(flat_mask[c] == code))
-            out.dump.append(
-                {
-                    "name": f.label,
-                    "role": str(f.role),
-                    "area_m2": round(n * res_area, 3),
-                    "fill_capacity_m3": round(fill_capacity(n, res_area, cfg.pile_height), 3),
-                }
-            )
+            n = int(np.count_nonzero(flat_mask[c] == ROLE_CODE[f.role]))
+            out.append({"name": f.label, "role": str(f.role), "area_m2": round(n * res_area, 3), "fill_capacity_m3": round(fill_capacity(n, res_area, cfg.pile_height), 3)})
+    return out
+
+
+def summarise(grid: SiteGrid, mask: np.ndarray, elevation: np.ndarray, targets: TargetsProduct, cfg: LayersConfig) -> tuple[dict, list[str]]:
+    """The report's totals (from the mask and the targets), and the warning when the cut exceeds the dump."""
+    res_area = abs(grid.transform.a * grid.transform.e)
+    dig_cells = mask == MaskCode.DIG
     n_dump, n_neutral = int((mask == MaskCode.DUMP).sum()), int((mask == MaskCode.NEUTRAL).sum())
-    total_cut = cut_volume(elevation[dig_cells], target_elevation[dig_cells], res_area)
-    out.totals = {
+    total_cut = cut_volume(elevation[dig_cells], targets.target_elevation[dig_cells], res_area)
+    totals = {
         "cut_volume_m3": round(total_cut, 3),
         "dig_area_m2": round(int(dig_cells.sum()) * res_area, 3),
         "dump_area_m2": round(n_dump * res_area, 3),
@@ -166,31 +186,51 @@ def merge(terrain: SiteGrid, resolved: Resolved, cfg: LayersConfig) -> Merged:
         "pile_height_m": cfg.pile_height,
         "mask_cells": {c.name.lower(): int((mask == c).sum()) for c in MaskCode},
     }
-    if total_cut > 0 and total_cut > out.totals["dump_fill_capacity_m3"]:
+    warnings = []
+    if total_cut > 0 and total_cut > totals["dump_fill_capacity_m3"]:
         warnings.append(
             f"cut volume {total_cut:.1f} m³ exceeds the permanent dump capacity "
-            f"{out.totals['dump_fill_capacity_m3']:.1f} m³ at a pile height of {cfg.pile_height:g} m"
+            f"{totals['dump_fill_capacity_m3']:.1f} m³ at a pile height of {cfg.pile_height:g} m"
         )
+    return totals, warnings
 
-    # -- occupancy, dump distance ---------------------------------------------------------
+
+def site_bands(terrain: SiteGrid, mask: np.ndarray, targets: TargetsProduct, cfg: LayersConfig) -> SiteGrid:
+    """site.tif's bands: elevation, targets, mask, occupancy, dig area, dump distance (+ ground, traversable)."""
+    elevation = np.asarray(terrain["elevation"], dtype=np.float64)
     occupied = (mask == MaskCode.NOGO) | ~np.isfinite(elevation)
     if "traversable" in terrain:
         trav = np.asarray(terrain["traversable"], dtype=np.float64)
         occupied |= ~(trav >= cfg.traversable_threshold)  # NaN: unknown is not traversable
-    dump_cells = mask == MaskCode.DUMP
-    site = out.site
+    site = terrain.like()
     site["elevation"] = terrain["elevation"]
-    site["target_elevation"] = target_elevation.astype(np.float32)
+    site["target_elevation"] = targets.target_elevation.astype(np.float32)
     site["excavation_mask"] = mask
     site["occupancy"] = occupied.astype(np.uint8)
-    site["dig_area"] = dig_cells.astype(np.uint8)
-    site["dump_sdf"] = signed_distance(dump_cells, grid.resolution).astype(np.float32)
+    site["dig_area"] = (mask == MaskCode.DIG).astype(np.uint8)
+    site["dump_sdf"] = signed_distance(mask == MaskCode.DUMP, terrain.resolution).astype(np.float32)
     for name in ("ground", "traversable"):
         if name in terrain:
             site[name] = terrain[name]
     site.tags.update({f"band_{k}": v for k, v in BAND_TEXT.items()})
     site.tags["heights"] = "WGS84 ellipsoidal (EPSG:4979), m"
-    return out
+    return site
+
+
+def merge(terrain: SiteGrid, resolved: Resolved, cfg: LayersConfig) -> Merged:
+    """The design's features on the terrain grid: mask, targets, volumes, site bands."""
+    elevation = np.asarray(terrain["elevation"], dtype=np.float64)
+    base = elevation
+    if "ground" in terrain:  # bare earth where known: a depth is measured from the ground, not from a parked truck
+        ground = np.asarray(terrain["ground"], dtype=np.float64)
+        base = np.where(np.isfinite(ground), ground, elevation)
+    warnings: list[str] = []
+    painted = paint_mask(terrain, resolved, cfg, warnings)
+    targets = dig_targets(terrain, resolved, painted, elevation, base)
+    dump = dump_areas(terrain, resolved, painted, cfg)
+    totals, cut_warnings = summarise(terrain, painted.mask, elevation, targets, cfg)
+    site = site_bands(terrain, painted.mask, targets, cfg)
+    return Merged(site, targets.dig, dump, totals, warnings + targets.warnings + cut_warnings)
 
 
 def signed_distance(inside: np.ndarray, resolution: float) -> np.ndarray:

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 from affine import Affine
+from pyproj import CRS
 
 from sitemap.errors import SitemapError
 from sitemap.grid import SiteGrid
@@ -36,7 +37,7 @@ from sitemap.raster.config import RasterConfig
 from sitemap.raster.gridding import CELL_BANDS, cell_statistics, empty_statistics
 from sitemap.raster import readpass
 from sitemap.raster.readpass import ReadJob
-from sitemap.raster.source import APPROX_CUBE_M, Reprojector, choose_grid_crs, crs_units, open_cloud, parse_user_crs
+from sitemap.raster.source import APPROX_CUBE_M, CloudSource, Reprojector, Units, choose_grid_crs, crs_units, open_cloud
 from sitemap.raster.tiles import Z_BIAS, Z_STEPS, CellBounds, cell_slices, tile_bands
 
 BANDS = (
@@ -343,6 +344,132 @@ def _bounds_cells(bounds: tuple[float, float, float, float], res: float) -> Cell
     )
 
 
+# -- the steps and their products ----------------------------------------------------------
+@dataclass
+class RasterInput:
+    """Step 0: the cloud's header and CRS records, the grid CRS and the point transform."""
+
+    source: CloudSource
+    src_crs: CRS
+    grid_crs: CRS
+    crs_reason: str
+    units: Units
+    res: float  # grid resolution in grid CRS units
+    reproject: Reprojector
+
+
+@dataclass
+class BandsProduct:
+    """Steps 2-3: the tiles with points, the tiles computed and their counts."""
+
+    tiles_with_points: list[tuple[int, int]]
+    tiles_computed: list[tuple[int, int]]
+    lone: int = 0
+    objects: int = 0
+    objects_without_ground: int = 0
+    strays: int = 0
+
+
+def open_input(path: str | Path, cfg: RasterConfig, bounds: tuple[float, float, float, float] | None = None) -> RasterInput:
+    """Read the header and CRS records, choose the grid CRS; SitemapError for a bad file or parameter."""
+    source = open_cloud(path)
+    if source.point_count == 0:
+        raise SitemapError("contains no points", source.path)
+    if bounds is not None:
+        xmin, ymin, xmax, ymax = bounds
+        if not (xmax > xmin and ymax > ymin):
+            raise SitemapError(f"bounds: need xmin < xmax and ymin < ymax, got {bounds}", param="bounds")
+    src_crs, grid_crs, crs_reason = choose_grid_crs(source, cfg.crs)
+    units = crs_units(grid_crs)
+    return RasterInput(source, src_crs, grid_crs, crs_reason, units, cfg.resolution / units.horizontal_m, Reprojector(src_crs, grid_crs, cfg.transform_tolerance))
+
+
+def _work_dir(tmp_dir: str | Path | None) -> Path:
+    parent = Path(tmp_dir) if tmp_dir is not None else None
+    if parent is not None:
+        parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix="sitemap-rasterize-", dir=parent))
+
+
+def _connect(scheduler: Any) -> Any:
+    """A distributed client: ``scheduler`` itself, or a new one for an address string."""
+    if not isinstance(scheduler, str):
+        return scheduler
+    from distributed import Client
+
+    try:
+        return Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise SitemapError(f"scheduler {scheduler}: cannot connect ({exc})", param="scheduler") from None
+
+
+def read_points(inp: RasterInput, cfg: RasterConfig, bounds: tuple[float, float, float, float] | None, work: Path, workers: int, client: Any, progress: Progress | None) -> readpass.ReadSummary:
+    """Step 1: decode, reproject and bin the points into tile files under ``work``, in parallel parts."""
+    import laspy
+
+    source = inp.source
+    job = ReadJob(str(source.path), inp.src_crs, inp.grid_crs, inp.res, cfg.tile_cells, cfg.chunk_points, str(work), bounds, inp.reproject.tolerance * inp.units.vertical_m)
+    try:
+        spill = readpass.read_all(job, source.point_count, workers, client, (lambda n: progress("read", n, source.point_count)) if progress else None)
+    except (laspy.errors.LaspyException, OSError, ValueError) as exc:
+        raise SitemapError(f"cannot decode points ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})", source.path) from None
+    if spill.read == 0:
+        raise SitemapError("contains no points", source.path)
+    if spill.points == 0:
+        if bounds is not None and spill.outside:
+            raise SitemapError(f"all {spill.read} points lie outside bounds {list(bounds)} (grid CRS {inp.grid_crs.name})", source.path, param="bounds")
+        if spill.height_out_of_range:
+            raise SitemapError(f"heights beyond +-{Z_BIAS / Z_STEPS:.0f} {inp.units.vertical_name}s after reprojection; is the CRS right?", source.path, param="crs")
+        raise SitemapError("no point has finite coordinates after reprojection", source.path)
+    return spill
+
+
+def compute_bands(spill: readpass.ReadSummary, params: TileParams, workers: int, client: Any, progress: Progress | None, timings: dict[str, float]) -> BandsProduct:
+    """Steps 2 and 3: the cells of every tile holding points, then the bands of every grid
+    tile within reach of data (hole filling can reach one tile over)."""
+    T = params.tile_cells
+    i0, i1, j0, j1 = params.cells
+    t0 = time.perf_counter()
+    a_tiles = sorted(spill.tiles)
+    _run(cells_task, a_tiles, params, workers, client, progress, "cells")
+    timings["cells_s"] = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    near = {(a + dx, b + dy) for a, b in a_tiles for dx in (-1, 0, 1) for dy in (-1, 0, 1)}
+    b_tiles = sorted(t for t in near if i0 // T <= t[0] <= i1 // T and j0 // T <= t[1] <= j1 // T)
+    out = BandsProduct(a_tiles, b_tiles)
+    for group in _run(bands_task, band_groups(b_tiles, params), params, workers, client, progress, "bands"):
+        for s in group:
+            out.lone += s["lone"]
+            out.objects += s["objects"]
+            out.objects_without_ground += s["objects_without_ground"]
+            out.strays += s["strays"]
+    timings["bands_s"] = time.perf_counter() - t1
+    return out
+
+
+def assemble(inp: RasterInput, cb: CellBounds, bands: BandsProduct, work: Path, T: int) -> SiteGrid:
+    """The grid from the tiles' band files."""
+    res = inp.res
+    rows, cols = cb.j_max - cb.j_min + 1, cb.i_max - cb.i_min + 1
+    transform = Affine(res, 0.0, cb.i_min * res, 0.0, -res, (cb.j_max + 1) * res)
+    arrays = {n: np.full((rows, cols), np.nan, dtype=np.float32) for n in BANDS}
+    for n in ("count", "traversable", "filled"):
+        arrays[n][:] = 0.0
+    for t in bands.tiles_computed:
+        data = np.load(_b_path(str(work), t))
+        # Tile row 0 is absolute j = tj*T + T-1; grid row 0 is j_max.
+        g_r0 = cb.j_max - (t[1] * T + T - 1)
+        g_c0 = t[0] * T - cb.i_min
+        r0, c0 = max(0, g_r0), max(0, g_c0)
+        r1, c1 = min(rows, g_r0 + T), min(cols, g_c0 + T)
+        if r1 <= r0 or c1 <= c0:
+            continue
+        for k, n in enumerate(BANDS):
+            arrays[n][r0:r1, c0:c1] = data[k, r0 - g_r0 : r1 - g_r0, c0 - g_c0 : c1 - g_c0]
+    grid_crs_2d = inp.grid_crs.sub_crs_list[0] if inp.grid_crs.is_compound else inp.grid_crs
+    return SiteGrid(grid_crs_2d, transform, (rows, cols), arrays)
+
+
 def rasterize(
     path: str | Path,
     config: RasterConfig | None = None,
@@ -355,197 +482,137 @@ def rasterize(
     progress: Progress | None = None,
 ) -> RasterResult:
     """Rasterize the LAS/LAZ at ``path``; ``bounds`` (grid CRS units) crops; ``scheduler``
-    is a ``distributed.Client`` (its workers must see ``tmp_dir``)."""
-    import laspy
-
+    is a ``distributed.Client`` or its address (its workers must see ``tmp_dir``)."""
     cfg = config or RasterConfig()
     machine = machine or MachineProfile()
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    source = open_cloud(path)
-    if source.point_count == 0:
-        raise SitemapError("contains no points", source.path)
+    inp = open_input(path, cfg, bounds)
     if scheduler is None:
-        readpass.warm_up(workers, source.point_count, cfg.chunk_points)
-    src_crs, grid_crs, crs_reason = choose_grid_crs(source, cfg.crs)
-    units = crs_units(grid_crs)
-    res = cfg.resolution / units.horizontal_m  # grid resolution in CRS units
-    unit_m = units.vertical_m
-    reproject = Reprojector(src_crs, grid_crs, cfg.transform_tolerance)
-    if bounds is not None:
-        xmin, ymin, xmax, ymax = bounds
-        if not (xmax > xmin and ymax > ymin):
-            raise SitemapError(f"--bounds: need xmin < xmax and ymin < ymax, got {bounds}")
-
+        readpass.warm_up(workers, inp.source.point_count, cfg.chunk_points)
     T = cfg.tile_cells
     halo = halo_for(cfg, machine)
-    ring = max(1, math.ceil(halo / T))
-    parent = Path(tmp_dir) if tmp_dir is not None else None
-    if parent is not None:
-        parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix="sitemap-rasterize-", dir=parent))
-    client = None if isinstance(scheduler, str) else scheduler
+    work = _work_dir(tmp_dir)
+    client = None
     try:
-        if isinstance(scheduler, str):
-            from distributed import Client
-
-            try:
-                client = Client(scheduler, timeout="10s")
-            except (OSError, TimeoutError) as exc:
-                raise SitemapError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
-
-        # Pass 1: decode, reproject and bin the points into tile files, in parallel parts.
-        job = ReadJob(str(source.path), src_crs, grid_crs, res, T, cfg.chunk_points, str(work), bounds, reproject.tolerance * units.vertical_m)
-        try:
-            spill = readpass.read_all(job, source.point_count, workers, client, (lambda n: progress("read", n, source.point_count)) if progress else None)
-        except (laspy.errors.LaspyException, OSError, ValueError) as exc:
-            raise SitemapError(f"cannot decode points ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})", source.path) from None
-        read, outside, nonfinite, out_of_range, chunks = spill.read, spill.outside, spill.non_finite, spill.height_out_of_range, spill.chunks
+        client = _connect(scheduler)
+        spill = read_points(inp, cfg, bounds, work, workers, client, progress)
         timings["read_s"] = time.perf_counter() - t0
-        if read == 0:
-            raise SitemapError("contains no points", source.path)
-        if spill.points == 0:
-            if bounds is not None and outside:
-                raise SitemapError(f"all {read} points lie outside --bounds {list(bounds)} (grid CRS {grid_crs.name})", source.path)
-            if out_of_range:
-                raise SitemapError(f"heights beyond +-{Z_BIAS / Z_STEPS:.0f} {units.vertical_name}s after reprojection; is the CRS right?", source.path)
-            raise SitemapError("no point has finite coordinates after reprojection", source.path)
-        cb = _bounds_cells(bounds, res) if bounds is not None else spill.bounds
+        cb = _bounds_cells(bounds, inp.res) if bounds is not None else spill.bounds
         assert cb is not None
-
-        params = TileParams(str(work), T, ring, halo, cfg.resolution, unit_m, cfg, machine, (cb.i_min, cb.i_max, cb.j_min, cb.j_max))
-        # Pass 2: cells of every tile holding points.
-        t1 = time.perf_counter()
-        a_tiles = sorted(spill.tiles)
-        _run(cells_task, a_tiles, params, workers, client, progress, "cells")
-        timings["cells_s"] = time.perf_counter() - t1
-
-        # Pass 3: bands of every grid tile within reach of data (hole filling can reach one tile over).
+        params = TileParams(str(work), T, max(1, math.ceil(halo / T)), halo, cfg.resolution, inp.units.vertical_m, cfg, machine, (cb.i_min, cb.i_max, cb.j_min, cb.j_max))
+        bands = compute_bands(spill, params, workers, client, progress, timings)
         t2 = time.perf_counter()
-        ti0, ti1 = cb.i_min // T, cb.i_max // T
-        tj0, tj1 = cb.j_min // T, cb.j_max // T
-        near = {(a + dx, b + dy) for a, b in a_tiles for dx in (-1, 0, 1) for dy in (-1, 0, 1)}
-        b_tiles = sorted(t for t in near if ti0 <= t[0] <= ti1 and tj0 <= t[1] <= tj1)
-        groups = band_groups(b_tiles, params)
-        summaries = [x for g in _run(bands_task, groups, params, workers, client, progress, "bands") for x in g]
-        timings["bands_s"] = time.perf_counter() - t2
-
-        # Assemble the grid.
-        t3 = time.perf_counter()
-        rows, cols = cb.j_max - cb.j_min + 1, cb.i_max - cb.i_min + 1
-        transform = Affine(res, 0.0, cb.i_min * res, 0.0, -res, (cb.j_max + 1) * res)
-        arrays = {n: np.full((rows, cols), np.nan, dtype=np.float32) for n in BANDS}
-        for n in ("count", "traversable", "filled"):
-            arrays[n][:] = 0.0
-        for t in b_tiles:
-            data = np.load(_b_path(str(work), t))
-            # Tile row 0 is absolute j = tj*T + T-1; grid row 0 is j_max.
-            g_r0 = cb.j_max - (t[1] * T + T - 1)
-            g_c0 = t[0] * T - cb.i_min
-            r0, c0 = max(0, g_r0), max(0, g_c0)
-            r1, c1 = min(rows, g_r0 + T), min(cols, g_c0 + T)
-            if r1 <= r0 or c1 <= c0:
-                continue
-            for k, n in enumerate(BANDS):
-                arrays[n][r0:r1, c0:c1] = data[k, r0 - g_r0 : r1 - g_r0, c0 - g_c0 : c1 - g_c0]
-        grid_crs_2d = grid_crs.sub_crs_list[0] if grid_crs.is_compound else grid_crs
-        grid = SiteGrid(grid_crs_2d, transform, (rows, cols), arrays)
-        timings["assemble_s"] = time.perf_counter() - t3
+        grid = assemble(inp, cb, bands, work, T)
+        timings["assemble_s"] = time.perf_counter() - t2
     finally:
         if isinstance(scheduler, str) and client is not None:
             client.close()
         shutil.rmtree(work, ignore_errors=True)
-
-    # Report.
-    covered = np.isfinite(arrays["elevation"])
-    measured = arrays["count"] > 0
-    n_cells = rows * cols
-    elev = arrays["elevation"]
-    gap = fill.gaps(covered, cfg.resolution)
-    vdesc = "ellipsoidal height (WGS84)" if reproject.three_d else "as in the source file (datum unchanged)"
-    report: dict[str, Any] = {
-        "input": str(source.path),
-        "input_points": source.point_count,
-        "las_version": source.version,
-        "point_format": source.point_format,
-        "source_crs": {"name": src_crs.name, "epsg": src_crs.to_epsg(), "record": source.crs_record},
-        "crs": {
-            "name": grid.crs.name,
-            "epsg": grid.crs.to_epsg(),
-            "wkt": grid.crs.to_wkt(),
-            "chosen_by": crs_reason,
-            "units": {"horizontal": units.horizontal_name, "vertical": units.vertical_name, "metres_per_unit": units.horizontal_m},
-            "heights": vdesc,
-            "reprojected": not reproject.identity,
-            "transform": reproject.description,
-            "approximate_transform": (
-                {
-                    "tolerance_m": cfg.transform_tolerance,
-                    "cube_m": APPROX_CUBE_M,
-                    "points": spill.approx_points,
-                    "exact_fallback_points": spill.approx_exact_points,
-                    "cubes": spill.approx_cubes,
-                    "cubes_failed": spill.approx_cubes_failed,
-                    "max_check_error_m": spill.approx_max_check_error * units.vertical_m,
-                }
-                if reproject.approximate
-                else None
-            ),
-        },
-        "resolution": {"metres": cfg.resolution, "crs_units": res},
-        "extent": dict(zip(("xmin", "ymin", "xmax", "ymax"), grid.bounds)),
-        "shape": {"rows": rows, "cols": cols},
-        "cells": n_cells,
-        "points": {
-            "read": read,
-            "used": spill.points - int(sum(s["strays"] for s in summaries)),
-            "strays_rejected": int(sum(s["strays"] for s in summaries)),
-            "outside_bounds": outside,
-            "non_finite": nonfinite,
-            "height_out_of_range": out_of_range,
-        },
-        "coverage": {
-            "measured_cells": int(measured.sum()),
-            "measured_fraction": float(measured.sum() / n_cells),
-            "covered_fraction": float(covered.sum() / n_cells),
-            "filled_cells": int(arrays["filled"].sum()),
-            "filled_fraction": float(arrays["filled"].sum() / n_cells),
-            "traversable_fraction": float(arrays["traversable"].sum() / n_cells),
-            "object_cells": int(sum(s["objects"] for s in summaries)),
-            "objects_without_ground": int(sum(s["objects_without_ground"] for s in summaries)),
-            "lone_cells_dropped": int(sum(s["lone"] for s in summaries)),
-        },
-        "unfilled_gaps": gap,
-        "height_range": {
-            "elevation": [float(np.nanmin(elev)), float(np.nanmax(elev))] if covered.any() else None,
-            "ground": [float(np.nanmin(arrays["ground"])), float(np.nanmax(arrays["ground"]))] if np.isfinite(arrays["ground"]).any() else None,
-        },
-        "tiles": {"cells": T, "halo_cells": halo, "with_points": len(a_tiles), "computed": len(b_tiles)},
-        "chunks": chunks,
-        "chunk_points": cfg.chunk_points,
-        "read_parts": spill.parts,
-        "workers": workers,
-        "scheduler": (scheduler if isinstance(scheduler, str) else ("distributed" if scheduler is not None else ("synchronous" if workers <= 1 else "threads"))),
-        "notes": list(source.notes),
-        "timings": timings,
-    }
-    if not units.is_metric:
-        report["notes"].append(
-            f"grid CRS is in {units.horizontal_name}: coordinates, heights and height bands are in {units.horizontal_name}; "
-            f"resolution {cfg.resolution} m = {res:.6g} {units.horizontal_name}; machine limits converted from metres"
-        )
-    grid.tags.update({"sitemap_stage": "rasterize", "height_units": units.vertical_name, "heights": vdesc, "resolution_m": str(cfg.resolution)})
+    run = {"workers": workers, "scheduler": _scheduler_name(scheduler, workers), "halo_cells": halo}
+    report = build_report(inp, cfg, spill, bands, grid, run, timings)
+    grid.tags.update(
+        {"sitemap_stage": "rasterize", "height_units": inp.units.vertical_name, "heights": report["crs"]["heights"], "resolution_m": str(cfg.resolution)}
+    )
     return RasterResult(grid, report)
 
 
-def parse_bounds(text: str) -> tuple[float, float, float, float]:
-    try:
-        vals = tuple(float(v) for v in text.replace(",", " ").split())
-    except ValueError:
-        vals = ()
-    if len(vals) != 4:
-        raise SitemapError(f"--bounds: expected 'xmin,ymin,xmax,ymax', got '{text}'")
-    return vals  # type: ignore[return-value]
+def _scheduler_name(scheduler: Any, workers: int) -> str:
+    if isinstance(scheduler, str):
+        return scheduler
+    return "distributed" if scheduler is not None else ("synchronous" if workers <= 1 else "threads")
 
 
-__all__ = ["BANDS", "RasterResult", "rasterize", "parse_bounds", "parse_user_crs"]
+# -- the report, from the products --------------------------------------------------------
+def build_report(inp: RasterInput, cfg: RasterConfig, spill: readpass.ReadSummary, bands: BandsProduct, grid: SiteGrid, run: dict[str, Any], timings: dict[str, float]) -> dict[str, Any]:
+    """rasterize_report.json's content (the CLI adds outputs and write timings)."""
+    rows, cols = grid.shape
+    report: dict[str, Any] = {
+        "input": str(inp.source.path),
+        "input_points": inp.source.point_count,
+        "las_version": inp.source.version,
+        "point_format": inp.source.point_format,
+        "source_crs": {"name": inp.src_crs.name, "epsg": inp.src_crs.to_epsg(), "record": inp.source.crs_record},
+        "crs": _crs_report(inp, cfg, grid, spill),
+        "resolution": {"metres": cfg.resolution, "crs_units": inp.res},
+        "extent": dict(zip(("xmin", "ymin", "xmax", "ymax"), grid.bounds)),
+        "shape": {"rows": rows, "cols": cols},
+        "cells": rows * cols,
+        "points": {
+            "read": spill.read,
+            "used": spill.points - bands.strays,
+            "strays_rejected": bands.strays,
+            "outside_bounds": spill.outside,
+            "non_finite": spill.non_finite,
+            "height_out_of_range": spill.height_out_of_range,
+        },
+        "coverage": _coverage_report(grid, bands),
+        "unfilled_gaps": fill.gaps(np.isfinite(grid["elevation"]), cfg.resolution),
+        "height_range": {n: _range(grid[n]) for n in ("elevation", "ground")},
+        "tiles": {"cells": cfg.tile_cells, "halo_cells": run["halo_cells"], "with_points": len(bands.tiles_with_points), "computed": len(bands.tiles_computed)},
+        "chunks": spill.chunks,
+        "chunk_points": cfg.chunk_points,
+        "read_parts": spill.parts,
+        "workers": run["workers"],
+        "scheduler": run["scheduler"],
+        "notes": list(inp.source.notes),
+        "timings": timings,
+    }
+    units = inp.units
+    if not units.is_metric:
+        report["notes"].append(
+            f"grid CRS is in {units.horizontal_name}: coordinates, heights and height bands are in {units.horizontal_name}; "
+            f"resolution {cfg.resolution} m = {inp.res:.6g} {units.horizontal_name}; machine limits converted from metres"
+        )
+    return report
+
+
+def _crs_report(inp: RasterInput, cfg: RasterConfig, grid: SiteGrid, spill: readpass.ReadSummary) -> dict[str, Any]:
+    units, reproject = inp.units, inp.reproject
+    approx = None
+    if reproject.approximate:
+        approx = {
+            "tolerance_m": cfg.transform_tolerance,
+            "cube_m": APPROX_CUBE_M,
+            "points": spill.approx_points,
+            "exact_fallback_points": spill.approx_exact_points,
+            "cubes": spill.approx_cubes,
+            "cubes_failed": spill.approx_cubes_failed,
+            "max_check_error_m": spill.approx_max_check_error * units.vertical_m,
+        }
+    return {
+        "name": grid.crs.name,
+        "epsg": grid.crs.to_epsg(),
+        "wkt": grid.crs.to_wkt(),
+        "chosen_by": inp.crs_reason,
+        "units": {"horizontal": units.horizontal_name, "vertical": units.vertical_name, "metres_per_unit": units.horizontal_m},
+        "heights": "ellipsoidal height (WGS84)" if reproject.three_d else "as in the source file (datum unchanged)",
+        "reprojected": not reproject.identity,
+        "transform": reproject.description,
+        "approximate_transform": approx,
+    }
+
+
+def _coverage_report(grid: SiteGrid, bands: BandsProduct) -> dict[str, Any]:
+    n_cells = grid.shape[0] * grid.shape[1]
+    covered = np.isfinite(grid["elevation"])
+    measured = int((grid["count"] > 0).sum())
+    filled = int(grid["filled"].sum())
+    return {
+        "measured_cells": measured,
+        "measured_fraction": float(measured / n_cells),
+        "covered_fraction": float(covered.sum() / n_cells),
+        "filled_cells": filled,
+        "filled_fraction": float(filled / n_cells),
+        "traversable_fraction": float(grid["traversable"].sum() / n_cells),
+        "object_cells": bands.objects,
+        "objects_without_ground": bands.objects_without_ground,
+        "lone_cells_dropped": bands.lone,
+    }
+
+
+def _range(a: np.ndarray) -> list[float] | None:
+    return [float(np.nanmin(a)), float(np.nanmax(a))] if np.isfinite(a).any() else None
+
+
+__all__ = ["BANDS", "RasterResult", "rasterize"]

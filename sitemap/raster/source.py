@@ -52,11 +52,11 @@ class CloudSource:
     notes: list[str] = field(default_factory=list)
 
 
-def parse_user_crs(text: str, what: str = "--crs") -> CRS:
+def parse_user_crs(text: str, param: str = "crs") -> CRS:
     try:
         return CRS.from_user_input(text.strip())
     except (CRSError, TypeError, ValueError) as exc:
-        raise SitemapError(f"{what}: not a CRS that PROJ knows ({str(exc).splitlines()[0]})") from None
+        raise SitemapError(f"{param}: not a CRS that PROJ knows ({str(exc).splitlines()[0]})", param=param) from None
 
 
 def open_cloud(path: str | Path) -> CloudSource:
@@ -148,7 +148,7 @@ def choose_grid_crs(source: CloudSource, requested: str | None) -> tuple[CRS, CR
     src = source.crs
     if src is None:
         if req is None:
-            raise SitemapError("has no CRS record (neither WKT nor GeoTIFF VLR); pass --crs to say what the coordinates are", source.path)
+            raise SitemapError("has no CRS record (neither WKT nor GeoTIFF VLR); set crs to say what the coordinates are", source.path, param="crs")
         src = req
         source.crs_record = "none (taken from --crs)"
     if req is not None:
@@ -159,9 +159,9 @@ def choose_grid_crs(source: CloudSource, requested: str | None) -> tuple[CRS, CR
         lon, lat = _centroid_lonlat(source, src)
         grid, reason = utm_crs_for(lat, lon), "UTM zone of the cloud's centroid"
     else:
-        raise SitemapError(f"CRS '{src.name}' is neither projected, geographic nor geocentric; pass --crs", source.path)
+        raise SitemapError(f"CRS '{src.name}' is neither projected, geographic nor geocentric; set crs", source.path, param="crs")
     if not (grid.is_projected or (grid.is_compound and _horizontal(grid).is_projected)):
-        raise SitemapError(f"--crs: the grid CRS must be projected (got '{grid.name}')")
+        raise SitemapError(f"crs: the grid CRS must be projected (got '{grid.name}')", param="crs")
     return src, grid, reason
 
 
