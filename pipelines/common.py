@@ -60,8 +60,12 @@ class Ui:
         )
 
 
-def user_errors(command: str) -> Callable[[F], F]:
-    """Turn a SitemapError into a one-line message on stderr and exit status 2."""
+def user_errors(command: str, on_error: Callable[[dict[str, Any]], None] | None = None) -> Callable[[F], F]:
+    """Turn a SitemapError into a one-line message on stderr and exit status 2.
+
+    ``on_error(kwargs)`` runs after any failure of the command (a stage removes the
+    outputs its failure leaves stale, pipelines.provenance).
+    """
 
     def wrap(fn: F) -> F:
         @functools.wraps(fn)
@@ -69,12 +73,26 @@ def user_errors(command: str) -> Callable[[F], F]:
             try:
                 return fn(*args, **kwargs)
             except SitemapError as exc:
+                _after_failure(on_error, kwargs)
                 sys.stderr.write(f"sitemap {command}: error: {exc}\n")
                 raise typer.Exit(2) from None
             except KeyboardInterrupt:
+                _after_failure(on_error, kwargs)
                 sys.stderr.write(f"sitemap {command}: interrupted\n")
                 raise typer.Exit(130) from None
+            except Exception:
+                _after_failure(on_error, kwargs)
+                raise
 
         return inner  # type: ignore[return-value]
 
     return wrap
+
+
+def _after_failure(on_error: Callable[[dict[str, Any]], None] | None, kwargs: dict[str, Any]) -> None:
+    if on_error is None:
+        return
+    try:
+        on_error(kwargs)
+    except Exception as exc:  # noqa: BLE001 - the clean-up must not hide the stage's own error
+        logging.getLogger("pipelines").warning(f"clean-up after the failure did not finish: {exc}")

@@ -27,7 +27,14 @@ class Datum(str, Enum):
     ellipsoidal = "ellipsoidal"
 
 
-@user_errors("layers")
+def _prune(kwargs: dict[str, Any]) -> None:
+    from pipelines.provenance import prune_after_failure
+
+    if kwargs.get("site") is not None and not kwargs.get("template"):
+        prune_after_failure(kwargs["site"], "layers", design=kwargs.get("design"))
+
+
+@user_errors("layers", on_error=_prune)
 def command(
     site: SiteOpt,
     design: Annotated[Optional[Path], typer.Argument(help="Design: .kml, .kmz, .geojson or .json.", show_default=False)] = None,
@@ -66,7 +73,7 @@ def command(
         return
     if design is None:
         raise SitemapError("give the design file (KML, KMZ or GeoJSON), or --template to write one")
-    report = run_layers(design, sd, cfg, ui)
+    report = run_layers(design, sd, cfg, ui, config=config)
     t = report["totals"]
     for w in report["warnings"]:
         ui.info(f"[yellow]warning:[/yellow] {w}")
@@ -105,7 +112,7 @@ def check_terrain(terrain: Any, path: Path) -> None:
         raise SitemapError(f"grid CRS {crs.name} is not projected in metres; rasterize to a UTM or other metric CRS", path)
 
 
-def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui) -> dict[str, Any]:
+def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui, config: Path | None = None) -> dict[str, Any]:
     """The stage: read, resolve, merge, then write every output (nothing is written on error)."""
     import sitemap
     from sitemap.grid import SiteGrid
@@ -157,7 +164,13 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui) -> dict[str, Any]:
             "ignored": resolved.ignored,
             "notes": resolved.notes,
         }
+        import json
+
+        from sitemap.provenance import TIFF_TAG, record
+
+        report["provenance"] = record("layers", {"design": design_path, "terrain": sd.terrain_tif}, config, {"layers": cfg})
         merged.site.tags["layers_design"] = design_path.name
+        merged.site.tags[TIFF_TAG] = json.dumps(report["provenance"], sort_keys=True)
         merged.site.write(sd.site_tif)
         write_bytes_atomic(sd.site_png, png)
         write_text_atomic(sd.site_layers_kml, kml)

@@ -22,7 +22,13 @@ import typer
 from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_errors
 
 
-@user_errors("plan")
+def _prune(kwargs: dict) -> None:
+    from pipelines.provenance import prune_after_failure
+
+    prune_after_failure(kwargs.get("site", Path("site")), "plan")
+
+
+@user_errors("plan", on_error=_prune)
 def command(
     site: SiteOpt = Path("site"),
     machine_file: Annotated[Optional[Path], typer.Option("--machine", help="Machine profile YAML (default: the config's machine: section, else the M545-like defaults).", show_default=False)] = None,
@@ -103,8 +109,15 @@ def command(
     )
 
     # Everything is rendered before anything is written: no partial plan directory.
+    from pipelines.provenance import plan_options
+    from planning.io.plan_json import validate
+    from sitemap.provenance import record
+
+    doc = json.loads(to_json(plan, validate_output=False))
+    doc["provenance"] = record("plan", {"site": site_tif}, config, {"plan": cfg, "machine": machine, "options": plan_options(no_zones)})
+    validate(doc)
     texts = {
-        sd.plan_json: to_json(plan),
+        sd.plan_json: json.dumps(doc, indent=1, allow_nan=False) + "\n",
         sd.plan_geojson: json.dumps(json_safe(plan_to_geojson(plan, zones=not no_zones)), allow_nan=False) + "\n",
         sd.plan_kml: plan_to_kml(plan, zones=not no_zones).kml(),
     }

@@ -19,7 +19,13 @@ import typer
 from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_errors
 
 
-@user_errors("rasterize")
+def _prune(kwargs: dict) -> None:
+    from pipelines.provenance import prune_after_failure
+
+    prune_after_failure(kwargs.get("site", Path(".")), "rasterize")
+
+
+@user_errors("rasterize", on_error=_prune)
 def command(
     map_file: Annotated[Optional[Path], typer.Argument(metavar="[MAP.laz]", help="LAS/LAZ to grid (default: SITE/map.laz).", show_default=False)] = None,
     site: SiteOpt = Path("."),
@@ -82,6 +88,13 @@ def command(
 
         result = rasterize(src, cfg, profile, bounds=box, workers=n_workers, scheduler=scheduler, tmp_dir=tmp_dir or sd.root, progress=progress)
     grid, report = result.grid, result.report
+    import json
+
+    from pipelines.provenance import rasterize_options
+    from sitemap.provenance import TIFF_TAG, record
+
+    report["provenance"] = record("rasterize", {"map": src}, config, {"rasterize": cfg, "machine": profile, "options": rasterize_options(bounds=box, cog=cog)})
+    grid.tags[TIFF_TAG] = json.dumps(report["provenance"], sort_keys=True)
     t1 = time.perf_counter()
     grid.write(sd.terrain_tif, names=BANDS, cog=cog)
     units = report["crs"]["units"]

@@ -59,7 +59,13 @@ def survey_config(base: Any, config: Path | None, **overrides: Any) -> Any:
         raise SitemapError(exc.problem, config) from None
 
 
-@user_errors("register")
+def _prune(kwargs: dict[str, Any]) -> None:
+    from pipelines.provenance import prune_after_failure
+
+    prune_after_failure(kwargs.get("site", Path(".")), "register", survey=kwargs.get("survey"))
+
+
+@user_errors("register", on_error=_prune)
 def command(
     survey: Annotated[Path, typer.Argument(help="Survey directory (scans/, gps.csv) or ROS 1 .bag / ROS 2 bag.", show_default=False)],
     site: SiteOpt = Path("."),
@@ -128,6 +134,11 @@ def command(
     report["timings_s"]["write"] = round(time.perf_counter() - t_write, 3)
     report["timings_s"]["command"] = round(time.perf_counter() - t_start, 3)
     report["outputs"] = {"map": str(sd.map_laz), "trajectory": str(sd.trajectory_csv)}
+    from pipelines.provenance import register_options
+    from sitemap.provenance import record
+
+    options = register_options(lever_arm=arm, time_offset=time_offset, cloud_topic=cloud_topic, gps_topic=gps_topic)
+    report["provenance"] = record("register", {"survey": survey}, config, {"register": cfg, "options": options})
     write_report(sd.register_report, report)
 
     g, lp, sw = report["gps"], report["loops"], report["sweeps"]

@@ -1,8 +1,11 @@
 """Run every stage: register -> rasterize -> layers -> plan, skipping stages that are up to date.
 
-A stage is skipped when all its outputs exist and are newer than its inputs (the
-rule Make uses), so re-running after editing the design KML only redoes layers and
-plan. --force redoes everything.
+A stage is skipped when all its outputs exist and the provenance record they
+were written with still matches: the content (sha256) of its inputs, the --config
+file, the settings and the sitemap version. Re-running after editing or swapping
+the design KML redoes layers and plan; a file only touched redoes nothing. A stage
+that fails removes the outputs it leaves stale, so the site never keeps a plan made
+for another design. --force redoes everything.
 
 Example:
 
@@ -55,7 +58,8 @@ def command(
     verbose: VerboseOpt = False,
 ) -> None:
     from pipelines.cli import app
-    from pipelines.site import SiteDir, up_to_date
+    from pipelines.provenance import stale_reasons
+    from pipelines.site import SiteDir
     from sitemap.errors import SitemapError
 
     ui = Ui(quiet, verbose)
@@ -71,11 +75,12 @@ def command(
     common = ["--site", str(site)] + (["--config", str(config)] if config else []) + (["--quiet"] if quiet else []) + (["--verbose"] if verbose else [])
     stale = force
     for name, args, inputs, outputs in stages:
-        stale = stale or not up_to_date(outputs, inputs)
+        why = [] if stale else stale_reasons(sd, name, survey, design, config)
+        stale = stale or bool(why)
         if not stale:
             ui.info(f"[green]✓[/green] {name}: up to date")
         else:
-            ui.info(f"[bold]▶ {name}[/bold]")
+            ui.info(f"[bold]▶ {name}[/bold]" + (f" ({'; '.join(why)})" if why else ""))
             try:
                 rc = app(args + common, standalone_mode=False)
             except SystemExit as exc:
