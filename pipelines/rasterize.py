@@ -36,7 +36,13 @@ def parse_bounds(text: str) -> tuple[float, float, float, float]:
     return vals  # type: ignore[return-value]
 
 
-@user_errors("rasterize")
+def _prune(kwargs: dict) -> None:
+    from pipelines.provenance import prune_after_failure
+
+    prune_after_failure(kwargs.get("site", Path(".")), "rasterize")
+
+
+@user_errors("rasterize", on_error=_prune)
 def command(
     map_file: Annotated[Optional[Path], typer.Argument(metavar="[MAP.laz]", help="LAS/LAZ to grid (default: SITE/map.laz).", show_default=False)] = None,
     site: SiteOpt = Path("."),
@@ -102,6 +108,13 @@ def command(
         except SitemapError as exc:  # the library names its parameters; say which option sets them
             raise exc.naming(OPTIONS) from None
     grid, report = result.grid, result.report
+    import json
+
+    from pipelines.provenance import rasterize_options
+    from sitemap.provenance import TIFF_TAG, record
+
+    report["provenance"] = record("rasterize", {"map": src}, config, {"rasterize": cfg, "machine": profile, "options": rasterize_options(bounds=box, cog=cog)})
+    grid.tags[TIFF_TAG] = json.dumps(report["provenance"], sort_keys=True)
     t1 = time.perf_counter()
     grid.write(sd.terrain_tif, names=BANDS, cog=cog)
     units = report["crs"]["units"]

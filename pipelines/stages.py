@@ -23,6 +23,15 @@ class Stage:
     run_args: tuple[str, ...] = ()
     run_inputs: tuple[str, ...] = ()
     run_outputs: tuple[str, ...] = ()
+    # Provenance (pipelines.provenance): the file holding the stage's record, and the
+    # record's input keys -> SiteDir attribute, or ``survey`` / ``design``.
+    record: str = ""
+    record_inputs: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def outputs(self) -> tuple[str, ...]:
+        """SiteDir attributes of the files the stage writes (directories left out)."""
+        return tuple(k for k, rel in self.files.items() if "." in rel.rsplit("/", 1)[-1])
 
 
 STAGES: tuple[Stage, ...] = (
@@ -35,6 +44,8 @@ STAGES: tuple[Stage, ...] = (
         run_args=("survey",),
         run_inputs=("survey",),
         run_outputs=("map_laz", "trajectory_csv"),
+        record="register_report",
+        record_inputs=(("survey", "survey"),),
     ),
     Stage(
         "rasterize",
@@ -44,6 +55,8 @@ STAGES: tuple[Stage, ...] = (
         run_args=("map_laz",),
         run_inputs=("map_laz",),
         run_outputs=("terrain_tif",),
+        record="rasterize_report",
+        record_inputs=(("map", "map_laz"),),
     ),
     Stage(
         "layers",
@@ -53,6 +66,8 @@ STAGES: tuple[Stage, ...] = (
         run_args=("design",),
         run_inputs=("design", "terrain_tif"),
         run_outputs=("site_tif",),
+        record="layers_report",
+        record_inputs=(("design", "design"), ("terrain", "terrain_tif")),
     ),
     Stage(
         "plan",
@@ -61,6 +76,8 @@ STAGES: tuple[Stage, ...] = (
         in_run=True,
         run_inputs=("site_tif",),
         run_outputs=("plan_json",),
+        record="plan_json",
+        record_inputs=(("site", "site_tif"),),
     ),
     Stage("run", "pipelines.run"),
     Stage("bench", "pipelines.bench"),
