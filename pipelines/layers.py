@@ -21,6 +21,9 @@ from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_
 
 NO_ARGS_IS_HELP = True
 
+# GDAL band units of site.tif (codes and flags have none).
+SITE_UNITS = {"elevation": "m", "target_elevation": "m", "dump_sdf": "m", "ground": "m"}
+
 
 class Datum(str, Enum):
     egm96 = "egm96"
@@ -113,6 +116,7 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui) -> dict[str, Any]:
     from sitemap.layers.features import resolve
     from sitemap.layers.geoid import egm96
     from sitemap.layers.merge import MASK_CODE_TEXT, merge
+    from sitemap.layers.palette import color_table
     from sitemap.layers.read import read_design
     from sitemap.layers.review import site_kml, site_png
     from sitemap.layers.roles import Role
@@ -157,8 +161,14 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui) -> dict[str, Any]:
             "ignored": resolved.ignored,
             "notes": resolved.notes,
         }
-        merged.site.tags["layers_design"] = design_path.name
-        merged.site.write(sd.site_tif)
+        site = merged.site
+        site.tags["layers_design"] = design_path.name
+        site.tags["sitemap_stage"] = "layers"
+        site.units.update(SITE_UNITS)
+        site.write(sd.site_tif, cog=True)
+        # The mask again as one integer band with the Fig. 4 colour table: a TIFF palette
+        # belongs to a one-band integer file, and site.tif's bands share one float type.
+        site.like({"excavation_mask": site["excavation_mask"]}).write(sd.site_mask_tif, dtype="uint8", cog=True, colormap=color_table())
         write_bytes_atomic(sd.site_png, png)
         write_text_atomic(sd.site_layers_kml, kml)
         write_report(sd.layers_report, report)

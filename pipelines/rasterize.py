@@ -31,7 +31,7 @@ def command(
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="dask.distributed scheduler address (workers must see --tmp-dir).", show_default=False)] = None,
     chunk_size: Annotated[Optional[int], typer.Option("--chunk-size", help="Points decoded at a time \\[default: 250000].", show_default=False)] = None,
     tmp_dir: Annotated[Optional[Path], typer.Option("--tmp-dir", help="Where tiles spill to disk \\[default: inside SITE].", show_default=False)] = None,
-    cog: Annotated[bool, typer.Option("--cog", help="Write a Cloud-Optimized GeoTIFF.")] = False,
+    cog: Annotated[bool, typer.Option("--cog/--no-cog", help="Cloud-Optimized GeoTIFF (--no-cog: plain tiled GeoTIFF).")] = True,
     exact_transform: Annotated[
         bool, typer.Option("--exact-transform", help="Reproject every point with pyproj (default: control points interpolated, checked to 0.1 mm).")
     ] = False,

@@ -60,6 +60,10 @@ class SiteDir:
         return self.root / "site.tif"
 
     @property
+    def site_mask_tif(self) -> Path:
+        return self.root / "site_mask.tif"
+
+    @property
     def site_png(self) -> Path:
         return self.root / "site.png"
 

@@ -37,6 +37,7 @@ class SiteGrid:
     shape: tuple[int, int]
     layers: dict[str, np.ndarray] = field(default_factory=dict)
     tags: dict[str, str] = field(default_factory=dict)
+    units: dict[str, str] = field(default_factory=dict)  # band name -> GDAL unit ("m", "degree"...)
 
     # -- geometry -----------------------------------------------------------------
     @classmethod
@@ -85,7 +86,7 @@ class SiteGrid:
 
     def like(self, layers: dict[str, np.ndarray] | None = None) -> SiteGrid:
         """A grid with the same georeferencing and the given layers."""
-        return SiteGrid(self.crs, self.transform, self.shape, dict(layers or {}), dict(self.tags))
+        return SiteGrid(self.crs, self.transform, self.shape, dict(layers or {}), dict(self.tags), dict(self.units))
 
     def same_grid(self, other: SiteGrid) -> bool:
         return self.shape == other.shape and self.transform.almost_equals(other.transform) and self.crs == other.crs
@@ -113,17 +114,25 @@ class SiteGrid:
         cog: bool = False,
         dtype: str = "float32",
         overviews: bool = True,
+        colormap: dict[int, tuple[int, int, int, int]] | None = None,
     ) -> Path:
-        """Write layers as one multi-band GeoTIFF (tiled, deflate, NaN nodata, band names).
+        """Write layers as one multi-band GeoTIFF (tiled, deflate, NaN nodata, band names, units).
 
         All bands share ``dtype`` (GeoTIFF needs one type per file); integer layers
         are stored exactly in float32 (codes and counts are far below 2**24).
-        ``cog=True`` writes a Cloud-Optimized GeoTIFF through GDAL's COG driver.
+        ``cog=True`` writes a Cloud-Optimized GeoTIFF through GDAL's COG driver, which
+        builds the overviews (once, from the full-resolution bands). ``colormap``
+        (code -> RGBA) is a colour table for a single integer band (a TIFF palette
+        belongs to a one-band file); overviews of such a band are nearest, not averages.
         """
         path = Path(path)
         names = list(names or self.layers)
         if not names:
             raise ValueError("no layers to write")
+        is_float = dtype.startswith("float")
+        if colormap is not None and (len(names) != 1 or is_float):
+            raise ValueError("a colour table needs one integer band")
+        resampling = "average" if is_float else "nearest"
         rows, cols = self.shape
         profile = dict(
             driver="GTiff",
@@ -133,12 +142,12 @@ class SiteGrid:
             dtype=dtype,
             crs=self.crs.to_wkt(),
             transform=self.transform,
-            nodata=float("nan") if dtype.startswith("float") else None,
+            nodata=float("nan") if is_float else None,
             tiled=True,
             blockxsize=256,
             blockysize=256,
             compress="deflate",
-            predictor=3 if dtype.startswith("float") else 2,
+            predictor=3 if is_float else 2,
             interleave="band",
             BIGTIFF="IF_SAFER",
         )
@@ -152,16 +161,31 @@ class SiteGrid:
                     for i, name in enumerate(names, start=1):
                         dst.write(np.asarray(self[name]).astype(dtype, copy=False), i)
                         dst.set_band_description(i, name)
+                        if self.units.get(name):
+                            dst.set_band_unit(i, self.units[name])
+                    if colormap is not None:
+                        dst.write_colormap(1, colormap)
                     dst.update_tags(**self.tags)
-                    if overviews and min(rows, cols) >= 512:
+                    # With cog the COG driver makes the overviews; building them here too would do it twice.
+                    if overviews and not cog and min(rows, cols) >= 512:
                         factors = [f for f in (2, 4, 8, 16, 32) if min(rows, cols) // f >= 128]
                         if factors:
-                            dst.build_overviews(factors, Resampling.average)
-                            dst.update_tags(ns="rio_overview", resampling="average")
+                            dst.build_overviews(factors, Resampling[resampling])
+                            dst.update_tags(ns="rio_overview", resampling=resampling)
                 if cog:
                     from rasterio.shutil import copy as rio_copy
 
-                    rio_copy(gtiff_tmp, tmp, driver="COG", COMPRESS="DEFLATE", PREDICTOR="YES" if dtype.startswith("float") else "2", BIGTIFF="IF_SAFER")
+                    rio_copy(
+                        gtiff_tmp,
+                        tmp,
+                        driver="COG",
+                        COMPRESS="DEFLATE",
+                        PREDICTOR="YES" if is_float else "2",
+                        BLOCKSIZE=256,
+                        OVERVIEWS="AUTO" if overviews else "NONE",
+                        OVERVIEW_RESAMPLING=resampling.upper(),
+                        BIGTIFF="IF_SAFER",
+                    )
             except rasterio.errors.RasterioIOError as exc:
                 raise SitemapError(f"cannot write GeoTIFF ({exc})", path) from exc
             finally:
@@ -185,6 +209,7 @@ class SiteGrid:
                 if missing:
                     raise SitemapError(f"GeoTIFF lacks band(s) {', '.join(missing)} (has: {', '.join(descs)})", path)
                 layers = {n: src.read(descs.index(n) + 1) for n in want}
-                return cls(CRS.from_wkt(src.crs.to_wkt()), src.transform, (src.height, src.width), layers, dict(src.tags()))
+                units = {d: u for d, u in zip(descs, src.units) if u and d in want}
+                return cls(CRS.from_wkt(src.crs.to_wkt()), src.transform, (src.height, src.width), layers, dict(src.tags()), units)
         except rasterio.errors.RasterioIOError as exc:
             raise SitemapError(f"cannot read GeoTIFF ({exc})", path) from exc

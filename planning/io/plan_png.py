@@ -4,8 +4,9 @@ Dig areas and their Boustrophedon cells (coloured, labelled with the visit order
 lanes with their driving direction, base poses (footprint and heading), the
 workspace sectors of the first pose of every lane (all zones) and the front zone of
 every pose, dump points and - when the site grid is given - the mask's dump,
-no-go and no-dump areas underneath. Axes are metres from the plan's lower-left
-corner in the site CRS (named in the title).
+no-go and no-dump areas underneath, in the project's one mask palette (paper Fig. 4).
+Axes are metres from the plan's lower-left corner in the site CRS; the axis labels
+print that origin and the CRS.
 """
 
 from __future__ import annotations
@@ -25,16 +26,11 @@ from shapely.geometry.base import BaseGeometry
 from planning.plan import Plan
 from sitemap.grid import SiteGrid
 from sitemap.io.atomic import atomic_path
+from sitemap.layers.palette import COLORS, LABELS
 
-# Mask codes (CONTRACTS.md §4) -> colour; 0 (outside) stays transparent.
-MASK_COLOURS = {
-    1: ("dig", "#d9c7a7"),
-    2: ("permanent dump", "#7fa7e6"),
-    3: ("neutral (temporary dump)", "#b9dfae"),
-    4: ("no-go", "#e58e8e"),
-    5: ("boundary (no dump)", "#f2c88f"),
-    6: ("no-dump", "#d0d0d0"),
-}
+# Mask codes (CONTRACTS.md §4) -> (label, colour): the one palette of the project
+# (paper Fig. 4, shared with site.png and site_layers.kml); 0 (outside) stays transparent.
+MASK_COLOURS = {int(code): (LABELS[code], colour) for code, colour in COLORS.items()}
 ZONE_COLOURS = {"front": "#d62728", "front_left": "#ff7f0e", "front_right": "#ff7f0e", "back_left": "#1f77b4", "back_right": "#1f77b4"}
 LANE_COLOUR = "#2c3e50"
 DRIVE_COLOUR = "#17a2b8"
@@ -184,10 +180,11 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
     ]
     ax.set_xlim(0, w)
     ax.set_ylim(0, h)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    epsg = plan.crs.to_epsg()
-    crs = f"EPSG:{epsg}" if epsg else plan.crs.name
+    epsg = plan.crs.to_epsg() if plan.crs is not None else None
+    crs = f"EPSG:{epsg}" if epsg else (plan.crs.name if plan.crs is not None else "site CRS")
+    # Axes are offsets from (ox, oy); the labels print it, whatever the title says.
+    ax.set_xlabel(f"x [m] from {ox:.1f} ({crs})")
+    ax.set_ylabel(f"y [m] from {oy:.1f}")
     ax.set_title(title or f"{len(plan.base_poses)} base poses, {len(plan.lanes)} lanes, {len(plan.cells)} cells  (origin {ox:.1f}, {oy:.1f} in {crs})", fontsize=9)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
     fig.tight_layout()

@@ -13,6 +13,7 @@ touches.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,6 +36,7 @@ BAND_TEXT = {
     "excavation_mask": MASK_CODE_TEXT,
     "occupancy": "1 occupied (not traversable, no data, no-go or obstacle), 0 free",
     "dig_area": "1 dig cell: drivable today, not once dug",
+    "dig_id": "number of the dig placemark a dig cell belongs to (tag dig_names: number -> name), 0 elsewhere",
     "dump_sdf": "signed distance to the permanent dump area, m, negative inside; +inf when there is none",
 }
 
@@ -99,6 +101,8 @@ def merge(terrain: SiteGrid, resolved: Resolved, cfg: LayersConfig) -> Merged:
     map_box = box(*grid.bounds)
     target = np.full(grid.shape, np.inf)
     dig_count = np.zeros(grid.shape, np.int16)
+    dig_id = np.zeros(grid.shape, np.uint16)  # which placemark a dig cell's target comes from (the lowest)
+    dig_names: dict[str, str] = {}
     to_lonlat = _to_lonlat(grid)
     for f, c in zip(feats, cells):
         if f.role is not Role.DIG:
@@ -111,6 +115,9 @@ def merge(terrain: SiteGrid, resolved: Resolved, cfg: LayersConfig) -> Merged:
         rows, cols = np.unravel_index(mine, grid.shape)
         x, y = grid.xy(rows, cols)
         t = target_heights(f.target, x, y, base[rows, cols], to_lonlat, resolved.geoid)  # type: ignore[arg-type]
+        take = (dig_id[rows, cols] == 0) | (t < target[rows, cols])
+        dig_names[str(len(dig_names) + 1)] = f.label
+        dig_id[rows[take], cols[take]] = len(dig_names)
         target[rows, cols] = np.fmin(target[rows, cols], t)
         elev = elevation[rows, cols]
         no_data = int((~np.isfinite(elev) | ~np.isfinite(t)).sum())
@@ -185,11 +192,13 @@ def merge(terrain: SiteGrid, resolved: Resolved, cfg: LayersConfig) -> Merged:
     site["occupancy"] = occupied.astype(np.uint8)
     site["dig_area"] = dig_cells.astype(np.uint8)
     site["dump_sdf"] = signed_distance(dump_cells, grid.resolution).astype(np.float32)
+    site["dig_id"] = np.where(dig_cells, dig_id, 0).astype(np.uint16)
     for name in ("ground", "traversable"):
         if name in terrain:
             site[name] = terrain[name]
     site.tags.update({f"band_{k}": v for k, v in BAND_TEXT.items()})
     site.tags["heights"] = "WGS84 ellipsoidal (EPSG:4979), m"
+    site.tags["dig_names"] = json.dumps(dig_names, ensure_ascii=False)  # dig_id -> placemark name, for messages
     return out
 
 

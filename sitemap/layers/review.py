@@ -13,29 +13,9 @@ import io
 import numpy as np
 
 from sitemap.grid import SiteGrid
+from sitemap.layers.palette import COLORS, LABELS
+from sitemap.layers.palette import rgb as _rgb
 from sitemap.layers.roles import MaskCode
-
-# Paper Fig. 4: violet dig, green dump, light blue neutral, red no-go / no-dump, dark blue boundary.
-COLORS: dict[MaskCode, str] = {
-    MaskCode.DIG: "#8e44ad",
-    MaskCode.DUMP: "#2ca02c",
-    MaskCode.NEUTRAL: "#8fd3f4",
-    MaskCode.NOGO: "#d62728",
-    MaskCode.NODUMP: "#f08080",  # a lighter red, so no-dump and no-go stay apart
-    MaskCode.BOUNDARY: "#1a237e",
-}
-LABELS: dict[MaskCode, str] = {
-    MaskCode.DIG: "dig",
-    MaskCode.DUMP: "permanent dump",
-    MaskCode.NEUTRAL: "neutral (temporary dump)",
-    MaskCode.NOGO: "no-go / obstacle",
-    MaskCode.NODUMP: "no-dump",
-    MaskCode.BOUNDARY: "boundary (no dump)",
-}
-
-
-def _rgb(hex_color: str) -> tuple[int, int, int]:
-    return int(hex_color[1:3], 16), int(hex_color[3:5], 16), int(hex_color[5:7], 16)
 
 
 def site_png(site: SiteGrid, labels: list[tuple[str, float, float]] | None = None, title: str = "") -> bytes:

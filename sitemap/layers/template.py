@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from sitemap.grid import SiteGrid
-from sitemap.layers.review import COLORS, _rgb
+from sitemap.layers.palette import COLORS
+from sitemap.layers.palette import rgb as _rgb
 from sitemap.layers.roles import MaskCode
 
 HOW_TO = (

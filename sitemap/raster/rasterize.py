@@ -35,6 +35,7 @@ from sitemap.raster import fill, ground, traversability
 from sitemap.raster.config import RasterConfig
 from sitemap.raster.gridding import CELL_BANDS, cell_statistics, empty_statistics
 from sitemap.raster import readpass
+from sitemap.raster.bandunits import terrain_units
 from sitemap.raster.readpass import ReadJob
 from sitemap.raster.source import APPROX_CUBE_M, Reprojector, choose_grid_crs, crs_units, open_cloud, parse_user_crs
 from sitemap.raster.tiles import Z_BIAS, Z_STEPS, CellBounds, cell_slices, tile_bands
@@ -534,6 +535,7 @@ def rasterize(
             f"grid CRS is in {units.horizontal_name}: coordinates, heights and height bands are in {units.horizontal_name}; "
             f"resolution {cfg.resolution} m = {res:.6g} {units.horizontal_name}; machine limits converted from metres"
         )
+    grid.units.update(terrain_units(units.vertical_name))
     grid.tags.update({"sitemap_stage": "rasterize", "height_units": units.vertical_name, "heights": vdesc, "resolution_m": str(cfg.resolution)})
     return RasterResult(grid, report)
 
