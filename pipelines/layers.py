@@ -74,9 +74,24 @@ def command(
     for w in report["warnings"]:
         ui.info(f"[yellow]warning:[/yellow] {w}")
     ui.info(
-        f"wrote {sd.site_tif}: {len(report['dig'])} dig area(s), {t['dig_area_m2']:.1f} m², cut {t['cut_volume_m3']:.1f} m³; "
+        f"wrote {sd.site_tif}: {role_summary(report['roles'])}; dig {t['dig_area_m2']:.1f} m², cut {t['cut_volume_m3']:.1f} m³; "
         f"dump capacity {t['dump_fill_capacity_m3']:.1f} m³ at {t['pile_height_m']:g} m"
     )
+
+
+# The order roles are counted in the summary line (the mask's order, obstacle last).
+ROLE_ORDER = ("dig", "dump", "neutral", "nogo", "nodump", "obstacle")
+
+
+def role_counts(features: list[dict[str, Any]]) -> dict[str, int]:
+    """Placemark parts a role (polygons and fence lines), in :data:`ROLE_ORDER`; roles with none left out."""
+    counts = {r: sum(f["role"] == r for f in features) for r in ROLE_ORDER}
+    return {r: n for r, n in counts.items() if n}
+
+
+def role_summary(counts: dict[str, int]) -> str:
+    """``1 dig, 2 dump, 1 nogo, 1 nodump, 1 obstacle``: a wrong role shows at once."""
+    return ", ".join(f"{n} {r}" for r, n in counts.items()) or "no areas"
 
 
 def write_template(sd: Any, dest: Path | None) -> Path:
@@ -157,6 +172,7 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui) -> dict[str, Any]:
             "dig": merged.dig,
             "dump": merged.dump,
             "features": [{"name": f.label, "role": str(f.role), "kind": "line" if f.is_line else "polygon"} for f in resolved.features],
+            "roles": role_counts([{"role": str(f.role)} for f in resolved.features]),
             "warnings": resolved.warnings + merged.warnings,
             "ignored": resolved.ignored,
             "notes": resolved.notes,

@@ -75,7 +75,7 @@ def command(
         try:
             plan = plan_site(grid, machine, cfg)
         except PlanningInfeasible as exc:
-            raise SitemapError(f"no feasible plan: {exc}", site_tif) from None
+            raise SitemapError(f"no feasible plan: {infeasible_text(exc, grid)}", site_tif) from None
         prog.update(task, total=1, completed=1)
     plan_time = time.perf_counter() - t0
     if not plan.base_poses:
@@ -124,3 +124,11 @@ def command(
         + (f"; coverage {cov:.3f} (strict {strict:.3f})" if cov is not None and strict is not None else "")
         + f"; S_p {m['S_p']:.2f}, S_w {m['S_w']:.2f}; {plan_time:.1f} s"
     )
+
+
+def infeasible_text(exc, grid) -> str:  # noqa: ANN001 - PlanningInfeasible, SiteGrid
+    """The planner's message with its area named by the drawn placemark(s) under it."""
+    from sitemap.layers.names import area_text
+
+    lane = f", lane {exc.lane_id}" if exc.lane_id is not None else ""
+    return f"{area_text(grid, exc.area_id, getattr(exc, 'polygon', None))}{lane}: {exc.constraint} constraint: {exc.message}"

@@ -15,6 +15,9 @@ class PlanningInfeasible(Exception):
         self.lane_id = lane_id
         self.constraint = constraint
         self.message = message
+        # The area's outline in the site CRS, set by the planner where it knows it: the
+        # pipeline names the drawn placemark(s) under it (the planner only numbers areas).
+        self.polygon = None
         lane = f", lane {lane_id}" if lane_id is not None else ""
         super().__init__(f"area {area_id}{lane}: {constraint} constraint: {message}")
 

@@ -112,6 +112,7 @@ def plan_areas(
         try:
             plans.append(optimise_orientation(AreaContext(i, poly, machine, config, static, dumpr)))
         except PlanningInfeasible as e:
+            e.polygon = affinity.translate(poly, ox, oy)
             # An area where no stand fits at all and narrower than the footprint with
             # margin is long (a gap between buildings, cut off from the rest): left to
             # the other areas' stands and reported, unless no area of the site can be
@@ -144,6 +145,7 @@ def plan_areas(
                     stands[i] = _stands(plans[i])
                 except PlanningInfeasible as e:
                     if e.constraint != "collision":
+                        e.polygon = affinity.translate(areas[i], ox, oy)
                         raise
                     # Kept as planned alone; the metrics count its stands on dug ground.
         dug_before.append(areas[i])
@@ -627,12 +629,14 @@ def plan_site(site: SiteGrid, machine: MachineProfile, config: PlannerConfig) ->
     except PlanningInfeasible as e:
         if e.constraint != "collision" or not regions.unknown_share:
             raise
-        raise PlanningInfeasible(
+        wrapped = PlanningInfeasible(
             e.area_id, e.lane_id, e.constraint,
             f"{e.message}; {100 * regions.unknown_share:.0f} % of the ground within reach of the dig areas has no "
             f"elevation data and is not stood on (scan gaps up to plan.bridge_scan_gaps_m = {config.bridge_scan_gaps_m:g} m "
             "are bridged): survey the site more densely",
-        ) from None
+        )
+        wrapped.polygon = e.polygon
+        raise wrapped from None
     plan.warnings.extend(regions.warnings)
     if "elevation" in site and plan.base_poses:
         rows, cols = site.rowcol(np.array([p.x for p in plan.base_poses]), np.array([p.y for p in plan.base_poses]))

@@ -22,7 +22,7 @@ from sitemap.georef import transformer
 from sitemap.grid import SiteGrid
 from sitemap.layers.config import LayersConfig
 from sitemap.layers.design import Design, Drawn, DrawnPolygon
-from sitemap.layers.roles import KNOWN_ROLES, Role, WrittenTarget, find_role, make_target, parse_target
+from sitemap.layers.roles import KNOWN_ROLES, Role, WrittenTarget, find_role, make_target, parse_target, role_in_name, strip_targets
 from sitemap.layers.targets import DepthTarget, ElevationTarget, SurfaceTarget, Target
 
 LINE_ROLES = (Role.NOGO, Role.OBSTACLE, Role.NODUMP)
@@ -34,6 +34,11 @@ class SiteFeature:
     label: str
     geometry: BaseGeometry  # Polygon/MultiPolygon, or (Multi)LineString for fences, in the grid CRS
     target: Target | None = None
+    name: str = ""  # the name as drawn, without its target ("Graben Leitung"), for messages
+
+    @property
+    def display_name(self) -> str:
+        return self.name or self.label
 
     @property
     def is_line(self) -> bool:
@@ -64,7 +69,7 @@ def resolve(design: Design, grid: SiteGrid, cfg: LayersConfig, geoid_factory: Ca
         return out.geoid
 
     for item in design.items:
-        role = _role(item, design)
+        role = _role(item, design, out.warnings)
         for pt in item.points:
             out.ignored.append(f"{item.label}: point at {_lonlat_text(pt, to_wgs84)} is a reference mark, ignored")
         for k, line in enumerate(item.lines):
@@ -76,7 +81,7 @@ def resolve(design: Design, grid: SiteGrid, cfg: LayersConfig, geoid_factory: Ca
                 out.warnings.append(f"{label}: a line cannot be a {role} area (draw a polygon); ignored")
                 continue
             geom = _line(line.coords, to_grid, design, label)
-            out.features.append(SiteFeature(role, label, _on_map(geom, map_box, label, design, out.warnings, grid)))
+            out.features.append(SiteFeature(role, label, _on_map(geom, map_box, label, design, out.warnings, grid), name=_bare_name(item)))
         if not item.polygons:
             if not (item.points or item.lines):
                 out.notes.append(f"{item.label}: no geometry, ignored")
@@ -96,7 +101,7 @@ def resolve(design: Design, grid: SiteGrid, cfg: LayersConfig, geoid_factory: Ca
             target = None
             if role is Role.DIG:
                 target = _target(drawn, written, geom, label, design, cfg, datum, to_grid, to_wgs84, geoid, out.notes)
-            out.features.append(SiteFeature(role, label, geom, target))
+            out.features.append(SiteFeature(role, label, geom, target, name=_bare_name(item)))
     if not any(not f.is_line for f in out.features):
         found = sum(len(i.points) for i in design.items), sum(len(i.lines) for i in design.items)
         raise SitemapError(
@@ -110,21 +115,37 @@ def resolve(design: Design, grid: SiteGrid, cfg: LayersConfig, geoid_factory: Ca
 
 
 # -- roles and targets --------------------------------------------------------------
-def _role(item: Drawn, design: Design) -> Role | None:
+def _role(item: Drawn, design: Design, warnings: list[str] | None = None) -> Role | None:
+    """The item's role (docs/layers.md, Roles): an explicit ``role`` property; else a name
+    that is or starts with a role; else the nearest folder with a role; else a role word
+    inside the name's free text. A leading name role and a folder role that disagree
+    give a warning naming both (the name wins); a role word inside free text never
+    overrides a folder's role ("Weg entlang Zaun" in folder ``nodump`` stays no-dump)."""
     given = item.properties.get("role")
     if given not in (None, ""):
         role = find_role(str(given))
         if role is None:
             raise SitemapError(f"{item.label}: unknown role '{given}'; known roles: {KNOWN_ROLES}", design.path)
         return role
-    role = find_role(item.name)
-    if role is not None:
-        return role
-    for folder in item.folders:  # nearest first
-        role = find_role(folder)
-        if role is not None:
-            return role
-    return None
+    named = role_in_name(item.name)
+    folder, folder_role = next(((f, r) for f in item.folders if (r := find_role(f)) is not None), (None, None))
+    if named is not None and named.leading:
+        if folder_role is not None and folder_role is not named.role and warnings is not None:
+            warnings.append(f"{item.label}: its name says {named.role}, its folder '{folder}' says {folder_role}; the name wins")
+        return named.role
+    if folder_role is not None:
+        if named is not None and named.role is not folder_role and warnings is not None:
+            warnings.append(
+                f"{item.label}: the word '{named.word}' ({named.role}) inside its name does not override "
+                f"its folder '{folder}' ({folder_role}); start the name with the role to change it"
+            )
+        return folder_role
+    return named.role if named is not None else None
+
+
+def _bare_name(item: Drawn) -> str:
+    """The drawn name without a written target: 'Graben Leitung depth=1.0' -> 'Graben Leitung'."""
+    return " ".join(strip_targets(item.name or "").split()) or item.name or ""
 
 
 def _written_target(item: Drawn, design: Design, quiet: bool = False) -> WrittenTarget | None:

@@ -116,7 +116,7 @@ def merge(terrain: SiteGrid, resolved: Resolved, cfg: LayersConfig) -> Merged:
         x, y = grid.xy(rows, cols)
         t = target_heights(f.target, x, y, base[rows, cols], to_lonlat, resolved.geoid)  # type: ignore[arg-type]
         take = (dig_id[rows, cols] == 0) | (t < target[rows, cols])
-        dig_names[str(len(dig_names) + 1)] = f.label
+        dig_names[str(len(dig_names) + 1)] = f.display_name
         dig_id[rows[take], cols[take]] = len(dig_names)
         target[rows, cols] = np.fmin(target[rows, cols], t)
         elev = elevation[rows, cols]

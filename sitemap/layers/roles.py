@@ -121,12 +121,32 @@ def normalise(text: str) -> str:
 
 def find_role(text: str | None) -> Role | None:
     """The role named in ``text`` (first role word wins), or None."""
+    found = role_in_name(text)
+    return found.role if found is not None else None
+
+
+@dataclass(frozen=True)
+class NamedRole:
+    """A role word found in a name: ``leading`` when the name is, or starts with, the
+    role (``dig``, ``dig depth=1``, ``no-go: gas main``, ``1. Aushub``), not when the
+    word only appears inside free text (``Weg entlang Zaun``)."""
+
+    role: Role
+    word: str
+    leading: bool
+
+
+def role_in_name(text: str | None) -> NamedRole | None:
+    """The first role word of ``text`` and whether it leads the name, or None."""
     if not text:
         return None
-    m = _ROLE_RE.search(normalise(strip_targets(text)))
+    norm = normalise(strip_targets(text))
+    m = _ROLE_RE.search(norm)
     if m is None:
         return None
-    return _PHRASES[int(m.lastgroup[1:])][1]  # type: ignore[index]
+    # Leading: nothing but numbering and punctuation before it ("1. Aushub", "- dig").
+    leading = re.search(_LETTER, norm[: m.start()]) is None
+    return NamedRole(_PHRASES[int(m.lastgroup[1:])][1], m.group(0), leading)  # type: ignore[index]
 
 
 # -- targets written in names or descriptions ---------------------------------------

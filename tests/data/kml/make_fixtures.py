@@ -185,6 +185,47 @@ def nested() -> None:
     (HERE / "nested_multigeometry.truth.json").write_text(json.dumps(truth, indent=1, ensure_ascii=False) + "\n")
 
 
+def _placemark(name: str, ring, ind: str = "\t\t") -> str:
+    return f"{ind}<Placemark>\n{ind}\t<name>{name}</name>\n{ind}\t<styleUrl>#m_ylw-pushpin</styleUrl>\n" + polygon(ring, ind=ind + "\t") + f"{ind}</Placemark>\n"
+
+
+def _folder(name: str, placemarks: list[str]) -> str:
+    return f"\t<Folder>\n\t\t<name>{name}</name>\n" + "".join(placemarks) + "\t</Folder>\n"
+
+
+def free_text_roles() -> None:
+    """Role precedence of names and folders (docs/layers.md, Roles): a name that starts
+    with a role beats its folder; a role word inside free text does not."""
+    items = [  # (folder, name, expected role, ring)
+        ("nodump", "Weg entlang Zaun", "nodump", rect(4.02, 2.02, 55.98, 5.98)),  # 'Zaun' (fence) inside free text
+        ("dump", "no-go: gas main", "nogo", rect(42.02, 10.02, 49.98, 19.98)),  # leading role beats the folder
+        ("Aushub", "dig depth=1", "dig", rect(10.02, 14.02, 24.98, 29.98)),
+        ("dump", "Deponie Nord", "dump", rect(30.02, 30.02, 37.98, 37.98)),
+        ("dump", "Haufen", "dump", rect(44.02, 26.02, 53.98, 35.98)),
+        ("Hindernis", "Kran", "obstacle", rect(2.02, 30.02, 5.98, 33.98)),
+    ]
+    kml = HEAD + "\t<name>Rollen aus Namen</name>\n" + STYLE
+    for folder, name, _, ring in items:
+        kml += _folder(folder, [_placemark(name, ring)])
+    kml += "</Document>\n</kml>\n"
+    (HERE / "free_text_roles.kml").write_text(kml, encoding="utf-8")
+    truth = [truth_poly(name, role, ring) | {"folder": folder} for folder, name, role, ring in items]
+    (HERE / "free_text_roles.truth.json").write_text(json.dumps(truth, indent=1, ensure_ascii=False) + "\n")
+
+
+def graben_leitung() -> None:
+    """A trench named as site crews name it, with the only dump 70 m away: beyond any
+    lane extension, so `sitemap plan` fails on the dumping constraint of this area.
+    Test grid: x 0..130 m, y 0..50 m."""
+    kml = HEAD + "\t<name>Leitungsbau</name>\n" + STYLE
+    kml += _folder("Aushub", [_placemark("Graben Leitung depth=1.0", rect(10.02, 20.02, 25.58, 31.48))])
+    kml += _folder("Deponie", [_placemark("Deponie Ost", rect(96.02, 20.02, 103.98, 31.48))])
+    kml += "</Document>\n</kml>\n"
+    (HERE / "graben_leitung.kml").write_text(kml, encoding="utf-8")
+
+
 if __name__ == "__main__":
     ge_pro_testsite()
     nested()
+    free_text_roles()
+    graben_leitung()
