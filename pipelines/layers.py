@@ -64,7 +64,14 @@ def command(
     )
     sd = SiteDir.open(site)
     if template:
-        out = write_template(sd, design)
+        out, lay = write_template(sd, design)
+        from sitemap.layers.template import AROUND_M, DIG_MIN_M
+
+        if lay.free_m < AROUND_M + DIG_MIN_M / 2:
+            ui.info(
+                f"[yellow]warning:[/yellow] the largest square of drivable ground in terrain.tif is {2 * lay.free_m:.1f} m across; "
+                f"the template needs {2 * AROUND_M + DIG_MIN_M:.0f} m and may not plan as written: move its areas onto open ground"
+            )
         ui.info(f"wrote {out}: open it in Google Earth Pro, edit, save, then run `sitemap layers {out} --site {sd.root}`")
         return
     if design is None:
@@ -94,11 +101,11 @@ def role_summary(counts: dict[str, int]) -> str:
     return ", ".join(f"{n} {r}" for r, n in counts.items()) or "no areas"
 
 
-def write_template(sd: Any, dest: Path | None) -> Path:
+def write_template(sd: Any, dest: Path | None) -> tuple[Path, Any]:
     from sitemap.errors import SitemapError
     from sitemap.grid import SiteGrid
     from sitemap.io.atomic import write_text_atomic
-    from sitemap.layers.template import template_kml
+    from sitemap.layers.template import layout, template_kml
 
     terrain = SiteGrid.read(sd.require(sd.terrain_tif, "rasterize"))
     check_terrain(terrain, sd.terrain_tif)
@@ -107,8 +114,9 @@ def write_template(sd: Any, dest: Path | None) -> Path:
         raise SitemapError("the template is a KML file; give a path ending in .kml", dest)
     if dest.exists():
         raise SitemapError("exists; not overwriting a design (remove it or name another file)", dest)
-    write_text_atomic(dest, template_kml(terrain))
-    return dest
+    lay = layout(terrain)
+    write_text_atomic(dest, template_kml(terrain, lay=lay))
+    return dest, lay
 
 
 def check_terrain(terrain: Any, path: Path) -> None:

@@ -35,8 +35,9 @@ def rgb(hex_color: str) -> tuple[int, int, int]:
 
 
 def color_table() -> dict[int, tuple[int, int, int, int]]:
-    """GDAL colour table of the mask codes 0-6 (0, outside, transparent)."""
-    table = {int(MaskCode.OUTSIDE): (0, 0, 0, 0)}
+    """GDAL colour table of the mask codes 0-6. A TIFF palette has no alpha, so 0
+    (outside, no constraint) is white rather than transparent."""
+    table = {int(MaskCode.OUTSIDE): (255, 255, 255, 255)}
     table.update({int(code): (*rgb(c), 255) for code, c in COLORS.items()})
     return table
 

@@ -1,14 +1,24 @@
-"""``sitemap layers --template``: a ready example design fitted to the site's extent.
+"""``sitemap layers --template``: a ready example design that plans as written.
 
 One polygon of each role (dig with ``depth=1.0``, dump, neutral, nodump, nogo,
-obstacle), a fence line and a reference point, laid out over the part of the map
-that has terrain data, in folders named by role as Google Earth users organise
-them. Written with simplekml; it parses back with this package's own reader.
+obstacle), a fence line and a reference point, in folders named by role as Google
+Earth users organise them. The layout is placed on the largest square of drivable
+ground the terrain has (elevation data and, where the band exists, traversable):
+the dig square in its middle, the dump and the temporary dump 3 m to either side
+(within the machine's reach of the lanes beside them), no-dump beyond the north
+edge, no-go and the obstacle in the southern corners and the fence along the south,
+all at least 3 m from the dig area so the machine's footprint fits between them.
+(Placed by fractions of the map's extent instead, the dig area would land on the
+buildings and scan gaps of a real site, where nothing can be planned.) Written with
+simplekml; it parses back with this package's own reader.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+from scipy import ndimage
 
 from sitemap.grid import SiteGrid
 from sitemap.layers.palette import COLORS
@@ -22,45 +32,70 @@ HOW_TO = (
     "(above sea level, like Google Earth's altitudes), or given by absolute vertex altitudes for a sloped floor."
 )
 
-# (folder, name, role colour, (u0, v0, u1, v1)) in fractions of the data extent.
-_AREAS = [
-    ("dig", "dig depth=1.0", MaskCode.DIG, (0.35, 0.35, 0.65, 0.65)),
-    ("dump", "dump (permanent)", MaskCode.DUMP, (0.05, 0.30, 0.25, 0.70)),
-    ("neutral", "neutral (temporary dump)", MaskCode.NEUTRAL, (0.75, 0.30, 0.95, 0.70)),
-    ("nodump", "nodump", MaskCode.NODUMP, (0.30, 0.76, 0.70, 0.92)),
-    ("nogo", "nogo", MaskCode.NOGO, (0.30, 0.06, 0.70, 0.18)),
-    ("obstacle", "obstacle", MaskCode.NOGO, (0.05, 0.05, 0.12, 0.12)),
-]
+GAP_M = 3.0  # between the dig area and every other area: the footprint with margin (3.6 m wide) stands there
+SIDE_M = 6.0  # depth of the areas beside the dig area
+DIG_MAX_M = 24.0  # a template pit, not a plan of the whole site
+DIG_MIN_M = 6.0
+AROUND_M = GAP_M + SIDE_M + 1.0  # what the layout needs beyond the dig area on every side
 
 
-def data_extent(terrain: SiteGrid) -> tuple[float, float, float, float]:
-    """Bounds (xmin, ymin, xmax, ymax) of the cells with elevation data, else of the whole grid."""
-    if "elevation" in terrain:
-        ok = np.isfinite(np.asarray(terrain["elevation"], dtype=np.float64))
-        if ok.any():
-            rows, cols = np.nonzero(ok)
-            res = terrain.resolution
-            xs, ys = terrain.xy(np.array([rows.max(), rows.min()]), np.array([cols.min(), cols.max()]))
-            return float(xs[0] - res / 2), float(ys[0] - res / 2), float(xs[1] + res / 2), float(ys[1] + res / 2)
-    return terrain.bounds
+@dataclass(frozen=True)
+class Layout:
+    """Where the template goes: the centre (grid CRS) and side of its dig square, in metres."""
+
+    x: float
+    y: float
+    dig_m: float
+    free_m: float  # half-side of the drivable square found around (x, y)
 
 
-def template_kml(terrain: SiteGrid, name: str = "sitemap design template") -> str:
+def drivable(terrain: SiteGrid) -> np.ndarray:
+    """Cells a machine can stand on today: elevation data and, where known, traversable."""
+    ok = np.isfinite(np.asarray(terrain["elevation"], dtype=np.float64)) if "elevation" in terrain else np.ones(terrain.shape, bool)
+    if "traversable" in terrain:
+        ok &= np.asarray(terrain["traversable"], dtype=np.float64) >= 0.5
+    return ok
+
+
+def layout(terrain: SiteGrid) -> Layout:
+    """The centre of the largest square of drivable ground (chessboard distance transform)
+    and the dig square that leaves :data:`AROUND_M` of it on every side."""
+    ok = np.pad(drivable(terrain), 1, constant_values=False)  # off the map is not drivable
+    dist = ndimage.distance_transform_cdt(ok, metric="chessboard")[1:-1, 1:-1]
+    r, c = np.unravel_index(int(np.argmax(dist)), dist.shape)
+    free = max(0.0, (float(dist[r, c]) - 0.5) * terrain.resolution)  # half-side of the square around the cell centre
+    x, y = terrain.xy(np.array([r]), np.array([c]))
+    dig = float(np.clip(2.0 * (free - AROUND_M), DIG_MIN_M, DIG_MAX_M))
+    return Layout(float(x[0]), float(y[0]), dig, free)
+
+
+def template_kml(terrain: SiteGrid, name: str = "sitemap design template", lay: Layout | None = None) -> str:
     import simplekml
 
     from sitemap.georef import transformer
 
     to_wgs84 = transformer(terrain.crs.to_wkt(), "EPSG:4326")
-    x0, y0, x1, y1 = data_extent(terrain)
+    lay = lay or layout(terrain)
+    h = lay.dig_m / 2
+    near, far = h + GAP_M, h + GAP_M + SIDE_M
 
     def at(u: float, v: float) -> tuple[float, float]:
-        lon, lat = to_wgs84.transform(x0 + u * (x1 - x0), y0 + v * (y1 - y0))
+        lon, lat = to_wgs84.transform(lay.x + u, lay.y + v)
         return round(float(lon), 9), round(float(lat), 9)
 
+    # (folder, name, colour, (x0, y0, x1, y1) in metres from the layout's centre)
+    areas = [
+        ("dig", "dig depth=1.0", MaskCode.DIG, (-h, -h, h, h)),
+        ("dump", "dump (permanent)", MaskCode.DUMP, (near, -h, far, h)),
+        ("neutral", "neutral (temporary dump)", MaskCode.NEUTRAL, (-far, -h, -near, h)),
+        ("nodump", "nodump", MaskCode.NODUMP, (-h, near, h, near + SIDE_M * 2 / 3)),
+        ("nogo", "nogo", MaskCode.NOGO, (near, -far, far, -near)),
+        ("obstacle", "obstacle", MaskCode.NOGO, (-far, -far, -far + SIDE_M / 2, -far + SIDE_M / 2)),
+    ]
     kml = simplekml.Kml(name=name)
     kml.document.description = HOW_TO
     folders = {}
-    for folder, label, code, (u0, v0, u1, v1) in _AREAS:
+    for folder, label, code, (u0, v0, u1, v1) in areas:
         fol = folders.get(folder) or kml.newfolder(name=folder)
         folders[folder] = fol
         ring = [at(u0, v0), at(u1, v0), at(u1, v1), at(u0, v1), at(u0, v0)]
@@ -71,12 +106,12 @@ def template_kml(terrain: SiteGrid, name: str = "sitemap design template") -> st
         pm.style.polystyle.color = simplekml.Color.rgb(r, g, b, 110)
         pm.style.linestyle.color = simplekml.Color.rgb(r, g, b, 255)
         pm.style.linestyle.width = 2
-    fence = folders["obstacle"].newlinestring(name="fence", coords=[at(0.30, 0.24), at(0.70, 0.24)])
+    fence = folders["obstacle"].newlinestring(name="fence", coords=[at(-far + SIDE_M / 2 + 1.0, -far + 0.5), at(-near, -far + 0.5)])
     fence.description = "A line named fence/obstacle/nogo becomes a no-go strip of layers.fence_width (0.3 m)."
     fence.altitudemode = simplekml.AltitudeMode.clamptoground
     fence.tessellate = 1
     fence.style.linestyle.color = simplekml.Color.rgb(*_rgb(COLORS[MaskCode.NOGO]), 255)
     fence.style.linestyle.width = 3
-    mark = kml.newpoint(name="reference mark", coords=[at(0.5, 0.5)])
+    mark = kml.newpoint(name="reference mark", coords=[at(0.0, 0.0)])
     mark.description = "Points are reference marks: listed in layers_report.json, otherwise ignored."
     return kml.kml()
