@@ -21,6 +21,9 @@ from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_
 
 NO_ARGS_IS_HELP = True
 
+# GDAL band units of site.tif (codes and flags have none).
+SITE_UNITS = {"elevation": "m", "target_elevation": "m", "dump_sdf": "m", "ground": "m"}
+
 
 class Datum(str, Enum):
     egm96 = "egm96"
@@ -68,7 +71,14 @@ def command(
     )
     sd = SiteDir.open(site)
     if template:
-        out = write_template(sd, design)
+        out, lay = write_template(sd, design)
+        from sitemap.layers.template import AROUND_M, DIG_MIN_M
+
+        if lay.free_m < AROUND_M + DIG_MIN_M / 2:
+            ui.info(
+                f"[yellow]warning:[/yellow] the largest square of drivable ground in terrain.tif is {2 * lay.free_m:.1f} m across; "
+                f"the template needs {2 * AROUND_M + DIG_MIN_M:.0f} m and may not plan as written: move its areas onto open ground"
+            )
         ui.info(f"wrote {out}: open it in Google Earth Pro, edit, save, then run `sitemap layers {out} --site {sd.root}`")
         return
     if design is None:
@@ -78,16 +88,31 @@ def command(
     for w in report["warnings"]:
         ui.info(f"[yellow]warning:[/yellow] {w}")
     ui.info(
-        f"wrote {sd.site_tif}: {len(report['dig'])} dig area(s), {t['dig_area_m2']:.1f} m², cut {t['cut_volume_m3']:.1f} m³; "
+        f"wrote {sd.site_tif}: {role_summary(report['roles'])}; dig {t['dig_area_m2']:.1f} m², cut {t['cut_volume_m3']:.1f} m³; "
         f"dump capacity {t['dump_fill_capacity_m3']:.1f} m³ at {t['pile_height_m']:g} m"
     )
 
 
-def write_template(sd: Any, dest: Path | None) -> Path:
+# The order roles are counted in the summary line (the mask's order, obstacle last).
+ROLE_ORDER = ("dig", "dump", "neutral", "nogo", "nodump", "obstacle")
+
+
+def role_counts(features: list[dict[str, Any]]) -> dict[str, int]:
+    """Placemark parts a role (polygons and fence lines), in :data:`ROLE_ORDER`; roles with none left out."""
+    counts = {r: sum(f["role"] == r for f in features) for r in ROLE_ORDER}
+    return {r: n for r, n in counts.items() if n}
+
+
+def role_summary(counts: dict[str, int]) -> str:
+    """``1 dig, 2 dump, 1 nogo, 1 nodump, 1 obstacle``: a wrong role shows at once."""
+    return ", ".join(f"{n} {r}" for r, n in counts.items()) or "no areas"
+
+
+def write_template(sd: Any, dest: Path | None) -> tuple[Path, Any]:
     from sitemap.errors import SitemapError
     from sitemap.grid import SiteGrid
     from sitemap.io.atomic import write_text_atomic
-    from sitemap.layers.template import template_kml
+    from sitemap.layers.template import layout, template_kml
 
     terrain = SiteGrid.read(sd.require(sd.terrain_tif, "rasterize"))
     check_terrain(terrain, sd.terrain_tif)
@@ -96,8 +121,9 @@ def write_template(sd: Any, dest: Path | None) -> Path:
         raise SitemapError("the template is a KML file; give a path ending in .kml", dest)
     if dest.exists():
         raise SitemapError("exists; not overwriting a design (remove it or name another file)", dest)
-    write_text_atomic(dest, template_kml(terrain))
-    return dest
+    lay = layout(terrain)
+    write_text_atomic(dest, template_kml(terrain, lay=lay))
+    return dest, lay
 
 
 def check_terrain(terrain: Any, path: Path) -> None:
@@ -120,6 +146,7 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui, config: Path | None
     from sitemap.layers.features import resolve
     from sitemap.layers.geoid import egm96
     from sitemap.layers.merge import MASK_CODE_TEXT, merge
+    from sitemap.layers.palette import color_table
     from sitemap.layers.read import read_design
     from sitemap.layers.review import site_kml, site_png
     from sitemap.layers.roles import Role
@@ -160,6 +187,7 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui, config: Path | None
             "dig": merged.dig,
             "dump": merged.dump,
             "features": [{"name": f.label, "role": str(f.role), "kind": "line" if f.is_line else "polygon"} for f in resolved.features],
+            "roles": role_counts([{"role": str(f.role)} for f in resolved.features]),
             "warnings": resolved.warnings + merged.warnings,
             "ignored": resolved.ignored,
             "notes": resolved.notes,
@@ -169,9 +197,15 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui, config: Path | None
         from sitemap.provenance import TIFF_TAG, record
 
         report["provenance"] = record("layers", {"design": design_path, "terrain": sd.terrain_tif}, config, {"layers": cfg})
-        merged.site.tags["layers_design"] = design_path.name
-        merged.site.tags[TIFF_TAG] = json.dumps(report["provenance"], sort_keys=True)
-        merged.site.write(sd.site_tif)
+        site = merged.site
+        site.tags["layers_design"] = design_path.name
+        site.tags["sitemap_stage"] = "layers"
+        site.tags[TIFF_TAG] = json.dumps(report["provenance"], sort_keys=True)
+        site.units.update(SITE_UNITS)
+        site.write(sd.site_tif, cog=True)
+        # The mask again as one integer band with the Fig. 4 colour table: a TIFF palette
+        # belongs to a one-band integer file, and site.tif's bands share one float type.
+        site.like({"excavation_mask": site["excavation_mask"]}).write(sd.site_mask_tif, dtype="uint8", cog=True, colormap=color_table())
         write_bytes_atomic(sd.site_png, png)
         write_text_atomic(sd.site_layers_kml, kml)
         write_report(sd.layers_report, report)

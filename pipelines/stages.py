@@ -61,7 +61,7 @@ STAGES: tuple[Stage, ...] = (
     Stage(
         "layers",
         "pipelines.layers",
-        {"site_tif": "site.tif", "site_png": "site.png", "site_layers_kml": "site_layers.kml", "layers_report": "layers_report.json"},
+        {"site_tif": "site.tif", "site_mask_tif": "site_mask.tif", "site_png": "site.png", "site_layers_kml": "site_layers.kml", "layers_report": "layers_report.json"},
         in_run=True,
         run_args=("design",),
         run_inputs=("design", "terrain_tif"),

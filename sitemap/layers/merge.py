@@ -13,6 +13,7 @@ touches.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,6 +36,7 @@ BAND_TEXT = {
     "excavation_mask": MASK_CODE_TEXT,
     "occupancy": "1 occupied (not traversable, no data, no-go or obstacle), 0 free",
     "dig_area": "1 dig cell: drivable today, not once dug",
+    "dig_id": "number of the dig placemark a dig cell belongs to (tag dig_names: number -> name), 0 elsewhere",
     "dump_sdf": "signed distance to the permanent dump area, m, negative inside; +inf when there is none",
 }
 
@@ -74,6 +76,8 @@ class TargetsProduct:
 
     target_elevation: np.ndarray  # float64; today's elevation outside the dig cells
     dig: list[dict] = field(default_factory=list)
+    dig_id: np.ndarray | None = None  # uint16: the dig placemark whose target a cell takes (1-based), 0 elsewhere
+    dig_names: dict[str, str] = field(default_factory=dict)  # dig_id (as text) -> placemark name
     warnings: list[str] = field(default_factory=list)
 
 
@@ -111,8 +115,10 @@ def dig_targets(terrain: SiteGrid, resolved: Resolved, painted: MaskProduct, ele
     map_box = box(*grid.bounds)
     target = np.full(grid.shape, np.inf)
     dig_count = np.zeros(grid.shape, np.int16)
+    dig_id = np.zeros(grid.shape, np.uint16)  # which placemark a dig cell's target comes from (the lowest)
     to_lonlat = _to_lonlat(grid)
-    out = TargetsProduct(elevation)
+    out = TargetsProduct(elevation, dig_id=dig_id)
+    dig_names = out.dig_names
     warnings = out.warnings
     for f, c in zip(resolved.features, painted.cells):
         if f.role is not Role.DIG:
@@ -125,6 +131,9 @@ def dig_targets(terrain: SiteGrid, resolved: Resolved, painted: MaskProduct, ele
         rows, cols = np.unravel_index(mine, grid.shape)
         x, y = grid.xy(rows, cols)
         t = target_heights(f.target, x, y, base[rows, cols], to_lonlat, resolved.geoid)  # type: ignore[arg-type]
+        take = (dig_id[rows, cols] == 0) | (t < target[rows, cols])
+        dig_names[str(len(dig_names) + 1)] = f.display_name
+        dig_id[rows[take], cols[take]] = len(dig_names)
         target[rows, cols] = np.fmin(target[rows, cols], t)
         elev = elevation[rows, cols]
         no_data = int((~np.isfinite(elev) | ~np.isfinite(t)).sum())
@@ -209,11 +218,13 @@ def site_bands(terrain: SiteGrid, mask: np.ndarray, targets: TargetsProduct, cfg
     site["occupancy"] = occupied.astype(np.uint8)
     site["dig_area"] = (mask == MaskCode.DIG).astype(np.uint8)
     site["dump_sdf"] = signed_distance(mask == MaskCode.DUMP, terrain.resolution).astype(np.float32)
+    site["dig_id"] = np.where(mask == MaskCode.DIG, targets.dig_id, 0).astype(np.uint16)
     for name in ("ground", "traversable"):
         if name in terrain:
             site[name] = terrain[name]
     site.tags.update({f"band_{k}": v for k, v in BAND_TEXT.items()})
     site.tags["heights"] = "WGS84 ellipsoidal (EPSG:4979), m"
+    site.tags["dig_names"] = json.dumps(targets.dig_names, ensure_ascii=False)  # dig_id -> placemark name, for messages
     return site
 
 

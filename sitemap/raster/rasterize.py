@@ -36,6 +36,7 @@ from sitemap.raster import fill, ground, traversability
 from sitemap.raster.config import RasterConfig
 from sitemap.raster.gridding import CELL_BANDS, cell_statistics, empty_statistics
 from sitemap.raster import readpass
+from sitemap.raster.bandunits import terrain_units
 from sitemap.raster.readpass import ReadJob
 from sitemap.raster.source import APPROX_CUBE_M, CloudSource, Reprojector, Units, choose_grid_crs, crs_units, open_cloud
 from sitemap.raster.tiles import Z_BIAS, Z_STEPS, CellBounds, cell_slices, tile_bands
@@ -511,6 +512,7 @@ def rasterize(
         shutil.rmtree(work, ignore_errors=True)
     run = {"workers": workers, "scheduler": _scheduler_name(scheduler, workers), "halo_cells": halo}
     report = build_report(inp, cfg, spill, bands, grid, run, timings)
+    grid.units.update(terrain_units(inp.units.vertical_name))
     grid.tags.update(
         {"sitemap_stage": "rasterize", "height_units": inp.units.vertical_name, "heights": report["crs"]["heights"], "resolution_m": str(cfg.resolution)}
     )
