@@ -72,6 +72,30 @@ class TraversabilityLimits(BaseModel):
     max_object_height: float = 0.35  # m above ground that the chassis clears
 
 
+class DiggingParams(BaseModel):
+    """The parametrised scoop of the digging planner (paper §III-F, Table 1).
+
+    Fields without a paper symbol in the comment are this project's choices.
+    """
+
+    h_max: float = Field(0.3, gt=0)  # m, Table 1 h_max: deepest penetration under the surface
+    gamma_min: float = Field(0.5, gt=0, lt=math.pi / 2)  # rad, Table 1 attitude at penetration
+    gamma_max: float = Field(1.5, gt=0)  # rad, Table 1 attitude at the end of the drag
+    gamma_max_dirt: float = Field(0.9, gt=0)  # rad, Table 1 attitude at the end of the drag in loose soil
+    v_max: float = Field(0.8, gt=0)  # m3, Table 1 V_max: the drag stops when this much is scooped
+    v_bucket: float = Field(0.6, gt=0)  # m3, Table 1 V_b: nominal bucket volume (fill ratio)
+    h_closing: float = Field(0.5, ge=0)  # m, Table 1 h_c: vertical lift while the bucket closes
+    velocity: float = Field(0.5, gt=0)  # m/s, Table 1 bucket speed for the scoop's time estimate
+    bucket_width: float = Field(1.0, gt=0)  # m, cutting edge width
+    r_self_collision: float = Field(3.0, ge=0)  # m, the drag stops this close to the cabin pivot
+    air_velocity: float = Field(1.0, gt=0)  # m/s, bucket speed of the in-air dump/approach motions
+    air_clearance: float = Field(0.3, ge=0)  # m, in-air motions keep this far above the ground
+    grading_expansion: float = Field(0.1, ge=0)  # front zone grown by this fraction for grading sweeps
+    n_init: int = Field(20, ge=2)  # eq. 7 sampler: quasi-uniform starting points
+    n_iter: int = Field(10, ge=0)  # eq. 7: expected-improvement refinements
+    init_noise: float = Field(0.25, ge=0)  # sampler jitter, in units of the point spacing
+
+
 class MachineProfile(BaseModel):
     name: str = "12 t walking excavator (Menzi Muck M545-like)"
     footprint: Footprint = Field(default_factory=Footprint)
@@ -82,6 +106,7 @@ class MachineProfile(BaseModel):
     turning_radius_m: float = 4.0  # for Reeds-Shepp navigation
     speed_m_s: float = 0.8
     turn_cost_m: float = 5.0  # equivalent path length charged per lane turn (corner DP)
+    digging: DiggingParams = Field(default_factory=DiggingParams)  # Table 1 scoop parameters
 
     @property
     def r_max(self) -> float:
