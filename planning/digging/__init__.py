@@ -6,7 +6,8 @@ Bayesian optimisation (20 Cartesian-uniform jittered points + 10 expected-
 improvement refinements of a scikit-learn Gaussian process: 30 calls of the
 simulated scoop, :mod:`planning.soil`). It returns a :class:`Scoop`: start,
 cutting-edge waypoints x/y/z in the site CRS with the bucket attitude and times,
-the expected volume and the duration. ``method`` picks a baseline instead:
+the expected volume and the duration. ``grading_sweeps`` gives the refinement
+sweeps, ``dump_motion`` / ``approach_motion`` the in-air Hermite paths. ``method`` picks a baseline instead:
 ``"grid"`` (30-point polar grid), ``"random"`` (30 uniform samples) or
 ``"exhaustive"`` (a 75 x 80 polar grid). Example::
 
@@ -31,12 +32,18 @@ import numpy as np
 from planning.digging.objective import ScoopObjective, check_zone
 from planning.digging.optimizer import SearchResult, bayesian_search, cartesian_sampler, grid_search, random_search
 from planning.digging.scoop import Scoop, build_scoop
+from planning.digging.motions import Motion, air_motion, approach_motion, dump_motion, grading_sweeps
 from planning.soil import SoilState
 from sitemap.errors import SitemapError
 from sitemap.machine import MachineProfile, Zone
 
 __all__ = [
+    "Motion",
     "Scoop",
+    "air_motion",
+    "approach_motion",
+    "dump_motion",
+    "grading_sweeps",
     "ScoopObjective",
     "SearchResult",
     "bayesian_search",

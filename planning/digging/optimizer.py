@@ -17,7 +17,9 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import minimize
 from scipy.stats import norm
+from threadpoolctl import threadpool_limits
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
@@ -76,8 +78,24 @@ def _unit(p: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (p - b[:, 0]) / (b[:, 1] - b[:, 0])
 
 
+def _lbfgs(obj_func, theta0, bounds):
+    # sklearn's default optimiser, with an iteration cap: the GP has 4 hyperparameters
+    # and 20-30 points; the cap keeps a fit to a few ms.
+    res = minimize(obj_func, theta0, method="L-BFGS-B", jac=True, bounds=bounds, options={"maxiter": 30})
+    return res.x, res.fun
+
+
+REFIT = (0, 5)  # refinements that refit the kernel's hyperparameters; the others keep them
+
+
 def bayesian_search(obj: ScoopObjective, rng: np.random.Generator, n_init: int = 20, n_iter: int = 10, noise: float = 0.25, n_candidates: int = 1024) -> SearchResult:
     """Eq. 7 by GP + expected improvement: ``n_init + n_iter`` objective calls."""
+    # 30x30 matrices: BLAS threads only add contention.
+    with threadpool_limits(1):
+        return _bayesian_search(obj, rng, n_init, n_iter, noise, n_candidates)
+
+
+def _bayesian_search(obj, rng, n_init, n_iter, noise, n_candidates) -> SearchResult:
     b = obj.bounds()
     X = cartesian_sampler(b, n_init, noise, rng)
     y = obj.many(X[:, 0], X[:, 1])
@@ -90,10 +108,10 @@ def bayesian_search(obj: ScoopObjective, rng: np.random.Generator, n_init: int =
             d = np.min(np.linalg.norm(cand[:, None, :] - _unit(X, b)[None], axis=2), axis=1)
             nxt = cand[int(np.argmax(d))]
         else:
-            # Hyperparameters are fitted on the first model and every third refinement; in
+            # Hyperparameters are fitted on the first model and once more halfway; in
             # between the kernel is kept (a refit costs ~10x a fixed-kernel fit).
-            fit_hyper = it % 3 == 0
-            gp = GaussianProcessRegressor(kernel=kernel, normalize_y=True, optimizer="fmin_l_bfgs_b" if fit_hyper else None, random_state=0)
+            fit_hyper = it in REFIT or kernel is None
+            gp = GaussianProcessRegressor(kernel=kernel, normalize_y=True, optimizer=_lbfgs if fit_hyper else None)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ConvergenceWarning)
                 gp.fit(_unit(X, b), y)

@@ -80,10 +80,11 @@ def build_scoop(obj: ScoopObjective, r: float, theta: float, volume: float, *, s
     ok = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
     tgt[ok] = st.target[rr[ok], cc[ok]]
     tgt = np.where(np.isnan(tgt), h, tgt)  # NaN target: not to be dug
-    depth = np.clip(np.minimum(np.minimum(u * sw.tan_pen, sw.h_max), h - tgt), 0.0, None)
+    pen = u * sw.tan_pen if math.isfinite(sw.tan_pen) else np.full(u.shape, sw.h_max)
+    depth = np.clip(np.minimum(np.minimum(pen, sw.h_max), h - tgt), 0.0, None)
     z = h - depth
     g_end = dp.gamma_max_dirt if loose else dp.gamma_max
-    pen_len = sw.h_max / sw.tan_pen
+    pen_len = sw.h_max / sw.tan_pen  # 0 for a grading sweep (tan_pen = inf)
     span = max(drag - pen_len, 1e-9)
     att = np.where(u <= pen_len, dp.gamma_min, dp.gamma_min + (g_end - dp.gamma_min) * np.clip((u - pen_len) / span, 0.0, 1.0))
     # Closing: h_c up, vertically in loose soil, else along the final attitude (toward the cabin).
