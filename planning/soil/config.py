@@ -18,4 +18,4 @@ class SoilConfig(BaseModel):
     relax: bool = True  # angle-of-repose relaxation of loose soil after every dump
     repose_angle_deg: float = Field(35.0, gt=0, lt=90)
     relax_tolerance: float = Field(1e-3, gt=0)  # m, stop when no step exceeds the repose slope by more
-    relax_max_iter: int = Field(400, ge=1)
+    relax_max_iter: int = Field(2000, ge=1)

@@ -87,7 +87,10 @@ def relax_repose(
             # in one sweep, so it never drops below the cells it feeds. Only loose soil
             # leaves a cell, at most a quarter of it per edge.
             q = np.where(d > 0, np.minimum(0.25 * ex, 0.25 * la), -np.minimum(0.25 * ex, 0.25 * lb))
-            worst = max(worst, float(np.max(np.where(np.abs(q) > 0, ex, 0.0), initial=0.0)))
+            # Converged when no edge has both excess and loose soil to shed beyond the tolerance
+            # (a thin loose film on a steep in-situ wall may stay: it is not a pile).
+            src = np.where(d > 0, la, lb)
+            worst = max(worst, float(np.max(np.minimum(ex, src), initial=0.0)))
             if axis == 0:
                 net[:-1, :] -= q
                 net[1:, :] += q
