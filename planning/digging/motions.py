@@ -38,6 +38,10 @@ class Motion:
     min_clearance_m: float
 
 
+def _wrap(a: float) -> float:
+    return math.pi - (math.pi - a) % (2 * math.pi)
+
+
 def _ground_max(state: SoilState, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
     """Highest known ground within ``radius`` of each point (NaN where none is known)."""
     out = np.full(x.shape, np.nan)
@@ -65,9 +69,10 @@ def air_motion(
     dp = machine.digging
     bx, by, yaw = pose
     r0, r1 = math.hypot(start[0] - bx, start[1] - by), math.hypot(end_xy[0] - bx, end_xy[1] - by)
-    t0 = math.atan2(start[1] - by, start[0] - bx) - yaw
-    t1 = math.atan2(end_xy[1] - by, end_xy[0] - bx) - yaw
-    t1 = t0 + (t1 - t0 + math.pi) % (2 * math.pi) - math.pi  # swing the short way
+    # Machine-frame angles in (-pi, pi]: the swing never passes behind the cabin (theta = pi),
+    # over the chassis and the machine's back zones' outer edge.
+    t0 = _wrap(math.atan2(start[1] - by, start[0] - bx) - yaw)
+    t1 = _wrap(math.atan2(end_xy[1] - by, end_xy[0] - bx) - yaw)
     rh = CubicHermiteSpline([0.0, 1.0], [r0, r1], [0.0, 0.0])
     th = CubicHermiteSpline([0.0, 1.0], [t0, t1], [0.0, 0.0])
     s = np.linspace(0.0, 1.0, N_SAMPLES)
