@@ -2,9 +2,11 @@
 roughness, traversable...) as a GeoTIFF, with a picture and a report.
 
 Reads MAP (default SITE/map.laz, or any LAS/LAZ with a CRS), writes SITE/terrain.tif,
-SITE/terrain.png and SITE/rasterize_report.json. The grid is in the UTM zone of the
-site for ECEF/geographic input, in the file's own CRS for projected input (feet stay
-feet), or in --crs. --resolution is metres on the ground.
+SITE/terrain.png and SITE/rasterize_report.json. The grid is in metres: the file's own
+CRS if it is projected in metres, else the UTM zone of the site (--crs auto; --crs utm
+always), or --crs. Heights become WGS84 ellipsoidal metres where the file (or
+--vertical-crs) gives their datum; feet are converted. --resolution is metres on the
+ground, or auto (about 3 points a cell).
 
 Example: sitemap rasterize --site site/ --resolution 0.1 --workers 2
 """
@@ -20,7 +22,7 @@ from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_
 
 
 # The library's parameter (as SitemapError.param names it) -> the option that sets it.
-OPTIONS = {"bounds": "--bounds", "scheduler": "--scheduler", "crs": "--crs", "resolution": "--resolution"}
+OPTIONS = {"bounds": "--bounds", "scheduler": "--scheduler", "crs": "--crs", "vertical_crs": "--vertical-crs", "resolution": "--resolution"}
 
 
 def parse_bounds(text: str) -> tuple[float, float, float, float]:
@@ -40,8 +42,11 @@ def parse_bounds(text: str) -> tuple[float, float, float, float]:
 def command(
     map_file: Annotated[Optional[Path], typer.Argument(metavar="[MAP.laz]", help="LAS/LAZ to grid (default: SITE/map.laz).", show_default=False)] = None,
     site: SiteOpt = Path("."),
-    resolution: Annotated[Optional[float], typer.Option("--resolution", "-r", help="Cell size in metres on the ground \\[default: 0.1].", show_default=False)] = None,
-    crs: Annotated[Optional[str], typer.Option("--crs", help="Grid CRS (EPSG:xxxx or WKT); also the CRS of a file that has none.", show_default=False)] = None,
+    resolution: Annotated[Optional[str], typer.Option("--resolution", "-r", help="Cell size in metres on the ground, or auto \\[default: 0.1].", show_default=False)] = None,
+    crs: Annotated[Optional[str], typer.Option("--crs", help="Grid CRS in metres: auto, utm, EPSG:xxxx or WKT; also the CRS of a file that has none.", show_default=False)] = None,
+    vertical_crs: Annotated[
+        Optional[str], typer.Option("--vertical-crs", help="Datum of the file's heights if it does not say: EPSG:xxxx (e.g. 5773, EGM96) or ellipsoidal.", show_default=False)
+    ] = None,
     bounds: Annotated[Optional[str], typer.Option("--bounds", help="Crop to 'xmin,ymin,xmax,ymax' in the grid CRS.", show_default=False)] = None,
     machine: Annotated[Optional[Path], typer.Option("--machine", help="Machine profile YAML (traversability limits).", show_default=False)] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", "-j", help="Local workers: reading processes and tile threads \\[default: CPU count].", show_default=False)] = None,
@@ -68,13 +73,22 @@ def command(
     from sitemap.raster.render import render_terrain
 
     ui = Ui(quiet, verbose)
-    if resolution is not None and not resolution > 0:
-        raise SitemapError(f"--resolution must be > 0 (metres), got {resolution}")
+    res_value: float | str | None = None
+    if resolution is not None:
+        if resolution.strip().lower() == "auto":
+            res_value = "auto"
+        else:
+            try:
+                res_value = float(resolution)
+            except ValueError:
+                raise SitemapError(f"--resolution must be a number of metres or auto, got '{resolution}'") from None
+            if not res_value > 0:
+                raise SitemapError(f"--resolution must be > 0 (metres), got {resolution}")
     if workers is not None and workers < 1:
         raise SitemapError(f"--workers must be >= 1, got {workers}")
     if chunk_size is not None and chunk_size < 1:
         raise SitemapError(f"--chunk-size must be >= 1, got {chunk_size}")
-    cfg = load_model(RasterConfig, config, section="rasterize", resolution=resolution, crs=crs, chunk_points=chunk_size, transform_tolerance=0.0 if exact_transform else None)
+    cfg = load_model(RasterConfig, config, section="rasterize", resolution=res_value, crs=crs, vertical_crs=vertical_crs, chunk_points=chunk_size, transform_tolerance=0.0 if exact_transform else None)
     profile = MachineProfile.load(machine)
     box = parse_bounds(bounds) if bounds is not None else None
     sd = SiteDir.open(site)
@@ -112,10 +126,12 @@ def command(
     write_report(sd.rasterize_report, report)
     cov = report["coverage"]
     ui.info(
-        f"terrain.tif: {report['shape']['cols']} x {report['shape']['rows']} cells at {cfg.resolution:g} m in {report['crs']['name']}"
+        f"terrain.tif: {report['shape']['cols']} x {report['shape']['rows']} cells at {report['resolution']['metres']:g} m in {report['crs']['name']}"
         f" ({units['horizontal']}); covered {cov['covered_fraction']:.1%}, filled {cov['filled_fraction']:.2%},"
         f" traversable {cov['traversable_fraction']:.1%}; {report['unfilled_gaps']['count']} unfilled gaps"
     )
     for note in report["notes"]:
         ui.info(f"note: {note}")
+    for warning in report["warnings"]:
+        ui.info(f"[yellow]warning:[/yellow] {warning}")
     ui.debug(f"timings: {report['timings']}")

@@ -37,6 +37,7 @@ class SiteGrid:
     shape: tuple[int, int]
     layers: dict[str, np.ndarray] = field(default_factory=dict)
     tags: dict[str, str] = field(default_factory=dict)
+    units: dict[str, str] = field(default_factory=dict)  # layer -> unit (GDAL band unit: "metre", "degree")
 
     # -- geometry -----------------------------------------------------------------
     @classmethod
@@ -85,7 +86,7 @@ class SiteGrid:
 
     def like(self, layers: dict[str, np.ndarray] | None = None) -> SiteGrid:
         """A grid with the same georeferencing and the given layers."""
-        return SiteGrid(self.crs, self.transform, self.shape, dict(layers or {}), dict(self.tags))
+        return SiteGrid(self.crs, self.transform, self.shape, dict(layers or {}), dict(self.tags), dict(self.units))
 
     def same_grid(self, other: SiteGrid) -> bool:
         return self.shape == other.shape and self.transform.almost_equals(other.transform) and self.crs == other.crs
@@ -152,6 +153,8 @@ class SiteGrid:
                     for i, name in enumerate(names, start=1):
                         dst.write(np.asarray(self[name]).astype(dtype, copy=False), i)
                         dst.set_band_description(i, name)
+                        if self.units.get(name):
+                            dst.set_band_unit(i, self.units[name])
                     dst.update_tags(**self.tags)
                     if overviews and min(rows, cols) >= 512:
                         factors = [f for f in (2, 4, 8, 16, 32) if min(rows, cols) // f >= 128]
@@ -185,6 +188,7 @@ class SiteGrid:
                 if missing:
                     raise SitemapError(f"GeoTIFF lacks band(s) {', '.join(missing)} (has: {', '.join(descs)})", path)
                 layers = {n: src.read(descs.index(n) + 1) for n in want}
-                return cls(CRS.from_wkt(src.crs.to_wkt()), src.transform, (src.height, src.width), layers, dict(src.tags()))
+                units = {n: src.units[descs.index(n)] for n in want if src.units[descs.index(n)]}
+                return cls(CRS.from_wkt(src.crs.to_wkt()), src.transform, (src.height, src.width), layers, dict(src.tags()), units)
         except rasterio.errors.RasterioIOError as exc:
             raise SitemapError(f"cannot read GeoTIFF ({exc})", path) from exc

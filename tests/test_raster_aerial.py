@@ -44,39 +44,40 @@ def class2_vs_ground(path: Path, res: float, **kw):
 
 
 @pytest.mark.parametrize(
-    "name, res, unit, metres_per_unit, epsg",
+    "name, res, file_unit, metres_per_unit, epsg, kw",
     [
-        ("autzen_trim.laz", 1.0, "foot", FT, None),
-        ("append-bug.laz", 1.0, "metre", 1.0, 2154),
-        ("file_with_both_wkt_and_geotiff_vlrs.las", 0.1, "US survey foot", FTUS, 6880),
+        ("autzen_trim.laz", 1.0, "foot", FT, 32610, {}),  # Oregon Lambert in feet -> UTM 10N metres
+        # projected in metres: kept. 1 point in 20 m² (0.05 a 1 m cell, at the sparse limit)
+        ("append-bug.laz", 1.0, "metre", 1.0, 2154, {"min_points_per_cell": 0.02}),
+        ("file_with_both_wkt_and_geotiff_vlrs.las", 0.1, "US survey foot", FTUS, 32614, {}),  # Nebraska ftUS -> UTM 14N
     ],
 )
-def test_tile_in_own_crs_units_and_ground(name, res, unit, metres_per_unit, epsg):
-    result, d, noise, covered = class2_vs_ground(DATA / name, res)
+def test_tile_in_metres_and_ground(name, res, file_unit, metres_per_unit, epsg, kw):
+    """The grid is always metres: a tile in feet goes to its UTM zone and its heights to metres."""
+    result, d, noise, covered = class2_vs_ground(DATA / name, res, **kw)
     g, rep = result.grid, result.report
-    assert rep["crs"]["units"]["horizontal"] == unit
-    assert rep["crs"]["reprojected"] is False
-    if epsg is not None:
-        assert g.crs.to_epsg() == epsg
-    # Resolution is metres on the ground, expressed in the CRS unit.
-    assert g.resolution == pytest.approx(res / metres_per_unit)
-    if metres_per_unit != 1.0:
-        assert any(f"grid CRS is in {unit}" in n for n in rep["notes"])
-    # Heights stay in the file's unit: the ground band spans the class-2 heights.
+    assert rep["crs"]["units"]["horizontal"] == "metre" and rep["crs"]["units"]["vertical"] == "metre"
+    assert g.crs.to_epsg() == epsg
+    assert rep["crs"]["reprojected"] is (metres_per_unit != 1.0)
+    assert g.resolution == pytest.approx(res)
+    assert g.tags["height_units"] == "metre"
+    # No vertical CRS in these files: heights keep their datum, reported as unknown.
+    assert g.tags["vertical_datum"] == "unknown" and file_unit in rep["crs"]["vertical"]["source"]
+    # Heights in metres: the ground band spans the class-2 heights times the unit.
     las = laspy.read(DATA / name)
-    z2 = np.asarray(las.z)[las.classification == 2]
+    z2 = np.asarray(las.z)[las.classification == 2] * metres_per_unit
     # (percentiles, not min/max: append-bug.laz has below-ground noise streaks, class 65,
     # in cells outside the ground points' coverage)
     gnd = g["ground"][np.isfinite(g["ground"])]
-    assert np.percentile(z2, 0.5) - 1.0 / metres_per_unit < np.percentile(gnd, 1) < np.median(z2) < np.percentile(gnd, 99)
-    assert np.nanmedian(g["ground"]) == pytest.approx(np.median(z2), abs=10.0 / metres_per_unit)
+    assert np.percentile(z2, 0.5) - 1.0 < np.percentile(gnd, 1) < np.median(z2) < np.percentile(gnd, 99)
+    assert np.nanmedian(g["ground"]) == pytest.approx(np.median(z2), abs=10.0)
     med = float(np.median(d))
-    print(f"{name}: median |ground - class2| {med:.3f} {unit} ({med * metres_per_unit * 100:.1f} cm), class-2 noise {noise:.3f}, covered {covered:.3f}")
+    print(f"{name}: median |ground - class2| {med * 100:.1f} cm, class-2 noise {noise:.3f} m, covered {covered:.3f}")
     assert covered > 0.95
     # Within the ground points' own noise (floor: 2 cm, two steps of append-bug.laz's 1 cm z
     # quantum; a median over interpolated cells lands a hair above it, hence the 0.1 %).
-    assert med <= max(noise, 0.02 / metres_per_unit) * 1.001
-    assert np.percentile(d, 75) < 0.15 / metres_per_unit
+    assert med <= max(noise, 0.02) * 1.001
+    assert np.percentile(d, 75) < 0.15
 
 
 def test_both_records_wkt_wins_and_disagreement_reported():
@@ -106,9 +107,9 @@ def test_no_crs_needs_crs_option(tmp_path):
     assert e.value.param == "crs"
     # simple.las is an Autzen subset: with the CRS given it grids in it.
     wkt = open_cloud(DATA / "autzen_trim.laz").crs.to_wkt()
-    r = rasterize(DATA / "simple.las", RasterConfig(resolution=5.0, crs=wkt))
+    r = rasterize(DATA / "simple.las", RasterConfig(resolution="auto", crs=wkt))
     assert r.report["source_crs"]["record"].startswith("none")
-    assert r.report["crs"]["units"]["horizontal"] == "foot"
+    assert r.report["crs"]["units"]["horizontal"] == "metre" and r.grid.crs.to_epsg() == 32610  # feet -> UTM
 
 
 def test_cli_geotiff_bands_crs_and_gdalinfo(tmp_path):

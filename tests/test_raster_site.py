@@ -209,7 +209,7 @@ def result(site_laz):
 def test_grid_is_utm_with_ellipsoidal_heights(result, site):
     grid, rep = result.grid, result.report
     assert grid.crs.to_epsg() == 32632  # UTM 32N holds 8.507 E
-    assert rep["crs"]["heights"].startswith("ellipsoidal")
+    assert rep["crs"]["heights"].startswith("WGS84 ellipsoidal") and grid.tags["vertical_datum"] == "WGS84 ellipsoidal"
     assert grid.resolution == pytest.approx(0.1)
     # Snapped origin: multiples of the resolution.
     assert grid.transform.c / 0.1 == pytest.approx(round(grid.transform.c / 0.1), abs=1e-6)

@@ -7,6 +7,8 @@ whatever the CRS. The YAML section is ``rasterize:`` of ``--config``.
 
 from __future__ import annotations
 
+from typing import Annotated, Literal
+
 from pydantic import BaseModel, Field, field_validator
 
 
@@ -72,8 +74,21 @@ class FillConfig(BaseModel):
 
 
 class RasterConfig(BaseModel):
-    resolution: float = Field(0.1, gt=0)  # m on the ground (converted to CRS units)
-    crs: str | None = None  # EPSG code or WKT; default: UTM zone of the site / the cloud's own projected CRS
+    # m on the ground; "auto": from the header's point count and extent, about
+    # auto_points_per_cell points a cell, rounded to 1, 2, 2.5 or 5 x 10^k m
+    resolution: Annotated[float, Field(gt=0)] | Literal["auto"] = 0.1
+    # Grid CRS, projected in metres: None / "auto" = the cloud's own CRS if projected in
+    # metres, else the UTM zone of its centre; "utm" = that UTM zone; or an EPSG code / WKT
+    # (for a file without a CRS record: the file's CRS, the grid following the rule above).
+    crs: str | None = None
+    # The heights' vertical CRS when the file does not say (or says wrong): an EPSG code /
+    # WKT of a vertical CRS (EPSG:5773 EGM96 height; feet allowed), or "ellipsoidal".
+    vertical_crs: str | None = None
+    # Stop before allocating when the grid the header implies is larger than this or
+    # sparser than min_points_per_cell (a wrong resolution or CRS, or a garbage header).
+    max_cells: int = Field(300_000_000, ge=1)
+    min_points_per_cell: float = Field(0.05, ge=0)
+    auto_points_per_cell: float = Field(3.0, gt=0)
     tile_cells: int = Field(512, ge=16, le=2896)  # processing tile edge (cells); the halo spans as many tiles as it needs
     chunk_points: int = Field(250_000, ge=1)  # points decoded at a time (2 MB arrays: 8-20 % less CPU than 1 M, bench/rasterize.md)
     # Most points of one tile held at once in pass 2 (8 bytes each, as much again to sort:
@@ -90,7 +105,7 @@ class RasterConfig(BaseModel):
 
     @field_validator("resolution")
     @classmethod
-    def _finite(cls, v: float) -> float:
-        if v != v or v == float("inf"):
+    def _finite(cls, v: float | str) -> float | str:
+        if isinstance(v, float) and (v != v or v == float("inf")):
             raise ValueError("must be finite")
         return v
