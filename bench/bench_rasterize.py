@@ -84,8 +84,8 @@ def gdal_inputs(laz: Path, work: Path, res: float) -> tuple[Path, list[str]]:
     from sitemap.raster.source import Reprojector, choose_grid_crs, open_cloud
 
     src = open_cloud(laz)
-    s, g, _ = choose_grid_crs(src, None)
-    rp = Reprojector(s, g)
+    s, g, _, heights = choose_grid_crs(src, None)
+    rp = Reprojector(s, g, z_to_m=heights.z_to_m)
     csv = work / "points.csv"
     xmin = ymin = np.inf
     xmax = ymax = -np.inf

@@ -115,6 +115,7 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui) -> dict[str, Any]:
     from sitemap.layers.merge import MASK_CODE_TEXT, merge
     from sitemap.layers.read import read_design
     from sitemap.layers.review import site_kml, site_png
+    from sitemap.errors import SitemapError
     from sitemap.layers.roles import Role
 
     from pipelines.site import write_report
@@ -123,7 +124,10 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui) -> dict[str, Any]:
     check_terrain(terrain, sd.terrain_tif)
     # Everything a user can get wrong is checked here, before the progress bar starts.
     design = read_design(design_path)
-    resolved = resolve(design, terrain, cfg, lambda: egm96(cfg.proj_data_dir))
+    try:
+        resolved = resolve(design, terrain, cfg, lambda: egm96(cfg.proj_data_dir))
+    except SitemapError as exc:  # the library names rasterize's parameter; say the command
+        raise exc.naming({"vertical_crs": "--vertical-crs"}) from None
     for f in resolved.features:
         ui.debug(f"{f.role}: {f.label}")
     with ui.progress() as p:
@@ -144,7 +148,7 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui) -> dict[str, Any]:
             "format": design.format,
             "terrain": str(sd.terrain_tif),
             "grid": {"crs": terrain.crs.to_string(), "resolution_m": terrain.resolution, "shape": list(terrain.shape), "bounds": list(terrain.bounds)},
-            "heights": "WGS84 ellipsoidal",
+            "heights": merged.site.tags["heights"],
             "elevation_datum": resolved.datum,
             "geoid": resolved.geoid.info() if resolved.geoid is not None else None,  # type: ignore[attr-defined]
             "config": cfg.model_dump(mode="json"),

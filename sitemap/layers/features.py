@@ -96,6 +96,7 @@ def resolve(design: Design, grid: SiteGrid, cfg: LayersConfig, geoid_factory: Ca
             target = None
             if role is Role.DIG:
                 target = _target(drawn, written, geom, label, design, cfg, datum, to_grid, to_wgs84, geoid, out.notes)
+                _check_terrain_datum(target, grid, label, design)
             out.features.append(SiteFeature(role, label, geom, target))
     if not any(not f.is_line for f in out.features):
         found = sum(len(i.points) for i in design.items), sum(len(i.lines) for i in design.items)
@@ -155,6 +156,22 @@ def _has_vertex_altitudes(drawn: DrawnPolygon) -> bool:
     # Google Earth writes ",0" on every vertex of a clamped polygon; all-zero altitudes
     # are "not set", never a design floor at sea level.
     return drawn.altitude_mode == "absolute" and bool(np.isfinite(z).all()) and bool(np.any(z != 0.0))
+
+
+def _check_terrain_datum(target: Target, grid: SiteGrid, label: str, design: Design) -> None:
+    """An absolute target (a height, not a depth) is an ellipsoidal height: the terrain's heights
+    must be ellipsoidal too, not of an unknown datum (a LAS file without a vertical CRS).
+    A terrain without the tag predates it and was ellipsoidal."""
+    datum = grid.tags.get("vertical_datum", "WGS84 ellipsoidal")
+    if isinstance(target, DepthTarget) or datum == "WGS84 ellipsoidal":
+        return
+    raise SitemapError(
+        f"{label}: an absolute target ({target.describe()['kind']}) needs the terrain's vertical datum, but the terrain's "
+        f"heights are of a {datum} datum (its point cloud had no vertical CRS); rasterize it again with vertical_crs, "
+        "or give the target as depth=",
+        design.path,
+        param="vertical_crs",
+    )
 
 
 def _target(drawn, written, geom, label, design, cfg, datum, to_grid, to_wgs84, geoid, notes) -> Target:

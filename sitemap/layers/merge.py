@@ -213,7 +213,14 @@ def site_bands(terrain: SiteGrid, mask: np.ndarray, targets: TargetsProduct, cfg
         if name in terrain:
             site[name] = terrain[name]
     site.tags.update({f"band_{k}": v for k, v in BAND_TEXT.items()})
-    site.tags["heights"] = "WGS84 ellipsoidal (EPSG:4979), m"
+    datum = terrain.tags.get("vertical_datum", "WGS84 ellipsoidal")  # a terrain without the tag predates it: ellipsoidal
+    site.tags["vertical_datum"] = datum
+    site.tags["height_units"] = "metre"
+    site.tags["heights"] = "WGS84 ellipsoidal (EPSG:4979), m" if datum == "WGS84 ellipsoidal" else f"{datum} vertical datum (as terrain.tif), m"
+    if datum != "WGS84 ellipsoidal":
+        for name in ("elevation", "target_elevation"):
+            site.tags[f"band_{name}"] = site.tags[f"band_{name}"].replace("m WGS84 ellipsoidal", f"m, {datum} vertical datum")
+    site.units = {n: "metre" for n in ("elevation", "target_elevation", "ground", "dump_sdf")}
     return site
 
 
