@@ -13,6 +13,11 @@ Example: sitemap rasterize --site site/ --resolution 0.1 --workers 2
 
 from __future__ import annotations
 
+import contextlib
+import logging
+import signal
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -23,6 +28,24 @@ from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_
 
 # The library's parameter (as SitemapError.param names it) -> the option that sets it.
 OPTIONS = {"bounds": "--bounds", "scheduler": "--scheduler", "crs": "--crs", "vertical_crs": "--vertical-crs", "resolution": "--resolution"}
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM (a job scheduler, ``kill``) unwinds like Ctrl-C: the spill folder is removed
+    by rasterize's own clean-up and the command exits 130 with one line."""
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is not threading.main_thread():  # signals reach the main thread only
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def parse_bounds(text: str) -> tuple[float, float, float, float]:
@@ -73,6 +96,8 @@ def command(
     from sitemap.raster.render import render_terrain
 
     ui = Ui(quiet, verbose)
+    # laspy logs a decoding failure before raising it; the error line says it once.
+    logging.getLogger("laspy").setLevel(logging.CRITICAL)
     res_value: float | str | None = None
     if resolution is not None:
         if resolution.strip().lower() == "auto":
@@ -112,7 +137,8 @@ def command(
             bar.update(tasks[label], completed=done, total=total)
 
         try:
-            result = rasterize(src, cfg, profile, bounds=box, workers=n_workers, scheduler=scheduler, tmp_dir=tmp_dir or sd.root, progress=progress)
+            with _sigterm_as_interrupt():
+                result = rasterize(src, cfg, profile, bounds=box, workers=n_workers, scheduler=scheduler, tmp_dir=tmp_dir or sd.root, progress=progress)
         except SitemapError as exc:  # the library names its parameters; say which option sets them
             raise exc.naming(OPTIONS) from None
     grid, report = result.grid, result.report

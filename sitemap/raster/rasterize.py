@@ -493,14 +493,15 @@ def _connect(scheduler: Any) -> Any:
 
 def read_points(inp: RasterInput, cfg: RasterConfig, bounds: tuple[float, float, float, float] | None, work: Path, workers: int, client: Any, progress: Progress | None) -> readpass.ReadSummary:
     """Step 1: decode, reproject and bin the points into tile files under ``work``, in parallel parts."""
-    import laspy
-
     source = inp.source
     job = ReadJob(str(source.path), inp.src_crs, inp.grid_crs, inp.res, cfg.tile_cells, cfg.chunk_points, str(work), bounds, inp.reproject.tolerance * inp.units.vertical_m)
     try:
         spill = readpass.read_all(job, source.point_count, workers, client, (lambda n: progress("read", n, source.point_count)) if progress else None)
-    except (laspy.errors.LaspyException, OSError, ValueError) as exc:
-        raise SitemapError(f"cannot decode points ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})", source.path) from None
+    except SitemapError:
+        raise
+    except Exception as exc:  # laspy, lazrs (LazrsError), OSError, struct errors: the file, not the code
+        detail = f"{type(exc).__name__}: {str(exc).splitlines()[0]}" if str(exc).strip() else type(exc).__name__
+        raise SitemapError(f"cannot decode points ({detail}); truncated, or a header that claims more points than the file holds?", source.path) from None
     if spill.read == 0:
         raise SitemapError("contains no points", source.path)
     if spill.points == 0:
