@@ -267,7 +267,11 @@ def choose_grid_crs(source: CloudSource, requested: str | None, vertical: str | 
     else:
         lon, lat = _centroid_lonlat(source, src)
         why = "crs=utm" if key == "utm" else ("the cloud's CRS is not in metres" if h.is_projected else "the cloud's CRS is not projected")
-        grid, reason = utm_crs_for(lat, lon), f"UTM zone of the cloud's centroid ({why})"
+        try:
+            grid = utm_crs_for(lat, lon)
+        except ValueError:
+            raise SitemapError(f"the cloud's centre (lon {lon:.4f}, lat {lat:.4f}) has no UTM zone; is its CRS right? else set crs", source.path, param="crs") from None
+        reason = f"UTM zone of the cloud's centroid ({why})"
     src3d, heights = source_heights(source, src, vertical)
     return src3d, grid, reason, heights
 
