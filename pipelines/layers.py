@@ -22,9 +22,6 @@ from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_
 NO_ARGS_IS_HELP = True
 
 # GDAL band units of site.tif (codes and flags have none).
-SITE_UNITS = {"elevation": "m", "target_elevation": "m", "dump_sdf": "m", "ground": "m"}
-
-
 class Datum(str, Enum):
     egm96 = "egm96"
     ellipsoidal = "ellipsoidal"
@@ -149,6 +146,7 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui, config: Path | None
     from sitemap.layers.palette import color_table
     from sitemap.layers.read import read_design
     from sitemap.layers.review import site_kml, site_png
+    from sitemap.errors import SitemapError
     from sitemap.layers.roles import Role
 
     from pipelines.site import write_report
@@ -157,7 +155,10 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui, config: Path | None
     check_terrain(terrain, sd.terrain_tif)
     # Everything a user can get wrong is checked here, before the progress bar starts.
     design = read_design(design_path)
-    resolved = resolve(design, terrain, cfg, lambda: egm96(cfg.proj_data_dir))
+    try:
+        resolved = resolve(design, terrain, cfg, lambda: egm96(cfg.proj_data_dir))
+    except SitemapError as exc:  # the library names rasterize's parameter; say the command
+        raise exc.naming({"vertical_crs": "--vertical-crs"}) from None
     for f in resolved.features:
         ui.debug(f"{f.role}: {f.label}")
     with ui.progress() as p:
@@ -178,7 +179,7 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui, config: Path | None
             "format": design.format,
             "terrain": str(sd.terrain_tif),
             "grid": {"crs": terrain.crs.to_string(), "resolution_m": terrain.resolution, "shape": list(terrain.shape), "bounds": list(terrain.bounds)},
-            "heights": "WGS84 ellipsoidal",
+            "heights": merged.site.tags["heights"],
             "elevation_datum": resolved.datum,
             "geoid": resolved.geoid.info() if resolved.geoid is not None else None,  # type: ignore[attr-defined]
             "config": cfg.model_dump(mode="json"),
@@ -201,7 +202,6 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui, config: Path | None
         site.tags["layers_design"] = design_path.name
         site.tags["sitemap_stage"] = "layers"
         site.tags[TIFF_TAG] = json.dumps(report["provenance"], sort_keys=True)
-        site.units.update(SITE_UNITS)
         site.write(sd.site_tif, cog=True)
         # The mask again as one integer band with the Fig. 4 colour table: a TIFF palette
         # belongs to a one-band integer file, and site.tif's bands share one float type.
