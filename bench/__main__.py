@@ -14,7 +14,7 @@ from pathlib import Path
 import bench
 
 HERE = Path(__file__).resolve().parent
-ORDER = ["register", "rasterize", "planner"]  # pipeline order of the sections in BENCHMARKS.md
+ORDER = ["register", "rasterize", "planner", "digging"]  # pipeline order of the sections in BENCHMARKS.md
 HEADER = """# Benchmarks
 
 Every benchmark compares side by side, in one run on the same input, against a peer

@@ -15,11 +15,12 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import norm
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
@@ -78,20 +79,40 @@ def _unit(p: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (p - b[:, 0]) / (b[:, 1] - b[:, 0])
 
 
+def _candidates(rng: np.random.Generator, n: int, best: np.ndarray) -> np.ndarray:
+    """EI candidates on the unit square: uniform, around the incumbent, and on the sector's
+    edges (the longest drag starts on the outer arc, so optima often lie on a bound)."""
+    edge = rng.random((n // 4, 2))
+    side = rng.integers(0, 4, n // 4)
+    edge[side < 2, 0] = side[side < 2]  # r = r_min or r_max
+    edge[side >= 2, 1] = side[side >= 2] - 2  # theta = theta_min or theta_max
+    near = np.clip(best + rng.normal(0, 0.04, (n // 4, 2)), 0, 1)
+    return np.vstack([rng.random((n, 2)), near, edge])
+
+
 def _lbfgs(obj_func, theta0, bounds):
     # sklearn's default optimiser, with an iteration cap: the GP has 4 hyperparameters
     # and 20-30 points; the cap keeps a fit to a few ms.
-    res = minimize(obj_func, theta0, method="L-BFGS-B", jac=True, bounds=bounds, options={"maxiter": 30})
+    res = minimize(obj_func, theta0, method="L-BFGS-B", jac=True, bounds=bounds, options={"maxiter": MAXITER})
     return res.x, res.fun
 
 
+@lru_cache(maxsize=1)
+def _blas() -> ThreadpoolController:
+    # Scanning the loaded libraries costs ~5 ms; do it once.
+    return ThreadpoolController()
+
+
 REFIT = (0, 5)  # refinements that refit the kernel's hyperparameters; the others keep them
+NUGGET = 1e-4  # white-noise variance on the normalised volumes
+MAXITER = 20
+N_CANDIDATES = 512  # uniform EI candidates; a quarter as many near the incumbent and on the edges each
 
 
-def bayesian_search(obj: ScoopObjective, rng: np.random.Generator, n_init: int = 20, n_iter: int = 10, noise: float = 0.25, n_candidates: int = 1024) -> SearchResult:
+def bayesian_search(obj: ScoopObjective, rng: np.random.Generator, n_init: int = 20, n_iter: int = 10, noise: float = 0.25, n_candidates: int = N_CANDIDATES) -> SearchResult:
     """Eq. 7 by GP + expected improvement: ``n_init + n_iter`` objective calls."""
     # 30x30 matrices: BLAS threads only add contention.
-    with threadpool_limits(1):
+    with _blas().limit(limits=1):
         return _bayesian_search(obj, rng, n_init, n_iter, noise, n_candidates)
 
 
@@ -99,7 +120,10 @@ def _bayesian_search(obj, rng, n_init, n_iter, noise, n_candidates) -> SearchRes
     b = obj.bounds()
     X = cartesian_sampler(b, n_init, noise, rng)
     y = obj.many(X[:, 0], X[:, 1])
-    kernel = ConstantKernel(0.05, (1e-4, 10.0)) * Matern(length_scale=[0.2, 0.2], length_scale_bounds=(0.02, 3.0), nu=2.5) + WhiteKernel(1e-5, (1e-9, 1e-2))
+    # normalize_y scales the volumes to unit variance, so the signal variance is fixed at 1 and
+    # a small fixed nugget absorbs the kinks (bucket full, zone edges) of the deterministic
+    # objective: only the two length scales are fitted, which keeps the fits cheap.
+    kernel = ConstantKernel(1.0, "fixed") * Matern(length_scale=[0.2, 0.2], length_scale_bounds=(0.02, 3.0), nu=2.5) + WhiteKernel(NUGGET, "fixed")
     for it in range(n_iter):
         if np.ptp(y) <= 1e-12:
             # A flat response (nothing to dig, or the bucket fills everywhere): nothing to model;
@@ -117,7 +141,7 @@ def _bayesian_search(obj, rng, n_init, n_iter, noise, n_candidates) -> SearchRes
                 gp.fit(_unit(X, b), y)
             kernel = gp.kernel_
             ib = int(np.argmax(y))
-            cand = np.vstack([rng.random((n_candidates, 2)), np.clip(_unit(X[ib], b) + rng.normal(0, 0.04, (n_candidates // 4, 2)), 0, 1)])
+            cand = _candidates(rng, n_candidates, _unit(X[ib], b))
             mu, sd = gp.predict(cand, return_std=True)
             best = y.max()
             xi = 0.01 * max(np.ptp(y), 1e-9)
