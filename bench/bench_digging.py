@@ -23,7 +23,7 @@ import statistics
 import sys
 import time
 from collections.abc import Iterator
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -209,7 +209,7 @@ def run(n: int, seed: int) -> dict:
             "objective_call_median_ms": float(statistics.median(calls_ms)),
             "paper": PAPER,
             "goals": {"optimizer.mean_error_m3": "<= 0.03", "optimizer.median_time_s": "<= 0.1"},
-            "when": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+            "when": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
             "machine_info": f"{platform.machine()}, {os.cpu_count()} CPUs, shared with other jobs",
             "load_average_before": list(load_before),
             "load_average_after": list(os.getloadavg()),
@@ -239,10 +239,12 @@ def section(res: dict) -> str:
         "volume any method found on that state (the exhaustive grid's, or better) minus its own.",
         "Times are the whole `plan_scoop` call (window, search, trajectory), wall and CPU.",
         "",
-        f"**Recorded run ({res['when']}):** {res['states']} states, seed {res['seed']}, {res['machine_info']}"
-        f" (load average {res['load_average_before'][0]:.1f} before, {res['load_average_after'][0]:.1f} after),"
-        f" {res['wall_s']:.0f} s. Mean best volume {res['mean_truth_volume_m3']:.3f} m³; one objective call"
-        f" {res['objective_call_median_ms']:.2f} ms (median).",
+        (
+            f"**Recorded run ({res['when']}):** {res['states']} states, seed {res['seed']}, {res['machine_info']}"
+            f" (load average {res['load_average_before'][0]:.1f} before, {res['load_average_after'][0]:.1f} after),"
+            f" {res['wall_s']:.0f} s. Mean best volume {res['mean_truth_volume_m3']:.3f} m³; one objective call"
+            f" {res['objective_call_median_ms']:.2f} ms (median)."
+        ),
         "",
         "| method | calls | mean error m³ | p95 error m³ | max error m³ | within 0.03 m³ | median time s | median CPU s |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
@@ -259,10 +261,12 @@ def section(res: dict) -> str:
     o = res["optimizer"]
     lines += [
         "",
-        f"Goals: mean error ≤ 0.03 m³ with 30 calls ({'met' if o['mean_error_m3'] <= 0.03 else 'not met'}: {o['mean_error_m3']:.4f}),"
-        f" median decision ≤ 0.1 s ({'met' if o['median_time_s'] <= 0.1 else 'not met'}: {o['median_time_s']:.3f} s wall,"
-        f" {o['median_cpu_s']:.3f} s CPU). The paper reports {PAPER['mean_error_m3']} m³ mean error and needs"
-        f" {PAPER['grid_samples']} grid samples for it.",
+        (
+            f"Goals: mean error ≤ 0.03 m³ with 30 calls ({'met' if o['mean_error_m3'] <= 0.03 else 'not met'}: {o['mean_error_m3']:.4f}),"
+            f" median decision ≤ 0.1 s ({'met' if o['median_time_s'] <= 0.1 else 'not met'}: {o['median_time_s']:.3f} s wall,"
+            f" {o['median_cpu_s']:.3f} s CPU). The paper reports {PAPER['mean_error_m3']} m³ mean error and needs"
+            f" {PAPER['grid_samples']} grid samples for it."
+        ),
     ]
     return "\n".join(lines) + "\n"
 

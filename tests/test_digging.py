@@ -9,15 +9,16 @@ import pytest
 
 from planning.digging import (
     ScoopObjective,
+    approach_motion,
     cartesian_sampler,
     dump_motion,
-    approach_motion,
     grading_sweeps,
     plan_scoop,
     resolve_zone,
     scoop_at,
+    zone_cut_volume,
 )
-from planning.soil import SoilState, apply_dump, apply_scoop, SoilConfig
+from planning.soil import SoilConfig, SoilState, apply_dump, apply_scoop
 from sitemap.errors import SitemapError
 from sitemap.machine import MachineProfile, Zone
 
@@ -52,7 +53,7 @@ def test_scoop_on_flat_ground_has_the_prism_volume(machine):
         truth = min(prism(r - r_stop, dp.bucket_width, dp.h_max, math.tan(dp.gamma_min)), dp.v_max)
         assert s.expected_volume_m3 == pytest.approx(truth, rel=0.02)
         # the trajectory: starts on the surface at (r, theta), ends at the stop radius or full
-        bx, by, yaw = POSE
+        bx, by, _ = POSE
         assert math.hypot(s.start[0] - bx, s.start[1] - by) == pytest.approx(r, abs=1e-9)
         assert s.start[2] == pytest.approx(H0)
         drag_end = s.waypoints[-2]
@@ -215,3 +216,30 @@ def test_objective_call_is_cheap_and_counts(machine):
     obj = ScoopObjective(st, POSE, machine.zone("front"), machine)
     v = obj.many(np.full(5, 6.0), np.linspace(-0.5, 0.5, 5))
     assert obj.evaluations == 5 and np.all(v > 0)
+
+
+def test_dig_dump_cycle_on_a_site_grid_conserves_volume(machine):
+    # The docs example on an in-memory site grid: plan, scoop, swing, dump, repeat.
+    from pyproj import CRS
+
+    from sitemap.grid import SiteGrid
+
+    g = SiteGrid.from_bounds(CRS.from_epsg(2056), (X0, Y0 - 40.0, X0 + 40.0, Y0), 0.1)
+    g["elevation"] = np.full(g.shape, H0, dtype=np.float32)
+    g["target_elevation"] = np.full(g.shape, H0 - 1.0, dtype=np.float32)
+    state = SoilState.from_grid(g)
+    v0 = state.volume(H0)
+    cut0 = zone_cut_volume(state, POSE, "front", machine)
+    z = machine.zone("front")
+    assert cut0 == pytest.approx(0.5 * (z.angle_max - z.angle_min) * (z.r_max**2 - z.r_min**2) * 1.0, rel=0.01)
+    moved = 0.0
+    for i in range(4):
+        scoop = plan_scoop(state, POSE, "front", machine, seed=i)
+        got = apply_scoop(state, scoop)
+        swing = dump_motion(state, POSE, scoop, "back_left", machine)
+        apply_dump(state, *swing.waypoints[-1, :2], swing.heading, got.volume_m3, machine.digging.bucket_width)
+        moved += got.volume_m3
+    assert abs(state.volume(H0) - v0) <= 1e-6 * moved
+    # part of each bucket comes from beside the zone (the paper counts the next workspace's soil)
+    left = zone_cut_volume(state, POSE, "front", machine)
+    assert cut0 - moved - 1e-9 <= left < cut0 - 0.5 * moved

@@ -29,31 +29,45 @@ from __future__ import annotations
 
 import numpy as np
 
+from planning.digging.motions import (
+    Motion,
+    air_motion,
+    approach_motion,
+    dump_motion,
+    grading_sweeps,
+)
 from planning.digging.objective import ScoopObjective, check_zone
-from planning.digging.optimizer import SearchResult, bayesian_search, cartesian_sampler, grid_search, random_search
+from planning.digging.optimizer import (
+    SearchResult,
+    bayesian_search,
+    cartesian_sampler,
+    grid_search,
+    random_search,
+)
 from planning.digging.scoop import Scoop, build_scoop
-from planning.digging.motions import Motion, air_motion, approach_motion, dump_motion, grading_sweeps
 from planning.soil import SoilState
+from planning.workspace import points_in_zone
 from sitemap.errors import SitemapError
 from sitemap.machine import MachineProfile, Zone
 
 __all__ = [
     "Motion",
     "Scoop",
-    "air_motion",
-    "approach_motion",
-    "dump_motion",
-    "grading_sweeps",
     "ScoopObjective",
     "SearchResult",
+    "air_motion",
+    "approach_motion",
     "bayesian_search",
     "cartesian_sampler",
     "check_zone",
+    "dump_motion",
+    "grading_sweeps",
     "grid_search",
     "plan_scoop",
     "random_search",
     "resolve_zone",
     "scoop_at",
+    "zone_cut_volume",
 ]
 
 METHODS = ("bo", "grid", "random", "exhaustive")
@@ -107,3 +121,18 @@ def scoop_at(state: SoilState, base_pose: tuple[float, float, float], zone: Zone
     machine = machine or MachineProfile()
     obj = ScoopObjective(state, base_pose, resolve_zone(machine, zone), machine)
     return build_scoop(obj, r, theta, obj(r, theta), seed=None, evaluations=1, method="fixed")
+
+
+def zone_cut_volume(state: SoilState, base_pose: tuple[float, float, float], zone: Zone | str, machine: MachineProfile | None = None) -> float:
+    """Soil still above the target (m3) on the cells whose centres lie in ``zone`` of the pose."""
+    machine = machine or MachineProfile()
+    z = resolve_zone(machine, zone)
+    bx, by, yaw = base_pose
+    rs, cs = state.window(bx - z.r_max, by - z.r_max, bx + z.r_max, by + z.r_max)
+    if rs.stop <= rs.start or cs.stop <= cs.start:
+        return 0.0
+    px, py = state.centers(rs, cs)
+    inside = points_in_zone(z, bx, by, yaw, px, py)
+    a = state.available_depth(rs, cs)
+    a = np.where(np.isfinite(a), a, 0.0)  # no target: nothing "left to dig" is defined
+    return float(a[inside].sum() * state.cell_area)

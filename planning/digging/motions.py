@@ -150,6 +150,6 @@ def grading_sweeps(state: SoilState, pose: tuple[float, float, float], machine: 
     obj.r_stop = max(grown.r_min, dp.r_self_collision)
     obj.tan_pen = math.inf  # the edge starts on the target: no penetration wedge
     step = dp.bucket_width / grown.r_max
-    n = max(1, int(math.ceil((grown.angle_max - grown.angle_min) / step)))
+    n = max(1, math.ceil((grown.angle_max - grown.angle_min) / step))
     thetas = grown.angle_min + (np.arange(n) + 0.5) * (grown.angle_max - grown.angle_min) / n
     return [build_scoop(obj, grown.r_max, float(t), obj(grown.r_max, float(t)), seed=None, evaluations=1, method="grading") for t in thetas]

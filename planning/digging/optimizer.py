@@ -20,10 +20,10 @@ from functools import lru_cache
 import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import norm
-from threadpoolctl import ThreadpoolController
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
+from threadpoolctl import ThreadpoolController
 
 from planning.digging.objective import ScoopObjective
 

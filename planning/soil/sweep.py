@@ -96,6 +96,6 @@ def _cut_and_bins(px, py, avail, x0, y0, heading, length, width, h_max, tan_pen,
     depth = np.minimum(np.minimum(pen, h_max), avail)
     cut = w * depth
     du = 0.5 * resolution
-    n = int(math.ceil(length / du)) + 2
+    n = math.ceil(length / du) + 2
     vol_bins = np.bincount(_bin_index(u, du, n).ravel(), weights=cut.ravel(), minlength=n) * (resolution * resolution)
     return cut, u, vol_bins, du
