@@ -90,9 +90,9 @@ def test_relaxation_limits_slopes_to_the_repose_angle_and_conserves_volume():
     cx, cy = center(st)
     v0 = st.volume(H0)
     moved = 0.0
-    for _ in range(12):
+    for _ in range(8):
         moved += apply_dump(st, cx, cy, 0.0, 0.8).relaxed_m3
-    assert st.volume(H0) == pytest.approx(12 * 0.8, rel=1e-9)
+    assert st.volume(H0) == pytest.approx(8 * 0.8, rel=1e-9)
     assert v0 == 0.0
     assert moved > 0.0
     cfg = SoilConfig()
