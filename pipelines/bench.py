@@ -8,7 +8,8 @@ strict) and planning time as mean (std) over the successful sites.
 
 Example:
 
-  sitemap bench data/benchmarks/zurich_foundations_dev.geojson --dataset foundations --limit 20 --out foundations.json
+  sitemap bench data/benchmarks/zurich_foundations_dev.geojson \\
+      --dataset foundations --limit 20 --out foundations.json
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ NO_ARGS_IS_HELP = True
 def command(
     footprints: Annotated[Path, typer.Argument(help="GeoJSON of building footprints (WGS84 polygons, or a legacy crs member).", show_default=False)],
     dataset: Annotated[
-        str, typer.Option("--dataset", help="foundations | exterior | exterior-traversable | crops | exterior-crops.", show_default=False)
+        str, typer.Option("--dataset", metavar="NAME", help="foundations | exterior | exterior-traversable | crops | exterior-crops.", show_default=False)
     ],
     crops: Annotated[
         Optional[Path], typer.Option("--crops", help="GeoJSON of crop windows (WGS84 polygons); needed by the crop datasets.", show_default=False)
@@ -38,9 +39,9 @@ def command(
     no_orientation_opt: Annotated[bool, typer.Option("--no-orientation-opt", help="Lanes along each area's main axis (no search over θ).")] = False,
     preset: Annotated[Optional[str], typer.Option("--preset", help="Cost weights of eq. 3: bulk or trench.", show_default=False)] = None,
     machine_file: Annotated[Optional[Path], typer.Option("--machine", help="Machine profile YAML.", show_default=False)] = None,
-    limit: Annotated[Optional[int], typer.Option("--limit", min=1, help="Only the first N sites (file order).", show_default=False)] = None,
-    workers: Annotated[Optional[int], typer.Option("--workers", min=1, help="Parallel worker processes (default: all cores).", show_default=False)] = None,
-    out: Annotated[Optional[Path], typer.Option("--out", help="Write the results as JSON (CONTRACTS.md §5).", show_default=False)] = None,
+    limit: Annotated[Optional[int], typer.Option("--limit", min=1, metavar="N", help="Only the first N sites (file order).", show_default=False)] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", min=1, metavar="N", help="Parallel worker processes (default: all cores).", show_default=False)] = None,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Write the results as JSON (format: docs/plan_files.md).", show_default=False)] = None,
     csv: Annotated[Optional[Path], typer.Option("--csv", help="Write one row a site as CSV.", show_default=False)] = None,
     compare: Annotated[
         bool,

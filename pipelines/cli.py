@@ -24,6 +24,19 @@ app = typer.Typer(
     rich_markup_mode="rich",
 )
 
+def reflow(doc: str | None) -> str | None:
+    """A module docstring as help text: the lines of each paragraph joined, so rich wraps
+    them to the terminal (it keeps single newlines, which at 80 columns leaves lines of
+    one or two words); indented paragraphs (examples) are kept line by line."""
+    if not doc:
+        return doc
+    paragraphs = []
+    for para in doc.strip().split("\n\n"):
+        lines = para.splitlines()
+        paragraphs.append(para if any(ln.startswith(" ") for ln in lines) else " ".join(ln.strip() for ln in lines))
+    return "\n\n".join(paragraphs)
+
+
 # (command name, module in pipelines/) in pipeline order. A module that is not there
 # yet is skipped, so the CLI always starts.
 STAGES: list[tuple[str, str]] = [
@@ -43,7 +56,7 @@ for _name, _module in STAGES:
         if _exc.name != _module:
             raise
         continue
-    app.command(name=_name, help=_mod.__doc__, no_args_is_help=getattr(_mod, "NO_ARGS_IS_HELP", False))(_mod.command)
+    app.command(name=_name, help=reflow(_mod.__doc__), no_args_is_help=getattr(_mod, "NO_ARGS_IS_HELP", False))(_mod.command)
 
 
 def main() -> None:

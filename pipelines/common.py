@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import logging
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, Optional, TypeVar
@@ -22,7 +23,8 @@ ConfigOpt = Annotated[
 ]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")]
 VerboseOpt = Annotated[bool, typer.Option("--verbose", "-v", help="Print details and debug logging.")]
-SiteOpt = Annotated[Path, typer.Option("--site", help="Site directory read and written by the stages (created if missing).")]
+# One rule for every stage command: --site DIR is required (no default directory to guess).
+SiteOpt = Annotated[Path, typer.Option("--site", metavar="DIR", help="Site directory the stages read and write (created if missing).", show_default=False)]
 
 console = Console(stderr=True, highlight=False)
 
@@ -46,8 +48,12 @@ class Ui:
         if self.verbose:
             console.print(f"[dim]{msg}[/dim]")
 
-    def progress(self) -> Progress:
-        """A rich progress bar (disabled with --quiet): ``with ui.progress() as p: t = p.add_task(...)``."""
+    def progress(self) -> Progress | LineProgress:
+        """Progress of a long stage: ``with ui.progress() as p: t = p.add_task(...)``. A rich bar
+        on a terminal; on anything else (Make, CI, cron, a pipe) periodic plain lines, since a
+        bar redrawn in place leaves nothing readable in a log; nothing with --quiet."""
+        if not self.quiet and not console.is_terminal:
+            return LineProgress(console.file)
         return Progress(
             TextColumn("[bold]{task.description}"),
             BarColumn(),
@@ -58,6 +64,73 @@ class Ui:
             disable=self.quiet,
             transient=False,
         )
+
+
+class LineProgress:
+    """The part of rich's ``Progress`` API the commands use, printed as plain lines: one
+    when a task starts, each time it passes a further ``step_percent`` (10 %), at least
+    every ``interval_s`` while it runs (30 s; also for tasks of unknown length), and when
+    it completes. Lines are ``[  12 s] read points: 40 % (44000/110000)``."""
+
+    def __init__(self, stream: Any, interval_s: float = 30.0, step_percent: float = 10.0, clock: Callable[[], float] = time.monotonic) -> None:
+        self.stream = stream
+        self.interval_s = interval_s
+        self.step = step_percent
+        self.clock = clock
+        self.t0 = clock()
+        self._tasks: dict[int, dict[str, Any]] = {}
+
+    def __enter__(self) -> LineProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    @property
+    def task_ids(self) -> list[int]:
+        return list(self._tasks)
+
+    def add_task(self, description: str, total: float | None = None, completed: float = 0, **_: Any) -> int:
+        tid = max(self._tasks, default=-1) + 1
+        self._tasks[tid] = {"description": description, "total": total, "completed": completed, "last_t": None, "last_step": -1, "done": False}
+        self._maybe_print(tid)
+        return tid
+
+    def remove_task(self, task_id: int) -> None:
+        self._tasks.pop(task_id, None)
+
+    def advance(self, task_id: int, advance: float = 1) -> None:
+        self.update(task_id, advance=advance)
+
+    def update(self, task_id: int, *, total: float | None = None, completed: float | None = None, advance: float | None = None, description: str | None = None, **_: Any) -> None:
+        t = self._tasks.get(task_id)
+        if t is None:
+            return
+        if total is not None:
+            t["total"] = total
+        if completed is not None:
+            t["completed"] = completed
+        if advance is not None:
+            t["completed"] += advance
+        if description is not None:
+            t["description"] = description
+        self._maybe_print(task_id)
+
+    def _maybe_print(self, task_id: int) -> None:
+        t = self._tasks[task_id]
+        if t["done"]:
+            return
+        now = self.clock()
+        total, done = t["total"], t["completed"]
+        finished = bool(total) and done >= total
+        step = int(100.0 * done / total // self.step) if total else -1
+        due = t["last_t"] is None or now - t["last_t"] >= self.interval_s
+        if not (finished or due or step > t["last_step"]):
+            return
+        t["last_t"], t["last_step"], t["done"] = now, step, finished
+        amount = f"{100.0 * done / total:.0f} % ({done:g}/{total:g})" if total else (f"{done:g} done" if done else "started")
+        self.stream.write(f"[{now - self.t0:5.0f} s] {t['description']}: {amount}\n")
+        self.stream.flush()
 
 
 def user_errors(command: str) -> Callable[[F], F]:

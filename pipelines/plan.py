@@ -24,7 +24,7 @@ from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_
 
 @user_errors("plan")
 def command(
-    site: SiteOpt = Path("site"),
+    site: SiteOpt,
     machine_file: Annotated[Optional[Path], typer.Option("--machine", help="Machine profile YAML (default: the config's machine: section, else the M545-like defaults).", show_default=False)] = None,
     preset: Annotated[Optional[str], typer.Option("--preset", help="Cost weights of eq. 3: bulk (pits) or trench.", show_default=False)] = None,
     no_orientation_opt: Annotated[bool, typer.Option("--no-orientation-opt", help="Lanes along each area's main axis (no search over θ).")] = False,

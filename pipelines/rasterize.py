@@ -1,8 +1,8 @@
 """Grid the registered map into terrain bands (elevation, ground, slope, step,
 roughness, traversable...) as a GeoTIFF, with a picture and a report.
 
-Reads MAP (default SITE/map.laz, or any LAS/LAZ with a CRS), writes SITE/terrain.tif,
-SITE/terrain.png and SITE/rasterize_report.json. The grid is in the UTM zone of the
+Reads MAP (default DIR/map.laz, or any LAS/LAZ with a CRS), writes DIR/terrain.tif,
+DIR/terrain.png and DIR/rasterize_report.json. The grid is in the UTM zone of the
 site for ECEF/geographic input, in the file's own CRS for projected input (feet stay
 feet), or in --crs. --resolution is metres on the ground.
 
@@ -21,8 +21,8 @@ from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_
 
 @user_errors("rasterize")
 def command(
-    map_file: Annotated[Optional[Path], typer.Argument(metavar="[MAP.laz]", help="LAS/LAZ to grid (default: SITE/map.laz).", show_default=False)] = None,
-    site: SiteOpt = Path("."),
+    site: SiteOpt,
+    map_file: Annotated[Optional[Path], typer.Argument(metavar="MAP.laz", help="LAS/LAZ to grid (default: DIR/map.laz).", show_default=False)] = None,
     resolution: Annotated[Optional[float], typer.Option("--resolution", "-r", help="Cell size in metres on the ground \\[default: 0.1].", show_default=False)] = None,
     crs: Annotated[Optional[str], typer.Option("--crs", help="Grid CRS (EPSG:xxxx or WKT); also the CRS of a file that has none.", show_default=False)] = None,
     bounds: Annotated[Optional[str], typer.Option("--bounds", help="Crop to 'xmin,ymin,xmax,ymax' in the grid CRS.", show_default=False)] = None,
@@ -30,7 +30,7 @@ def command(
     workers: Annotated[Optional[int], typer.Option("--workers", "-j", help="Local workers: reading processes and tile threads \\[default: CPU count].", show_default=False)] = None,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="dask.distributed scheduler address (workers must see --tmp-dir).", show_default=False)] = None,
     chunk_size: Annotated[Optional[int], typer.Option("--chunk-size", help="Points decoded at a time \\[default: 250000].", show_default=False)] = None,
-    tmp_dir: Annotated[Optional[Path], typer.Option("--tmp-dir", help="Where tiles spill to disk \\[default: inside SITE].", show_default=False)] = None,
+    tmp_dir: Annotated[Optional[Path], typer.Option("--tmp-dir", help="Where tiles spill to disk \\[default: inside DIR].", show_default=False)] = None,
     cog: Annotated[bool, typer.Option("--cog/--no-cog", help="Cloud-Optimized GeoTIFF (--no-cog: plain tiled GeoTIFF).")] = True,
     exact_transform: Annotated[
         bool, typer.Option("--exact-transform", help="Reproject every point with pyproj (default: control points interpolated, checked to 0.1 mm).")

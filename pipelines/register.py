@@ -5,8 +5,8 @@ KISS-ICP odometry, then a GTSAM factor graph with GPS at the antenna
 (robust loss, outlier rejection) and loop closures, then the deskewed
 sweeps merged into one voxel-downsampled cloud.
 
-Writes SITE/map.laz (LAS 1.4, EPSG:4978, mm), SITE/trajectory.csv (sensor
-pose a sweep, ECEF) and SITE/register_report.json. Settings: the
+Writes DIR/map.laz (LAS 1.4, EPSG:4978, mm), DIR/trajectory.csv (sensor
+pose a sweep, ECEF) and DIR/register_report.json. Settings: the
 register: and survey: sections of --config, then the options below.
 
 Example: sitemap register sample_scans --site out/sample --voxel 0.05
@@ -62,7 +62,7 @@ def survey_config(base: Any, config: Path | None, **overrides: Any) -> Any:
 @user_errors("register")
 def command(
     survey: Annotated[Path, typer.Argument(help="Survey directory (scans/, gps.csv) or ROS 1 .bag / ROS 2 bag.", show_default=False)],
-    site: SiteOpt = Path("."),
+    site: SiteOpt,
     voxel: Annotated[Optional[float], typer.Option("--voxel", help="Map voxel size in metres (default 0.05).", show_default=False)] = None,
     lever_arm: Annotated[
         Optional[str], typer.Option("--lever-arm", help="GPS antenna in the LiDAR frame, 'x,y,z' metres (overrides survey.yaml).", show_default=False)

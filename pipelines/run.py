@@ -47,7 +47,7 @@ def _stages(survey: Path, design: Path, site, config: Path | None) -> list[tuple
 def command(
     survey: Annotated[Path, typer.Argument(help="Survey directory or ROS 1/ROS 2 bag.", show_default=False)],
     design: Annotated[Path, typer.Argument(help="Design KML/KMZ/GeoJSON with the dig, dump, no-go... polygons.", show_default=False)],
-    site: SiteOpt = Path("site"),
+    site: SiteOpt,
     force: Annotated[bool, typer.Option("--force", help="Run every stage even if its outputs are up to date.")] = False,
     until: Annotated[Optional[str], typer.Option("--until", help="Stop after this stage (register, rasterize, layers, plan).")] = None,
     config: ConfigOpt = None,
