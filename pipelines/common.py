@@ -50,10 +50,11 @@ class Ui:
 
     def progress(self) -> Progress | LineProgress:
         """Progress of a long stage: ``with ui.progress() as p: t = p.add_task(...)``. A rich bar
-        on a terminal; on anything else (Make, CI, cron, a pipe) periodic plain lines, since a
-        bar redrawn in place leaves nothing readable in a log; nothing with --quiet."""
+        on a terminal; on anything else (Make, CI, cron, a pipe) periodic plain lines on
+        stdout, since a bar redrawn in place leaves nothing readable in a log (stderr keeps
+        messages and the one-line error); nothing with --quiet."""
         if not self.quiet and not console.is_terminal:
-            return LineProgress(console.file)
+            return LineProgress(sys.stdout)
         return Progress(
             TextColumn("[bold]{task.description}"),
             BarColumn(),
@@ -68,14 +69,18 @@ class Ui:
 
 class LineProgress:
     """The part of rich's ``Progress`` API the commands use, printed as plain lines: one
-    when a task starts, each time it passes a further ``step_percent`` (10 %), at least
-    every ``interval_s`` while it runs (30 s; also for tasks of unknown length), and when
-    it completes. Lines are ``[  12 s] read points: 40 % (44000/110000)``."""
+    when a task starts, each time it passes a further ``step_percent`` (10 %) but at most
+    one such line every ``min_gap_s`` (2 s: a fast stage logs its start and end, not ten
+    steps), at least every ``interval_s`` while it runs (30 s; also for tasks of unknown
+    length), and when it completes. Lines are ``[  12 s] read points: 40 % (44000/110000)``."""
 
-    def __init__(self, stream: Any, interval_s: float = 30.0, step_percent: float = 10.0, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self, stream: Any, interval_s: float = 30.0, step_percent: float = 10.0, min_gap_s: float = 2.0, clock: Callable[[], float] = time.monotonic
+    ) -> None:
         self.stream = stream
         self.interval_s = interval_s
         self.step = step_percent
+        self.min_gap_s = min_gap_s
         self.clock = clock
         self.t0 = clock()
         self._tasks: dict[int, dict[str, Any]] = {}
@@ -124,8 +129,10 @@ class LineProgress:
         total, done = t["total"], t["completed"]
         finished = bool(total) and done >= total
         step = int(100.0 * done / total // self.step) if total else -1
-        due = t["last_t"] is None or now - t["last_t"] >= self.interval_s
-        if not (finished or due or step > t["last_step"]):
+        since = None if t["last_t"] is None else now - t["last_t"]
+        due = since is None or since >= self.interval_s
+        stepped = step > t["last_step"] and since is not None and since >= self.min_gap_s
+        if not (finished or due or stepped):
             return
         t["last_t"], t["last_step"], t["done"] = now, step, finished
         amount = f"{100.0 * done / total:.0f} % ({done:g}/{total:g})" if total else (f"{done:g} done" if done else "started")

@@ -21,16 +21,29 @@ class Clock:
         return self.t
 
 
+def _percents(text: str) -> list[int]:
+    return [int(re.search(r": (\d+) %", ln).group(1)) for ln in text.splitlines()]
+
+
 def test_line_progress_prints_every_ten_percent_and_at_the_end():
     out, clock = io.StringIO(), Clock()
     with LineProgress(out, interval_s=1e9, clock=clock) as p:
         task = p.add_task("read points", total=200)
         for k in range(1, 201):
+            clock.t += 1.0  # 200 s of work
             p.update(task, completed=k)
-    lines = out.getvalue().splitlines()
-    percents = [int(re.search(r": (\d+) %", ln).group(1)) for ln in lines]
-    assert percents == list(range(0, 101, 10))  # start, every 10 %, done; nothing between
-    assert lines[-1].endswith("read points: 100 % (200/200)")
+    assert _percents(out.getvalue()) == list(range(0, 101, 10))  # start, every 10 %, done; nothing between
+    assert out.getvalue().splitlines()[-1].endswith("read points: 100 % (200/200)")
+
+
+def test_line_progress_of_a_fast_task_prints_its_start_and_end_only():
+    out, clock = io.StringIO(), Clock()
+    p = LineProgress(out, clock=clock)
+    task = p.add_task("cells", total=50)
+    for _ in range(50):
+        clock.t += 0.01
+        p.advance(task)
+    assert _percents(out.getvalue()) == [0, 100]
 
 
 def test_line_progress_of_unknown_length_prints_every_interval():
@@ -60,7 +73,7 @@ def test_a_stage_run_without_a_terminal_logs_plain_progress_lines(tmp_path):
     kml = Path(__file__).parent / "data" / "kml" / "ge_pro_testsite.kml"
     r = CliRunner().invoke(app, ["layers", str(kml), "--site", str(tmp_path)])  # CliRunner's streams are no terminal
     assert r.exit_code == 0, r.output
-    lines = r.stderr.splitlines()
+    lines = r.stdout.splitlines()  # progress on stdout; stderr keeps messages and errors
     assert any(re.fullmatch(r"\[\s*\d+ s\] layers: 100 % \(3/3\)", ln) for ln in lines), r.stderr
     assert not any("━" in ln for ln in lines)  # no bar drawing in a log
 
