@@ -123,7 +123,7 @@ def command(
 
     t_write = time.perf_counter()
     write_trajectory_csv(sd.trajectory_csv, result.trajectory)
-    write_map_laz(sd.map_laz, result.map_ecef, crs="EPSG:4978")
+    write_map_laz(sd.map_laz, result.map_ecef, crs="EPSG:4978", gps_time=result.map_gps_time, intensity=result.map_intensity)
     report = result.report
     report["timings_s"]["write"] = round(time.perf_counter() - t_write, 3)
     report["timings_s"]["command"] = round(time.perf_counter() - t_start, 3)

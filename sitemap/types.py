@@ -27,6 +27,7 @@ class Sweep:
     times: np.ndarray | None = None
     source: str = ""
     index: int = 0
+    intensity: np.ndarray | None = None  # N float32 return strengths on the LAS scale 0..65535
 
 
 @dataclass

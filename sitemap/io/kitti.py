@@ -25,7 +25,7 @@ def read_kitti(path: str | Path) -> RawCloud:
             path,
         )
     rec = np.frombuffer(raw, dtype=_RECORD)
-    return RawCloud(np.column_stack([rec["x"], rec["y"], rec["z"]]).astype(np.float64))
+    return RawCloud(np.column_stack([rec["x"], rec["y"], rec["z"]]).astype(np.float64), intensity=np.array(rec["intensity"]))
 
 
 def write_kitti(path: str | Path, xyz: np.ndarray, intensity: np.ndarray | None = None) -> None:

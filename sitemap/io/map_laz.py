@@ -6,6 +6,12 @@ would overflow int32 without it. The CRS is a WKT VLR (``LASF_Projection``,
 record 2112) written by laspy's ``add_crs``, with the global-encoding WKT bit
 set, as LAS 1.4 requires for point formats 6-10. The WKT is WKT1 (GDAL flavour),
 the dialect every LAS tool (PDAL/GDAL, LAStools, CloudCompare) parses.
+
+Each point is a voxel of the registered sweeps; it keeps their mean return
+``intensity`` (LAS's unsigned 16-bit scale; 0 where no sweep had intensities) and
+their mean ``gps_time`` (seconds on the GPS receiver's clock, the time column of
+gps.csv; the header's global encoding leaves the adjusted-standard-GPS-time bit
+clear, since that clock's epoch is the receiver's).
 """
 
 from __future__ import annotations
@@ -31,10 +37,15 @@ class MapCloud:
     """N x 3 float64 in ``crs``."""
     crs: CRS | None
     gps_time: np.ndarray | None = None
+    intensity: np.ndarray | None = None
+    """N uint16 (LAS scale), if the file has the dimension."""
 
 
-def write_map_laz(path: str | Path, xyz: np.ndarray, crs: CRS | str = "EPSG:4978", gps_time: np.ndarray | None = None) -> None:
-    """Write ``xyz`` (N x 3 float64, in ``crs``) atomically as LAS 1.4 / LAZ."""
+def write_map_laz(
+    path: str | Path, xyz: np.ndarray, crs: CRS | str = "EPSG:4978", gps_time: np.ndarray | None = None, intensity: np.ndarray | None = None
+) -> None:
+    """Write ``xyz`` (N x 3 float64, in ``crs``) atomically as LAS 1.4 / LAZ, with per-point
+    ``gps_time`` (s) and ``intensity`` (0..65535; NaN -> 0, rounded) when given."""
     import laspy
     from laspy.vlrs.known import WktCoordinateSystemVlr
 
@@ -52,7 +63,9 @@ def write_map_laz(path: str | Path, xyz: np.ndarray, crs: CRS | str = "EPSG:4978
             vlr.string = crs.to_wkt(WktVersion.WKT1_GDAL)
     header.generating_software = "sitemap register"
     if gps_time is not None:
-        gps_time = np.asarray(gps_time, dtype=np.float64).reshape(-1)
+        gps_time = np.nan_to_num(np.asarray(gps_time, dtype=np.float64).reshape(-1), nan=0.0)
+    if intensity is not None:
+        intensity = np.round(np.clip(np.nan_to_num(np.asarray(intensity, dtype=np.float64).reshape(-1), nan=0.0), 0, 65535)).astype(np.uint16)
     with atomic_path(path, suffix=".laz") as tmp:
         # Chunk by chunk: a whole-map LasData (30 bytes a point plus scaling temporaries)
         # beside the float64 map was the stage's memory peak on large surveys.
@@ -63,6 +76,8 @@ def write_map_laz(path: str | Path, xyz: np.ndarray, crs: CRS | str = "EPSG:4978
                 rec.x, rec.y, rec.z = xyz[a:b, 0], xyz[a:b, 1], xyz[a:b, 2]
                 if gps_time is not None:
                     rec.gps_time = gps_time[a:b]
+                if intensity is not None:
+                    rec.intensity = intensity[a:b]
                 writer.write_points(rec)
 
 
@@ -82,5 +97,7 @@ def read_map_laz(path: str | Path) -> MapCloud:
     except Exception as exc:
         raise SitemapError(f"unreadable CRS VLR ({exc})", path) from exc
     xyz = np.column_stack([np.asarray(las.x, dtype=np.float64), np.asarray(las.y, dtype=np.float64), np.asarray(las.z, dtype=np.float64)])
-    gps_time = np.asarray(las.gps_time, dtype=np.float64) if "gps_time" in las.point_format.dimension_names else None
-    return MapCloud(xyz=xyz, crs=crs, gps_time=gps_time)
+    names = set(las.point_format.dimension_names)
+    gps_time = np.asarray(las.gps_time, dtype=np.float64) if "gps_time" in names else None
+    intensity = np.asarray(las.intensity, dtype=np.uint16) if "intensity" in names else None
+    return MapCloud(xyz=xyz, crs=crs, gps_time=gps_time, intensity=intensity)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from sitemap.errors import SitemapError
-from sitemap.io.survey import RawCloud, pick_time_field
+from sitemap.io.survey import RawCloud, pick_intensity_field, pick_time_field
 
 
 def read_pcd(path: str | Path) -> RawCloud:
@@ -34,4 +34,5 @@ def read_pcd(path: str | Path) -> RawCloud:
         raise SitemapError(f"truncated PCD file: {len(data)} of {pc.metadata.points} points", path)
     xyz = np.column_stack([data["x"], data["y"], data["z"]]).astype(np.float64)
     tf = pick_time_field(names)
-    return RawCloud(xyz, np.array(data[tf]) if tf else None, tf)
+    inf = pick_intensity_field(names)
+    return RawCloud(xyz, np.array(data[tf]) if tf else None, tf, np.array(data[inf]) if inf else None)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from sitemap.errors import SitemapError
-from sitemap.io.survey import RawCloud, pick_time_field
+from sitemap.io.survey import RawCloud, pick_intensity_field, pick_time_field
 
 
 def read_ply(path: str | Path) -> RawCloud:
@@ -34,4 +34,5 @@ def read_ply(path: str | Path) -> RawCloud:
         raise SitemapError(f"PLY vertex has no x, y, z properties (properties: {', '.join(names)})", path)
     xyz = np.column_stack([vertex["x"], vertex["y"], vertex["z"]]).astype(np.float64)
     tf = pick_time_field(names)
-    return RawCloud(xyz, np.array(vertex[tf]) if tf else None, tf)
+    inf = pick_intensity_field(names)
+    return RawCloud(xyz, np.array(vertex[tf]) if tf else None, tf, np.array(vertex[inf]) if inf else None)

@@ -27,6 +27,7 @@ from sitemap.io.survey import (
     check_strictly_increasing,
     load_survey_config,
     make_sweep,
+    pick_intensity_field,
     pick_time_field,
 )
 from sitemap.types import GpsFixes, Sweep
@@ -56,7 +57,8 @@ def decode_pointcloud2(msg: object) -> RawCloud:
     if not {"x", "y", "z"} <= fields.keys():
         raise ValueError(f"PointCloud2 has no x, y, z fields (fields: {', '.join(fields)})")
     tf = pick_time_field(list(fields))
-    wanted = ["x", "y", "z"] + ([tf] if tf else [])
+    inf = pick_intensity_field(list(fields))
+    wanted = ["x", "y", "z"] + ([tf] if tf else []) + ([inf] if inf else [])
     order = ">" if msg.is_bigendian else "<"  # type: ignore[attr-defined]
     formats = []
     for name in wanted:
@@ -77,7 +79,7 @@ def decode_pointcloud2(msg: object) -> RawCloud:
     rows = data[: height * row_step].reshape(height, row_step)[:, : width * step]
     rec = np.frombuffer(np.ascontiguousarray(rows).tobytes(), dtype=dtype)
     xyz = np.column_stack([rec["x"], rec["y"], rec["z"]]).astype(np.float64)
-    return RawCloud(xyz, np.array(rec[tf]) if tf else None, tf)
+    return RawCloud(xyz, np.array(rec[tf]) if tf else None, tf, np.array(rec[inf]) if inf else None)
 
 
 def navsatfix_columns(msgs: list[object]) -> dict[str, np.ndarray]:

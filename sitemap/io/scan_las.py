@@ -25,8 +25,9 @@ def read_las(path: str | Path) -> RawCloud:
         xyz = np.column_stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)]).astype(np.float64)
         extra = set(las.point_format.extra_dimension_names)
         t = np.array(las["time"]) if "time" in extra else None
+        intensity = np.array(las.intensity)
     except OSError as exc:
         raise SitemapError(f"cannot read ({exc.strerror})", path) from exc
     except Exception as exc:  # LaspyException, lazrs errors, ValueError on truncated data
         raise SitemapError(f"corrupt LAS/LAZ file ({type(exc).__name__}: {exc})", path) from exc
-    return RawCloud(xyz, t, "time" if t is not None else None)
+    return RawCloud(xyz, t, "time" if t is not None else None, intensity)

@@ -52,6 +52,29 @@ class RawCloud(NamedTuple):
     xyz: np.ndarray  # N x 3 float64, sensor frame, not yet cleaned
     time: np.ndarray | None = None  # raw values of the time field, native dtype
     time_field: str | None = None  # its name (see TIME_FIELDS)
+    intensity: np.ndarray | None = None  # raw return strengths, native dtype (see las_intensity)
+
+
+# Return-strength field names we recognise, in order of preference.
+INTENSITY_FIELDS: tuple[str, ...] = ("intensity", "reflectivity")
+
+
+def pick_intensity_field(names: list[str] | tuple[str, ...]) -> str | None:
+    """The return-strength field among ``names`` (first of INTENSITY_FIELDS), or None."""
+    return next((n for n in INTENSITY_FIELDS if n in names), None)
+
+
+def las_intensity(values: np.ndarray) -> np.ndarray:
+    """Return strengths on LAS's unsigned 16-bit scale (float32, 0..65535): integers are
+    kept (clipped), floats that are all within [0, 1] are normalised strengths and scaled
+    by 65535 (PCD/PLY/KITTI writers commonly store them so), other floats are clipped."""
+    v = np.asarray(values).reshape(-1)
+    if v.dtype.kind == "f":
+        v = v.astype(np.float64)
+        finite = v[np.isfinite(v)]
+        if finite.size and finite.min() >= 0.0 and finite.max() <= 1.0:
+            v = v * 65535.0
+    return np.clip(np.nan_to_num(v.astype(np.float64), nan=0.0), 0.0, 65535.0).astype(np.float32)
 
 
 # Per-point time field names we recognise, in order of preference.
@@ -100,7 +123,10 @@ def make_sweep(raw: RawCloud, sweep_time: float, source: str, index: int) -> Swe
         t = point_times_s(np.asarray(raw.time).reshape(-1), sweep_time)
         keep &= np.isfinite(t)
         times = t[keep]
-    return Sweep(time=float(sweep_time), points=np.ascontiguousarray(xyz[keep]), times=times, source=source, index=index)
+    intensity = None
+    if raw.intensity is not None and np.asarray(raw.intensity).size == xyz.shape[0]:
+        intensity = las_intensity(raw.intensity)[keep]
+    return Sweep(time=float(sweep_time), points=np.ascontiguousarray(xyz[keep]), times=times, source=source, index=index, intensity=intensity)
 
 
 def check_strictly_increasing(times: np.ndarray, what: str, path: Path | str) -> None:

@@ -12,6 +12,10 @@ the next one fills (the merge is numpy sorting and searching, which release the 
 the caller's deskewing in KISS-ICP's C++ holds it, so the two overlap). Keys are
 computed per sweep as it arrives (arrays that fit in the cache: the chunk-sized
 arithmetic was memory-bound).
+
+Per-point attributes (the return intensity and the GPS time) can ride along: their
+sums are kept beside the coordinate sums, so each voxel gets their mean over its
+points (8 bytes a voxel each).
 """
 
 from __future__ import annotations
@@ -27,15 +31,16 @@ _HALF = 1 << (_BITS - 1)
 class VoxelMap:
     """Running voxel-centroid map in a local metric frame (float64 coordinates)."""
 
-    def __init__(self, voxel: float, chunk_points: int = 2_000_000, background: bool = True) -> None:
+    def __init__(self, voxel: float, chunk_points: int = 2_000_000, background: bool = True, attributes: int = 0) -> None:
         self.voxel = float(voxel)
+        self.attributes = int(attributes)  # number of per-point values averaged per voxel besides x, y, z
         self.chunk_points = int(chunk_points)
         self.background = background
         self._pending: Future | None = None
         self.keys = np.empty(0, np.int64)  # sorted
         # Sums axis by axis, 3 x N: merging writes whole 1-D columns (row-wise fancy indexing
         # of an N x 3 array was 5x slower, and every flush rewrites the whole map).
-        self.sums = np.empty((3, 0), np.float64)
+        self.sums = np.empty((3 + self.attributes, 0), np.float64)
         self.counts = np.empty(0, np.int64)
         self._buf: list[np.ndarray] = []
         self._keys: list[np.ndarray] = []
@@ -46,12 +51,16 @@ class VoxelMap:
         self.flush()
         return int(self.keys.shape[0])
 
-    def add(self, points: np.ndarray) -> None:
+    def add(self, points: np.ndarray, values: np.ndarray | None = None) -> None:
+        """Add N x 3 points; ``values`` (N x ``attributes``) their per-point attributes."""
         if self._final:
             raise RuntimeError("VoxelMap.add after centroids()")
         if len(points):
             pts = np.asarray(points, dtype=np.float64)
             self._keys.append(self._key(pts))
+            if self.attributes:
+                vals = np.asarray(values, dtype=np.float64).reshape(len(pts), self.attributes)
+                pts = np.column_stack([pts, vals])
             self._buf.append(pts)
             self._nbuf += len(pts)
         if self._nbuf >= self.chunk_points:
@@ -91,7 +100,7 @@ class VoxelMap:
         del bufs[:], keys_parts[:]
         uk, inv = np.unique(keys, return_inverse=True)
         del keys
-        sums = np.stack([np.bincount(inv, weights=pts[:, a], minlength=len(uk)) for a in range(3)])
+        sums = np.stack([np.bincount(inv, weights=pts[:, a], minlength=len(uk)) for a in range(pts.shape[1])])
         counts = np.bincount(inv, minlength=len(uk)).astype(np.int64)
         del pts, inv
         pos = np.searchsorted(self.keys, uk)
@@ -116,8 +125,8 @@ class VoxelMap:
         counts_out = np.empty(len(rest), np.int64)
         counts_out[slots], counts_out[rest] = counts[new], self.counts
         self.counts = counts_out
-        sums_out = np.empty((3, len(rest)), np.float64)
-        for a in range(3):
+        sums_out = np.empty((self.sums.shape[0], len(rest)), np.float64)
+        for a in range(self.sums.shape[0]):
             sums_out[a, slots], sums_out[a, rest] = sums[a, new], self.sums[a]
         self.sums = sums_out
 
@@ -126,7 +135,7 @@ class VoxelMap:
         self.flush()
         f = grid_m / self.voxel
         if abs(f - round(f)) > 1e-9 or round(f) < 1:
-            return grid_index(self.centroids() if self._final else self.sums.T / self.counts[:, None], grid_m)
+            return grid_index(self.centroids() if self._final else self.sums[:3].T / self.counts[:, None], grid_m)
         f = int(round(f))
         mask = (1 << _BITS) - 1
         k = self.keys
@@ -141,7 +150,12 @@ class VoxelMap:
         if not self._final:
             self.sums /= self.counts  # in place: the sums are not needed after this
             self._final = True
-        return self.sums.T
+        return self.sums[:3].T
+
+    def means(self) -> np.ndarray:
+        """The attributes' voxel means (``attributes`` x N, in key order); ends the map like :meth:`centroids`."""
+        self.centroids()
+        return self.sums[3:]
 
 
 def group_index(keys: np.ndarray) -> np.ndarray:

@@ -79,6 +79,43 @@ def deskew(preprocessor, sweep: Sweep, motion: np.ndarray | None, dt: float | No
     return pts
 
 
+class RangeKeeper:
+    """Deskewing that also says which of a sweep's points survive, so their intensities
+    and times can follow them into the map. KISS-ICP's preprocessor deskews, then keeps
+    points with ``min_range < |p| < max_range`` (tested on the deskewed point) and
+    returns only those. Here a preprocessor without limits does the same deskew and the
+    same test is applied to its output, which gives the identical points and their index."""
+
+    def __init__(self, kiss_config) -> None:  # noqa: ANN001 - KISSConfig, imported lazily
+        from kiss_icp.preprocess import Preprocessor
+
+        self.min_range, self.max_range = float(kiss_config.data.min_range), float(kiss_config.data.max_range)
+        # -1 and 1e30: every point passes, so output row k is input row k.
+        self.unlimited = Preprocessor(
+            max_range=1e30, min_range=-1.0, deskew=kiss_config.data.deskew, max_num_threads=kiss_config.registration.max_num_threads
+        )
+
+    def deskew(self, sweep: Sweep, motion: np.ndarray | None, dt: float | None, enabled: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(points as :func:`deskew` returns them, boolean index of the kept input points)."""
+        empty = np.empty(0, dtype=np.float64)
+        times = sweep.times
+        plain = (
+            not enabled or motion is None or not dt or dt <= 0.0 or times is None
+            or times.shape[0] != sweep.points.shape[0] or sweep.points.shape[0] == 0
+        )
+        t0, t1 = (0.0, 0.0) if plain else (float(times.min()), float(times.max()))
+        if plain or t1 - t0 <= 1e-6:
+            pts = self.unlimited.preprocess(sweep.points, empty, np.eye(4)) if sweep.points.shape[0] else np.empty((0, 3))
+        else:
+            pts = self.unlimited.preprocess(sweep.points, times.astype(np.float64), se3.scale(motion, (t1 - t0) / dt))
+        r = np.linalg.norm(pts, axis=1) if len(pts) else np.empty(0)
+        keep = (r < self.max_range) & (r > self.min_range)
+        pts = pts[keep]
+        if not plain and abs(t1) > 1e-9:
+            pts = se3.apply(se3.scale(motion, t1 / dt), pts)
+        return pts, keep
+
+
 def reference_offset(sweep: Sweep, enabled: bool = True) -> float:
     """Seconds from ``sweep.time`` to the time its deskewed cloud refers to (its last point's)."""
     if not enabled or sweep.times is None or sweep.times.shape[0] != sweep.points.shape[0] or sweep.times.shape[0] == 0:

@@ -28,9 +28,9 @@ from sitemap.registration.gps import GpsMeasurements, align, anchor_frame, fix_r
 from sitemap.registration.graph import KeyframeGraph, odometry_breaks, solve
 from sitemap.registration.loops import Submap, close_loops
 from sitemap.registration.mapping import VoxelMap, remove_outliers
-from sitemap.registration.odometry import Odometry, deskew, reference_offset, to_sweep_times
+from sitemap.registration.odometry import Odometry, RangeKeeper, reference_offset, to_sweep_times
 from sitemap.registration.sweepcache import SweepCache
-from sitemap.types import Trajectory
+from sitemap.types import Sweep, Trajectory
 
 ProgressFn = Callable[[str, int, int], None]
 """``progress(task, done, total)``; tasks: "odometry", "graph", "loops", "mapping"."""
@@ -45,6 +45,10 @@ class RegistrationResult:
     map_ecef: np.ndarray
     """N x 3 float64 registered, downsampled, filtered cloud in ECEF."""
     report: dict[str, Any] = field(default_factory=dict)
+    map_intensity: np.ndarray | None = None
+    """N float64: mean return intensity (LAS scale 0..65535; NaN where no sweep had one) of each map point's voxel."""
+    map_gps_time: np.ndarray | None = None
+    """N float64: mean time of each map point's returns on the GPS clock (t_lidar - time_offset_s), s."""
 
 
 @dataclass
@@ -119,6 +123,7 @@ def register(survey, config: RegisterConfig | None = None, progress: ProgressFn 
     cells = vm.cells(m.outlier_grid_m) if m.outlier_grid_m is not None else None
     cent = vm.centroids()
     keep = remove_outliers(cent, m.outlier_neighbors, m.outlier_std_ratio, weights=vm.counts, cells=cells)
+    intensity, gps_time = vm.means()[:, keep]
     del cells, vm
     # cent is the N x 3 view of 3 x N rows: gather whole rows (a strided row gather is slow)
     map_ecef = frame.enu_to_ecef(cent.T[:, keep].T)
@@ -127,7 +132,7 @@ def register(survey, config: RegisterConfig | None = None, progress: ProgressFn 
     timings["total"] = time.perf_counter() - t0
 
     report = _report(survey, cfg, geo, run, n_voxels, len(map_ecef), timings)
-    return RegistrationResult(traj, traj_enu, frame, map_ecef, report)
+    return RegistrationResult(traj, traj_enu, frame, map_ecef, report, intensity, gps_time)
 
 
 def georeference(
@@ -335,7 +340,10 @@ def map_pass(
     voxel map (ENU).
     """
     row_of = {int(idx): r for r, idx in enumerate(run.indices)}
-    vm = VoxelMap(cfg.mapping.voxel_m, cfg.mapping.chunk_points)
+    # Intensity and GPS time of every return ride along (their voxel means go into map.laz).
+    vm = VoxelMap(cfg.mapping.voxel_m, cfg.mapping.chunk_points, attributes=2)
+    keeper = RangeKeeper(odo.kiss.config)
+    offset = survey.config.time_offset_s
     n = len(survey)
     m = len(run.times)
     sweeps = cache.sweeps() if cache is not None else survey.sweeps(step=cfg.mapping.sweep_step)
@@ -344,12 +352,21 @@ def map_pass(
         if r is not None:
             a, b = (r, r + 1) if r + 1 < m else (r - 1, r)
             motion = se3.inv(enu_poses[a]) @ enu_poses[b]
-            pts = deskew(odo.kiss.preprocessor, sweep, motion, float(run.sweep_times[b] - run.sweep_times[a]), cfg.odometry.deskew)
-            vm.add(se3.apply(enu_poses[r], pts))
+            pts, kept = keeper.deskew(sweep, motion, float(run.sweep_times[b] - run.sweep_times[a]), cfg.odometry.deskew)
+            vm.add(se3.apply(enu_poses[r], pts), _point_values(sweep, kept, offset))
         progress("mapping", sweep.index + 1, n)
     progress("mapping", n, n)
     vm.flush()
     return vm
+
+
+def _point_values(sweep: Sweep, kept: np.ndarray, time_offset_s: float) -> np.ndarray:
+    """N x 2 (intensity, GPS-clock time) of the sweep's kept points; NaN intensity when it has none."""
+    n = int(kept.sum())
+    inten = sweep.intensity[kept] if sweep.intensity is not None and sweep.intensity.shape[0] == kept.shape[0] else np.full(n, np.nan)
+    timed = sweep.times is not None and sweep.times.shape[0] == kept.shape[0]
+    t = sweep.time + (sweep.times[kept] if timed else np.zeros(n))
+    return np.column_stack([inten, t - time_offset_s])
 
 
 def _stats(res: np.ndarray) -> dict[str, Any]:

@@ -3,10 +3,10 @@
 The mapping pass needs every sweep again (deskewed with the final trajectory), but
 decoding them again (LAZ decompression, bag deserialisation, cleaning) costs as much
 as a third of the odometry's own reading. The first pass therefore appends each used
-sweep's points and per-point times, as read, to one unlinked temporary file, and the
+sweep's points, per-point times and intensities, as read, to one unlinked temporary file, and the
 second pass reads them back with one ``pread`` each. The file lives in the page
 cache and on disk, not in the process's memory, so memory still does not grow with
-the number of sweeps (16 bytes a point on disk: 1 GB for 1,000 sweeps of 64k points).
+the number of sweeps (16 bytes a point on disk, 20 with intensities: 1 GB for 1,000 sweeps of 64k points).
 
 Coordinates are stored as float32: they are sensor-frame coordinates within the
 range limit (8 um spacing at 120 m), never absolute ones. Points farther than the
@@ -36,6 +36,7 @@ class _Entry:
     timed: bool
     time: float
     source: str
+    lit: bool = False  # intensities stored after the times
 
 
 class SweepCache:
@@ -75,6 +76,9 @@ class SweepCache:
         data = [pts.tobytes()]
         if timed:
             data.append(np.ascontiguousarray(sweep.times[keep], dtype=np.float32).tobytes())
+        lit = sweep.intensity is not None and sweep.intensity.shape[0] == sweep.points.shape[0]
+        if lit:
+            data.append(np.ascontiguousarray(sweep.intensity[keep], dtype=np.float32).tobytes())
         blob = b"".join(data)
         try:
             if os.pwrite(self._fd, blob, self._end) != len(blob):
@@ -85,7 +89,7 @@ class SweepCache:
                 "point TMPDIR elsewhere, or set register.mapping.cache_sweeps: false",
                 self._dir,
             ) from exc
-        self._entries[int(sweep.index)] = _Entry(self._end, int(pts.shape[0]), timed, float(sweep.time), sweep.source)
+        self._entries[int(sweep.index)] = _Entry(self._end, int(pts.shape[0]), timed, float(sweep.time), sweep.source, lit)
         self._end += len(blob)
 
     def indices(self) -> list[int]:
@@ -93,13 +97,14 @@ class SweepCache:
 
     def get(self, index: int) -> Sweep:
         e = self._entries[index]
-        size = e.n * (16 if e.timed else 12)
+        size = e.n * (12 + 4 * e.timed + 4 * e.lit)
         buf = os.pread(self._fd, size, e.offset)
         if len(buf) != size:
             raise OSError(f"sweep cache truncated at sweep {index}")
         pts = np.frombuffer(buf, dtype=np.float32, count=3 * e.n).reshape(-1, 3).astype(np.float64)
-        times = np.frombuffer(buf, dtype=np.float32, offset=12 * e.n).astype(np.float64) if e.timed else None
-        return Sweep(time=e.time, points=pts, times=times, source=e.source, index=index)
+        times = np.frombuffer(buf, dtype=np.float32, count=e.n, offset=12 * e.n).astype(np.float64) if e.timed else None
+        lit = np.frombuffer(buf, dtype=np.float32, count=e.n, offset=(12 + 4 * e.timed) * e.n).copy() if e.lit else None
+        return Sweep(time=e.time, points=pts, times=times, source=e.source, index=index, intensity=lit)
 
     def sweeps(self, indices: Iterable[int] | None = None) -> Iterator[Sweep]:
         """The stored sweeps (all, or those of ``indices`` that were stored), in index order."""
