@@ -102,6 +102,8 @@ def command(
         }
     )
 
+    plan.warnings[:] = name_areas_in_warnings(plan, grid)  # "area 0" -> 'area 0 ("Graben Leitung")'
+
     # Everything is rendered before anything is written: no partial plan directory.
     texts = {
         sd.plan_json: to_json(plan),
@@ -132,3 +134,19 @@ def infeasible_text(exc, grid) -> str:  # noqa: ANN001 - PlanningInfeasible, Sit
 
     lane = f", lane {exc.lane_id}" if exc.lane_id is not None else ""
     return f"{area_text(grid, exc.area_id, getattr(exc, 'polygon', None))}{lane}: {exc.constraint} constraint: {exc.message}"
+
+
+def name_areas_in_warnings(plan, grid) -> list[str]:  # noqa: ANN001 - Plan, SiteGrid
+    """Warnings that start with the planner's ``area N`` also get the placemark name(s): ``area 0 ("Graben Leitung")``."""
+    import re
+
+    from sitemap.layers.names import names_under
+
+    polygons = {a.id: a.polygon for a in plan.areas}
+    out = []
+    for w in plan.warnings:
+        m = re.match(r"area (\d+)\b", w)
+        names = names_under(grid, polygons.get(int(m.group(1)))) if m else []
+        quoted = ", ".join(f'"{n}"' for n in names)
+        out.append(f"area {m.group(1)} ({quoted}){w[m.end():]}" if names else w)
+    return out

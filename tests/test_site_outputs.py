@@ -134,3 +134,21 @@ def test_template_plans_as_written_on_the_site_it_was_made_for(tmp_path, buildin
         b = box(E0 + building[0], N0 + building[1], E0 + building[2], N0 + building[3])
         for area in plan["areas"]:
             assert not shape(area["polygon"]).intersects(b)
+
+
+def test_plan_warnings_name_the_placemark_beside_the_area_number():
+    from shapely.geometry import box as sbox
+
+    from pipelines.plan import name_areas_in_warnings
+    from planning.plan import Area
+
+    g = SiteGrid.from_bounds(CRS.from_epsg(32632), (E0, N0, E0 + 20.0, N0 + 10.0), 0.5)
+    X, _ = g.cell_centers()
+    g["dig_id"] = np.where(X < E0 + 10.0, 1, 2).astype(np.float32)
+    g.tags["dig_names"] = json.dumps({"1": "Grube West", "2": "Grube Ost"})
+
+    class P:  # the two attributes the function reads
+        areas = [Area(id=0, polygon=sbox(E0 + 1, N0 + 1, E0 + 9, N0 + 9), theta=0.0, main_axis=0.0)]
+        warnings = ["area 0: 2 base pose(s) may stand on ground an earlier pose can dig", "site-wide note"]
+
+    assert name_areas_in_warnings(P, g) == ['area 0 ("Grube West"): 2 base pose(s) may stand on ground an earlier pose can dig', "site-wide note"]
