@@ -36,7 +36,7 @@ from planning.digging.motions import (
     dump_motion,
     grading_sweeps,
 )
-from planning.digging.objective import ScoopObjective, check_zone
+from planning.digging.objective import ScoopObjective, check_zone, resolve_zone
 from planning.digging.optimizer import (
     SearchResult,
     bayesian_search,
@@ -71,18 +71,6 @@ __all__ = [
 ]
 
 METHODS = ("bo", "grid", "random", "exhaustive")
-
-
-def resolve_zone(machine: MachineProfile, zone: Zone | str) -> Zone:
-    """The zone object for a name (one-line error naming the known zones)."""
-    if isinstance(zone, Zone):
-        check_zone(zone)
-        return zone
-    for z in machine.zones:
-        if z.name == zone:
-            check_zone(z)
-            return z
-    raise SitemapError(f"machine profile has no zone '{zone}' (has: {', '.join(z.name for z in machine.zones)})")
 
 
 def plan_scoop(

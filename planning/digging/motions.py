@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
 
-from planning.digging.objective import ScoopObjective
+from planning.digging.objective import ScoopObjective, resolve_zone
 from planning.digging.scoop import Scoop, build_scoop
 from planning.soil import SoilState
 from sitemap.machine import MachineProfile, Zone
@@ -111,7 +111,6 @@ def dump_motion(
 ) -> Motion:
     """From the closed bucket at the scoop's end to the dump point (default: the dump zone's
     centre, or machine-frame ``(r, theta)``), the clearance above its ground."""
-    from planning.digging import resolve_zone
 
     z = resolve_zone(machine, dump_zone)
     r = 0.5 * (z.r_min + z.r_max) if r is None else r
@@ -136,7 +135,6 @@ def grading_sweeps(state: SoilState, pose: tuple[float, float, float], machine: 
     """Refinement sweeps over ``zone`` grown by ``grading_expansion`` (radially and in angle):
     each radially inward with the edge on the target (at most ``h_max`` deep), the cabin
     rotated by one bucket width between them. Each is evaluated on ``state`` as it is."""
-    from planning.digging import resolve_zone
 
     base = resolve_zone(machine, zone)
     dp = machine.digging

@@ -123,3 +123,15 @@ class ScoopObjective:
         local = Sweep(sw.x0 - bx, sw.y0 - by, sw.heading, sw.length, sw.width, sw.h_max, sw.v_max, sw.tan_pen)
         _, _, drag = sweep_cut(self._px[b], self._py[b], self._avail[b], local, self.res)
         return drag
+
+
+def resolve_zone(machine: MachineProfile, zone: Zone | str) -> Zone:
+    """The zone object for a name (one-line error naming the known zones)."""
+    if isinstance(zone, Zone):
+        check_zone(zone)
+        return zone
+    for z in machine.zones:
+        if z.name == zone:
+            check_zone(z)
+            return z
+    raise SitemapError(f"machine profile has no zone '{zone}' (has: {', '.join(z.name for z in machine.zones)})")

@@ -21,7 +21,7 @@ import numpy as np
 
 from sitemap.errors import SitemapError
 from sitemap.io.survey import Survey, SurveyConfig, load_survey_config
-from sitemap.io.sweeps import RawCloud, check_strictly_increasing, make_sweep, pick_time_field
+from sitemap.io.sweeps import RawCloud, check_strictly_increasing, make_sweep, pick_intensity_field, pick_time_field
 from sitemap.types import GpsFixes, Sweep
 
 CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
@@ -49,7 +49,8 @@ def decode_pointcloud2(msg: object) -> RawCloud:
     if not {"x", "y", "z"} <= fields.keys():
         raise ValueError(f"PointCloud2 has no x, y, z fields (fields: {', '.join(fields)})")
     tf = pick_time_field(list(fields))
-    wanted = ["x", "y", "z"] + ([tf] if tf else [])
+    inf = pick_intensity_field(list(fields))
+    wanted = ["x", "y", "z"] + ([tf] if tf else []) + ([inf] if inf else [])
     order = ">" if msg.is_bigendian else "<"  # type: ignore[attr-defined]
     formats = []
     for name in wanted:
@@ -70,7 +71,7 @@ def decode_pointcloud2(msg: object) -> RawCloud:
     rows = data[: height * row_step].reshape(height, row_step)[:, : width * step]
     rec = np.frombuffer(np.ascontiguousarray(rows).tobytes(), dtype=dtype)
     xyz = np.column_stack([rec["x"], rec["y"], rec["z"]]).astype(np.float64)
-    return RawCloud(xyz, np.array(rec[tf]) if tf else None, tf)
+    return RawCloud(xyz, np.array(rec[tf]) if tf else None, tf, np.array(rec[inf]) if inf else None)
 
 
 def navsatfix_columns(msgs: list[object]) -> dict[str, np.ndarray]:
