@@ -18,7 +18,7 @@ from shapely.geometry import Polygon
 
 from sitemap.machine import MachineProfile
 
-PLAN_SCHEMA_VERSION = "1.0.0"
+PLAN_SCHEMA_VERSION = "1.2.0"  # 1.2.0: optional `paths` reference to paths.json
 
 
 @dataclass
@@ -89,3 +89,7 @@ class Plan:
     metrics: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     config: dict[str, Any] = field(default_factory=dict)
+    # Navigation (planning.navigation): plan.json's `paths` reference to paths.json, and
+    # the legs themselves in paths.json's form (kept in memory for the drawings).
+    paths: dict[str, Any] | None = None
+    legs: list[dict[str, Any]] = field(default_factory=list)

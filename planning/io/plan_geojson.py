@@ -44,6 +44,19 @@ def _feature(geom, props: dict[str, Any]) -> dict[str, Any]:
     return {"type": "Feature", "geometry": mapping(geom), "properties": props}
 
 
+def _leg_features(plan: Plan, project) -> list[dict[str, Any]]:
+    """The navigation paths (paths.json) as lines, one per run of one direction:
+    forward green, reverse red (paper Fig. 16)."""
+    from planning.io.paths_json import runs
+
+    out = []
+    for leg in plan.legs:
+        for rev, pts in runs(leg):
+            props = {"kind": "leg", "from": leg["from"], "to": leg["to"], "reverse": rev, "stroke": "#d62728" if rev else "#2ca02c"}
+            out.append(_feature(project(LineString(pts)), props))
+    return out
+
+
 def plan_to_geojson(plan: Plan, zones: bool = True) -> dict[str, Any]:
     """The plan as a GeoJSON FeatureCollection dict (``zones=False`` leaves out the workspace zones)."""
     from planning.workspace import workspace_polygons
@@ -109,6 +122,7 @@ def plan_to_geojson(plan: Plan, zones: bool = True) -> dict[str, Any]:
                     feats.append(
                         _feature(project(poly), {"kind": "zone", "pose_index": p.index, "zone": name, "dig": flags[name].dig, "dump": flags[name].dump})
                     )
+    feats += _leg_features(plan, project)
     epsg = plan.crs.to_epsg()
     return {
         "type": "FeatureCollection",

@@ -243,6 +243,8 @@ def plan_to_dict(plan: Plan) -> dict[str, Any]:
         "metrics": json_safe(plan.metrics),
         "warnings": [str(w) for w in plan.warnings],
     }
+    if plan.paths is not None:
+        doc["paths"] = json_safe(plan.paths)
     return doc
 
 
@@ -337,6 +339,7 @@ def plan_from_dict(doc: dict[str, Any]) -> Plan:
         metrics=dict(doc["metrics"]),
         warnings=list(doc["warnings"]),
         config=dict(doc.get("config", {})),
+        paths=doc.get("paths"),
     )
 
 

@@ -113,6 +113,19 @@ def plan_to_kml(plan: Plan, zones: bool = True) -> simplekml.Kml:
                         pg.style.polystyle.color = _kml_colour(rgb, 70)
                         pg.style.linestyle.color = _kml_colour(rgb, 200)
 
+    if plan.legs:
+        from planning.io.paths_json import runs
+
+        f_legs = kml.newfolder(name="Navigation paths (forward green, reverse red)")
+        for leg in plan.legs:
+            for rev, pts in runs(leg):
+                a = np.asarray(pts, dtype=np.float64)
+                lo, la = lonlat(plan.crs, a[:, 0], a[:, 1])
+                ls = f_legs.newlinestring(name=f"{leg['from']} -> {leg['to']} {'reverse' if rev else 'forward'}", coords=list(zip(lo.tolist(), la.tolist())))
+                ls.altitudemode = simplekml.AltitudeMode.clamptoground
+                ls.style.linestyle.color = _kml_colour((214, 39, 40) if rev else (44, 160, 44), 255)
+                ls.style.linestyle.width = 2.0
+
     dumps = [ln for ln in plan.lanes if ln.dump_point is not None]
     if dumps:
         f_dump = kml.newfolder(name="Dump points")

@@ -42,6 +42,9 @@ FLIPPED_COLOUR = "#9467bd"
 MAX_FRONT_ZONES = 600  # above this many poses the per-pose front zones only blur the figure
 
 
+FORWARD_COLOUR, REVERSE_COLOUR = "#2ca02c", "#d62728"  # paper Fig. 16
+
+
 def _path(geom: BaseGeometry, ox: float, oy: float) -> MplPath:
     verts: list[np.ndarray] = []
     codes: list[np.ndarray] = []
@@ -171,6 +174,17 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
         ax.quiver(xs, ys, np.cos([p.yaw for p in poses]) * L, np.sin([p.yaw for p in poses]) * L, angles="xy", scale_units="xy", scale=1,
                   color="black", width=0.0025, zorder=6)
         ax.plot(xs[:1], ys[:1], "o", color="#2ca02c", ms=6, zorder=7)
+    if plan.legs:
+        from planning.io.paths_json import runs
+
+        for leg in plan.legs:
+            for rev, pts in runs(leg):
+                a = np.asarray(pts, dtype=np.float64)
+                ax.plot(a[:, 0] - ox, a[:, 1] - oy, color=REVERSE_COLOUR if rev else FORWARD_COLOUR, lw=1.1, zorder=5.5)
+        handles += [
+            Line2D([], [], color=FORWARD_COLOUR, lw=1.1, label="navigation path, forward"),
+            Line2D([], [], color=REVERSE_COLOUR, lw=1.1, label="navigation path, reverse"),
+        ]
     handles += [
         Line2D([], [], color=LANE_COLOUR, lw=2, alpha=0.6, label="lane"),
         Line2D([], [], color=FLIPPED_COLOUR, lw=2, alpha=0.6, label="flipped last lane"),

@@ -1,0 +1,314 @@
+"""One leg between two base poses: OMPL's RRT* over Reeds–Shepp curves with the cost of eq. 9.
+
+Known traps of OMPL's Python bindings, and what this module does about them:
+
+* a Python ``stateCost`` on ``StateCostIntegralObjective`` is never called, so the
+  objective subclasses ``OptimizationObjective`` and implements both ``stateCost``
+  and ``motionCost``;
+* RRT* does not stop on its first exact solution, so each trial runs under a
+  termination condition combining an iteration cap, cost convergence and a time cap;
+* OMPL's RNG is seeded once per process (:func:`seed_ompl`) before the first planner
+  exists, so a process planning the same legs in the same order gets the same paths
+  (the time cap is the one stop that can break this, on an overloaded machine).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from planning.navigation.config import NavigationConfig
+from planning.navigation.footprint import FootprintChecker
+from planning.navigation.occupancy import NavigationMap
+from planning.workspace import footprint_half_extents
+from sitemap.machine import MachineProfile
+
+_SEED: int | None = None
+DIRECT_BLOCKED = "the direct Reeds–Shepp curve is blocked"
+REASONS = {"blocked": "footprint on an obstacle or no-drive ground", "dug": "footprint on dug ground", "off_map": "footprint off the map"}
+
+
+def seed_ompl(seed: int) -> int:
+    """Seed OMPL's RNG once per process; later calls keep (and return) the first seed."""
+    global _SEED
+    if _SEED is None:
+        from ompl import util as ou
+
+        ou.setLogLevel(ou.LOG_ERROR)
+        ou.RNG.setSeed(int(seed))
+        _SEED = int(seed)
+    return _SEED
+
+
+@dataclass
+class LegResult:
+    """A planned leg. ``states``: (N, 3) x, y, yaw at ≤ ``interpolation_m``; ``reverse`` per state."""
+
+    solved: bool
+    states: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    reverse: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    length_m: float | None = None
+    cost: float | None = None
+    time_s: float = 0.0
+    trials: int = 0
+    reason: str | None = None
+    method: str | None = None  # "direct" (the Reeds–Shepp curve) or "rrtstar"
+    reeds_shepp_m: float | None = None  # obstacle-free lower bound on the length
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "solved": bool(self.solved),
+            "states": [
+                {"x_m": float(s[0]), "y_m": float(s[1]), "yaw_rad": float(s[2]), "reverse": bool(r)} for s, r in zip(self.states, self.reverse)
+            ],
+            "length_m": None if self.length_m is None else float(self.length_m),
+            "cost": None if self.cost is None else float(self.cost),
+            "time_s": float(self.time_s),
+            "trials": int(self.trials),
+            "reason": self.reason,
+            "method": self.method,
+            "reeds_shepp_m": None if self.reeds_shepp_m is None else float(self.reeds_shepp_m),
+        }
+
+
+class _Eq9:
+    """The state term of eq. 9: β_n·mean over footprint cells of exp(−γ_n·sdf_dug)."""
+
+    def __init__(self, nav: NavigationMap, machine: MachineProfile, cfg: NavigationConfig) -> None:
+        hl, hw = footprint_half_extents(machine, margin=False)
+        nu = max(2, int(math.ceil(2 * hl / cfg.cost_sample_m)))
+        nv = max(2, int(math.ceil(2 * hw / cfg.cost_sample_m)))
+        u = (np.arange(nu) + 0.5) / nu * 2 * hl - hl  # cell centres of the footprint
+        v = (np.arange(nv) + 0.5) / nv * 2 * hw - hw
+        uu, vv = np.meshgrid(u, v)
+        self.u, self.v = uu.ravel(), vv.ravel()
+        sdf = nav.sdf_dug()
+        self.active = bool(np.isfinite(sdf).any()) and cfg.beta_n > 0
+        self.field = cfg.beta_n * np.exp(-cfg.gamma_n * np.clip(sdf, -50.0, 50.0)) if self.active else None
+        t = nav.transform
+        self.x0, self.y1, self.res = float(t.c), float(t.f), float(t.a)
+        self.rows, self.cols = nav.shape
+        self.cache: dict[tuple[float, float, float], float] = {}
+
+    def __call__(self, x: float, y: float, yaw: float) -> float:
+        if not self.active:
+            return 0.0
+        key = (x, y, yaw)
+        hit = self.cache.get(key)
+        if hit is not None:
+            return hit
+        c, s = math.cos(yaw), math.sin(yaw)
+        px = x + c * self.u - s * self.v
+        py = y + s * self.u + c * self.v
+        col = np.clip(((px - self.x0) / self.res).astype(np.int64), 0, self.cols - 1)
+        row = np.clip(((self.y1 - py) / self.res).astype(np.int64), 0, self.rows - 1)
+        val = float(self.field[row, col].mean())
+        if len(self.cache) < 200_000:
+            self.cache[key] = val
+        return val
+
+
+def _xyyaw(s) -> tuple[float, float, float]:
+    return s.getX(), s.getY(), s.getYaw()
+
+
+class _Setup:
+    """OMPL objects of one leg (state space, validity, objective), built once for all trials."""
+
+    def __init__(self, nav: NavigationMap, machine: MachineProfile, cfg: NavigationConfig, start, goal) -> None:
+        from ompl import base as ob
+
+        self.cfg = cfg
+        self.rho = float(cfg.turning_radius_m or machine.turning_radius_m)
+        self.space = ob.ReedsSheppStateSpace(self.rho)
+        bx0, by0, bx1, by1 = nav.bounds
+        m = cfg.region_margin_m
+        lo_x, hi_x = max(min(start[0], goal[0]) - m, bx0), min(max(start[0], goal[0]) + m, bx1)
+        lo_y, hi_y = max(min(start[1], goal[1]) - m, by0), min(max(start[1], goal[1]) + m, by1)
+        b = ob.RealVectorBounds(2)
+        b.setLow(0, lo_x)
+        b.setHigh(0, max(hi_x, lo_x + 1e-6))
+        b.setLow(1, lo_y)
+        b.setHigh(1, max(hi_y, lo_y + 1e-6))
+        self.space.setBounds(b)
+        self.si = ob.SpaceInformation(self.space)
+        self.check = FootprintChecker(nav, footprint_half_extents(machine, margin=True), footprint_half_extents(machine, margin=False))
+        check = self.check
+        self.si.setStateValidityChecker(lambda s: check(s.getX(), s.getY(), s.getYaw()) is None)
+        self.si.setStateValidityCheckingResolution(cfg.check_step_m / self.space.getMaximumExtent())
+        self.si.setup()
+        self.state_cost = _Eq9(nav, machine, cfg)
+        self.start = self._state(*start)
+        self.goal = self._state(*goal)
+
+    def _state(self, x: float, y: float, yaw: float):
+        s = self.space.allocState()
+        s.setX(float(x))
+        s.setY(float(y))
+        s.setYaw(float(yaw))
+        return s
+
+    def motion_cost(self, a: tuple[float, float, float], b: tuple[float, float, float], d: float) -> float:
+        return self.cfg.alpha_n * d + 0.5 * d * (self.state_cost(*a) + self.state_cost(*b))
+
+    def objective(self):
+        from ompl import base as ob
+
+        setup = self
+
+        class Eq9Objective(ob.OptimizationObjective):
+            def stateCost(self, s):  # noqa: N802 - OMPL's name
+                return ob.Cost(setup.state_cost(*_xyyaw(s)))
+
+            def motionCost(self, s1, s2):  # noqa: N802 - OMPL's name
+                return ob.Cost(setup.motion_cost(_xyyaw(s1), _xyyaw(s2), setup.si.distance(s1, s2)))
+
+        return Eq9Objective(self.si)
+
+    def interpolate(self, waypoints: list, step: float, sub: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """States every ≤ ``step / sub`` m along the Reeds–Shepp curves between waypoints,
+        and the indices of those every ≤ ``step`` m (each waypoint among them)."""
+        out = [_xyyaw(waypoints[0])]
+        keep = [0]
+        tmp = self.space.allocState()
+        for s1, s2 in zip(waypoints[:-1], waypoints[1:]):
+            d = self.space.distance(s1, s2)
+            n = max(1, int(math.ceil(d / step - 1e-9))) * sub
+            for k in range(1, n + 1):
+                self.space.interpolate(s1, s2, k / n, tmp)
+                out.append(_xyyaw(tmp))
+                if k % sub == 0:
+                    keep.append(len(out) - 1)
+        return np.array(out, dtype=np.float64), np.array(keep, dtype=np.int64)
+
+    def first_invalid(self, states: np.ndarray) -> str | None:
+        for x, y, yaw in states:
+            why = self.check(x, y, yaw)
+            if why is not None:
+                return why
+        return None
+
+    def path_cost(self, states: np.ndarray) -> tuple[float, float]:
+        """(length, eq. 9 cost) of a densely interpolated path (straight chords between states)."""
+        seg = np.hypot(np.diff(states[:, 0]), np.diff(states[:, 1]))
+        cost = sum(self.motion_cost(tuple(a), tuple(b), float(d)) for a, b, d in zip(states[:-1], states[1:], seg))
+        return float(seg.sum()), float(cost)
+
+
+def _reverse_flags(states: np.ndarray) -> np.ndarray:
+    """Whether the machine drives backward out of each state (the last takes its predecessor's)."""
+    if len(states) < 2:
+        return np.zeros(len(states), dtype=bool)
+    d = np.diff(states[:, :2], axis=0)
+    mid = states[:-1, 2] + 0.5 * np.angle(np.exp(1j * (states[1:, 2] - states[:-1, 2])))
+    rev = d[:, 0] * np.cos(mid) + d[:, 1] * np.sin(mid) < 0
+    return np.append(rev, rev[-1])
+
+
+def leg_bounds(start, goal, machine: MachineProfile, cfg: NavigationConfig, margin: float | None = None) -> tuple[float, float, float, float]:
+    """The region a leg is planned in: the poses' bounding box grown by ``margin``
+    (default ``region_margin_m``) plus the footprint's reach (so a state on the region's
+    edge is still checked whole)."""
+    hl, hw = footprint_half_extents(machine, margin=True)
+    m = (cfg.region_margin_m if margin is None else margin) + math.hypot(hl, hw) + 1.0
+    return (min(start[0], goal[0]) - m, min(start[1], goal[1]) - m, max(start[0], goal[0]) + m, max(start[1], goal[1]) + m)
+
+
+def leg_map(nav: NavigationMap, start, goal, machine: MachineProfile, cfg: NavigationConfig, margin: float | None = None) -> NavigationMap:
+    return nav.crop(leg_bounds(start, goal, machine, cfg, margin))
+
+
+def plan_leg(
+    nav: NavigationMap,
+    start: tuple[float, float, float],
+    goal: tuple[float, float, float],
+    machine: MachineProfile | None = None,
+    cfg: NavigationConfig | None = None,
+    rrt: bool = True,
+) -> LegResult:
+    """Plan a drivable path from ``start`` to ``goal`` (x, y, yaw in the map's CRS, metres and radians).
+
+    Never raises for an infeasible leg: ``solved`` is False and ``reason`` says why
+    (start or goal invalid and on which layer, or no path within the trials).
+    ``rrt=False`` tries the direct Reeds–Shepp curve only.
+    """
+    from ompl import base as ob, geometric as og
+
+    machine = machine or MachineProfile()
+    cfg = cfg or NavigationConfig()
+    seed_ompl(cfg.seed)
+    t0 = time.perf_counter()
+    setup = _Setup(leg_map(nav, start, goal, machine, cfg, cfg.direct_margin_m if not rrt else None), machine, cfg, start, goal)
+    rs = float(setup.space.distance(setup.start, setup.goal))
+    res = LegResult(solved=False, reeds_shepp_m=rs)
+    for label, s in (("start", start), ("goal", goal)):
+        why = setup.check(*s)
+        if why is not None:
+            res.reason = f"{label} pose invalid: {REASONS[why]}"
+            res.time_s = time.perf_counter() - t0
+            return res
+
+    def finish(waypoints, method: str, trials: int) -> bool:
+        dense, keep = setup.interpolate(waypoints, cfg.interpolation_m, max(1, math.ceil(cfg.interpolation_m / cfg.recheck_step_m - 1e-9)))
+        if setup.first_invalid(dense) is not None:
+            return False
+        res.states, res.reverse = dense[keep], _reverse_flags(dense)[keep]
+        res.length_m = float(sum(setup.space.distance(a, b) for a, b in zip(waypoints[:-1], waypoints[1:])))
+        res.cost = setup.path_cost(dense)[1]
+        res.solved, res.method, res.trials, res.reason = True, method, trials, None
+        return True
+
+    if cfg.direct_first and setup.si.checkMotion(setup.start, setup.goal) and finish([setup.start, setup.goal], "direct", 0):
+        res.time_s = time.perf_counter() - t0
+        return res
+
+    if not rrt:
+        res.reason = DIRECT_BLOCKED
+        res.time_s = time.perf_counter() - t0
+        return res
+    last = "no path found within the iteration and time budget"
+    for trial in range(1, cfg.trials + 1):
+        pdef = ob.ProblemDefinition(setup.si)
+        pdef.setStartAndGoalStates(setup.start, setup.goal)
+        obj = setup.objective()
+        pdef.setOptimizationObjective(obj)
+        planner = og.RRTstar(setup.si)
+        planner.setRange(cfg.range_m)
+        planner.setProblemDefinition(pdef)
+        planner.setup()
+        t_trial = time.perf_counter()
+        history: list[tuple[int, float]] = []
+
+        def stop() -> bool:
+            it = planner.numIterations()
+            if it >= cfg.max_iterations or time.perf_counter() - t_trial > cfg.time_budget_s:
+                return True
+            if it % 50 == 0 and pdef.hasExactSolution():
+                c = float(planner.bestCost().value())
+                history.append((it, c))
+                old = [h for h in history if h[0] <= it - cfg.converge_iterations]
+                if old and old[-1][1] - c <= cfg.converge_rel * c:
+                    return True
+            return False
+
+        planner.solve(ob.PlannerTerminationCondition(stop))
+        if not pdef.hasExactSolution():
+            last = f"no path found in {trial} trial(s) of {cfg.max_iterations} iterations / {cfg.time_budget_s:g} s"
+            continue
+        path = pdef.getSolutionPath()
+        simp = og.PathSimplifier(setup.si, pdef.getGoal(), obj)
+        # reduceVertices only: OMPL's other shortcutters subdivide the path and cost
+        # thousands of Python validity calls for little length.
+        simp.reduceVertices(path)
+        waypoints = [setup.space.cloneState(path.getState(i)) for i in range(path.getStateCount())]
+        if finish(waypoints, "rrtstar", trial):
+            break
+        last = "every path found grazed an obstacle between its checked states"
+    else:
+        res.reason = last
+    res.time_s = time.perf_counter() - t0
+    return res
