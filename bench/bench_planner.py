@@ -433,6 +433,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--journal", type=Path, default=None, help="append each finished site here (JSON lines) and skip the sites already in it: a long run resumes where it stopped (default for --full: the results file with .journal.jsonl; delete it when the planner changes)")
     ap.add_argument("--ceilings", type=Path, nargs="*", default=None, metavar="RESULTS", help="only add the coverage ceilings of the low-coverage sites to these recorded results (no planning), then render")
     ap.add_argument("--render", action="store_true", help="only rewrite the markdown section from the recorded results")
+    ap.add_argument("--paths", action="store_true", help="also plan and re-check every leg between the full planner's poses (the results gain `navigation`)")
+    ap.add_argument("--paths-only", action="store_true", help="with --paths: only the full planner (no θ = φ, no zig-zag)")
+    ap.add_argument("--paths-reference", type=int, default=0, metavar="K", help="with --paths: re-plan K RRT* legs with one 20 s run each and record the length ratios")
     args = ap.parse_args(argv)
     if args.ceilings is not None:
         from planning.io.plan_json import json_safe
@@ -495,7 +498,9 @@ def main(argv: list[str] | None = None) -> int:
             for label, planner, opt in RUNS:
                 if args.no_fixed_axis and planner == "full" and not opt:
                     continue
-                spec = RunSpec(planner, machine, PlannerConfig(optimize_orientation=opt) if planner == "full" else None)
+                if args.paths_only and not (planner == "full" and opt):
+                    continue
+                spec = RunSpec(planner, machine, PlannerConfig(optimize_orientation=opt) if planner == "full" else None, paths=args.paths and planner == "full" and opt)
                 t0 = time.perf_counter()
                 have = done.get((ds, label), {})
                 todo = [x for x in sites if x.id not in have]
@@ -512,6 +517,12 @@ def main(argv: list[str] | None = None) -> int:
                 summaries.append(s)
                 console.print(f"{TITLES[ds]:<34} {label:<12} {len(sites):>4} sites  success {100 * (s['success_rate'] or 0):5.1f} %  {s['wall_s']:6.1f} s wall")
     wall = time.perf_counter() - t_all
+    if args.paths and args.paths_reference:
+        from planning.bench.navigation import reference_ratios
+
+        for s in summaries:
+            if s.get("navigation"):
+                s["navigation"]["reference_20s"] = reference_ratios(s, site_lists[s["dataset"]], machine, args.paths_reference)
     add_ceilings(summaries, site_lists.__getitem__, machine)
 
     ratios = paired_ratios(summaries)

@@ -46,6 +46,7 @@ def command(
         bool,
         typer.Option("--compare/--no-compare", help="With the full planner, also run it with the other orientation setting and the zig-zag baseline, side by side."),
     ] = True,
+    paths: Annotated[bool, typer.Option("--paths", help="Also plan every leg between the full planner's poses (navigation, RRT* over Reeds–Shepp) and re-check it; the results gain `navigation`.")] = False,
     config: ConfigOpt = None,
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
@@ -82,7 +83,12 @@ def command(
     if not sites:
         raise SitemapError(f"no {dataset} sites with a dig area", footprints)
     note = attribution(fp, windows)
-    spec = RunSpec(planner=planner, machine=machine, planner_config=planner_cfg, metrics=bench_cfg.metrics)
+    nav_cfg = None
+    if paths:
+        from planning.navigation import NavigationConfig
+
+        nav_cfg = load_model(NavigationConfig, config, section="navigation")
+    spec = RunSpec(planner=planner, machine=machine, planner_config=planner_cfg, metrics=bench_cfg.metrics, paths=paths, navigation=nav_cfg)
     # Every table shows the full planner beside what it adds to: θ = φ and the zig-zag.
     specs = [spec]
     if compare and planner == "full":

@@ -3,7 +3,9 @@
 Reads DIR/site.tif (bands excavation_mask, occupancy, elevation, traversable) and the
 machine profile; writes DIR/plan/plan.json (versioned schema, for the execution
 stack), DIR/plan/plan.geojson (QGIS), DIR/plan/plan.kml (Google Earth) and
-DIR/plan/plan.png (top view). When no lane pattern, start corner or orientation of
+DIR/plan/plan.png (top view), and DIR/plan/paths.json: the drivable path of every leg
+between consecutive base poses (docs/navigation.md; ``--no-paths`` skips it; a leg
+without a path is an error naming the pose pair unless ``--allow-partial``). When no lane pattern, start corner or orientation of
 some area satisfies its constraints (collision, dug ground, dumping), nothing is
 written and the message names the area, lane and constraint.
 
@@ -29,6 +31,8 @@ def command(
     preset: Annotated[Optional[str], typer.Option("--preset", help="Cost weights of eq. 3: bulk (pits) or trench.", show_default=False)] = None,
     no_orientation_opt: Annotated[bool, typer.Option("--no-orientation-opt", help="Lanes along each area's main axis (no search over θ).")] = False,
     no_zones: Annotated[bool, typer.Option("--no-zones", help="Leave the per-pose workspace zones out of plan.geojson and plan.kml (smaller files).")] = False,
+    no_paths: Annotated[bool, typer.Option("--no-paths", help="Skip the navigation paths between base poses (plan/paths.json).")] = False,
+    allow_partial: Annotated[bool, typer.Option("--allow-partial", help="Write the plan even if some legs have no path (they are listed as unsolved in paths.json).")] = False,
     config: ConfigOpt = None,
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
@@ -102,6 +106,12 @@ def command(
         }
     )
 
+    paths_text = None
+    if not no_paths:
+        from pipelines.navigate import plan_paths
+
+        paths_text = plan_paths(plan, grid, cfg, config, site_tif, allow_partial, ui)
+
     # Everything is rendered before anything is written: no partial plan directory.
     texts = {
         sd.plan_json: to_json(plan),
@@ -110,6 +120,8 @@ def command(
     }
     png = io.BytesIO()
     render_plan(plan, grid, title=f"{site_tif.parent.name}: {n} base poses, {len(plan.lanes)} lanes, {len(plan.cells)} cells").savefig(png, format="png")
+    if paths_text is not None:
+        texts = {sd.plan_dir / "paths.json": paths_text, **texts}
     for path, text in texts.items():
         write_text_atomic(path, text)
     write_bytes_atomic(sd.plan_png, png.getvalue())

@@ -44,6 +44,8 @@ class RunSpec:
     machine: MachineProfile = field(default_factory=MachineProfile)
     planner_config: Any = None  # planning.config.PlannerConfig for the full planner
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    paths: bool = False  # also plan and re-check every leg between the poses (planning.navigation)
+    navigation: Any = None  # planning.navigation.NavigationConfig (None: defaults)
 
     @property
     def orientation_optimization(self) -> bool:
@@ -95,6 +97,14 @@ def run_site(site: BenchSite, spec: RunSpec) -> dict[str, Any]:
     row.update(m.as_dict())
     row.update(extra)
     row["error"] = "; ".join(m.reasons) if m.reasons else None
+    if spec.paths:
+        from planning.bench.navigation import navigate_poses
+
+        try:
+            row["navigation"] = navigate_poses(site, poses, spec.machine, spec.navigation)
+        except Exception as exc:  # noqa: BLE001 - recorded, the site's planner result stands
+            row["navigation_error"] = f"{type(exc).__name__}: {exc}"
+            row["traceback"] = traceback.format_exc(limit=8)
     return row
 
 
@@ -197,6 +207,10 @@ def summarize(
         "max": float(max(times)) if times else None,
         "total": float(sum(times)) if times else None,
     }
+    if spec.paths:
+        from planning.bench.navigation import summarize_navigation
+
+        out["navigation"] = summarize_navigation(results)
     out["planner"] = spec.planner
     out["orientation_optimization"] = spec.orientation_optimization
     out["succeeded"] = len(ok)

@@ -164,7 +164,7 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
         xs = np.array([p.x for p in poses]) - ox
         ys = np.array([p.y for p in poses]) - oy
         ax.plot(xs, ys, color=DRIVE_COLOUR, lw=0.6, zorder=5)
-        if len(poses) <= MAX_FRONT_ZONES:  # the drive from stand to stand
+        if len(poses) <= MAX_FRONT_ZONES and not plan.legs:  # the drive from stand to stand (the legs' paths replace it)
             for a, b in zip(poses, poses[1:]):
                 ax.annotate("", xy=(b.x - ox, b.y - oy), xytext=(a.x - ox, a.y - oy),
                             arrowprops=dict(arrowstyle="-|>", color=DRIVE_COLOUR, lw=1.0, shrinkA=1, shrinkB=1, mutation_scale=9), zorder=6.5)
@@ -180,7 +180,7 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
         for leg in plan.legs:
             for rev, pts in runs(leg):
                 a = np.asarray(pts, dtype=np.float64)
-                ax.plot(a[:, 0] - ox, a[:, 1] - oy, color=REVERSE_COLOUR if rev else FORWARD_COLOUR, lw=1.1, zorder=5.5)
+                ax.plot(a[:, 0] - ox, a[:, 1] - oy, color=REVERSE_COLOUR if rev else FORWARD_COLOUR, lw=1.4, zorder=6.8)
         handles += [
             Line2D([], [], color=FORWARD_COLOUR, lw=1.1, label="navigation path, forward"),
             Line2D([], [], color=REVERSE_COLOUR, lw=1.1, label="navigation path, reverse"),

@@ -105,7 +105,7 @@ class NavigationMap:
         c1 = max(min(int(math.ceil((x1 - t.c) / t.a)), cols), c0 + 1)
         r0 = min(max(int(math.floor((y1 - t.f) / t.e)), 0), rows - 1)
         r1 = max(min(int(math.ceil((y0 - t.f) / t.e)), rows), r0 + 1)
-        tr = t * Affine.translation(c0, r0)
+        tr = t @ Affine.translation(c0, r0)
         ext = self.extent.intersection(box(tr.c, tr.f + t.e * (r1 - r0), tr.c + t.a * (c1 - c0), tr.f))
         return replace(
             self,

@@ -1,0 +1,59 @@
+"""`sitemap plan`'s navigation step: a drivable path for every leg of the plan (docs/navigation.md)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from sitemap.errors import SitemapError
+
+
+def plan_paths(plan: Any, grid: Any, planner_cfg: Any, config: Path | None, site_tif: Path, allow_partial: bool, ui: Any) -> str:
+    """Plan every leg, attach the legs and the plan.json reference to ``plan``; paths.json's text.
+
+    An unsolved leg raises a one-line SitemapError naming it, unless ``allow_partial``.
+    """
+    from planning.io.paths_json import paths_doc, paths_text
+    from planning.navigation import NavigationConfig, map_from_site_grid, plan_legs
+    from planning.navigation.check import Recheck, recheck_states
+    from planning.navigation.planner import seed_ompl
+    from sitemap.config import load_model
+
+    cfg = load_model(NavigationConfig, config, section="navigation")
+    nav = map_from_site_grid(grid, drive_on_dump=planner_cfg.drive_on_dump, block_boundary=cfg.block_boundary, bridge_gaps_m=planner_cfg.bridge_scan_gaps_m)
+    seed = seed_ompl(cfg.seed)
+    checked = Recheck()
+
+    def on_leg(leg) -> None:
+        nonlocal checked
+        r = leg.result
+        if r.solved:
+            tol = max(cfg.dug_tolerance_m, nav.resolution * 2**0.5 * 1.01)
+            checked += recheck_states(r.states, nav, leg.dug, plan.machine, tol)
+        ui.debug(f"leg {leg.from_index} -> {leg.to_index}: {'solved' if r.solved else 'UNSOLVED'} ({r.method or r.reason}), {r.time_s:.2f} s")
+
+    with ui.progress() as prog:
+        task = prog.add_task("navigation", total=max(len(plan.base_poses) - 1, 0))
+        legs = plan_legs(plan, nav, cfg, on_leg=lambda leg: (on_leg(leg), prog.advance(task)))
+    bad = [leg for leg in legs if not leg.result.solved]
+    if checked.invalid:
+        # The planner's checker is conservative; a re-check failure is a bug, never shipped.
+        raise SitemapError(f"navigation re-check found {checked.invalid} invalid state(s) of {checked.states}; no plan written", site_tif)
+    if bad and not allow_partial:
+        first = bad[0]
+        raise SitemapError(
+            f"no path for leg {first.from_index} -> {first.to_index} (base poses {first.from_index} and {first.to_index}): {first.result.reason}"
+            + (f"; {len(bad) - 1} more unsolved leg(s)" if len(bad) > 1 else "")
+            + "; nothing written (--allow-partial writes the plan anyway)",
+            site_tif,
+        )
+    for leg in bad:
+        plan.warnings.append(f"no path for leg {leg.from_index} -> {leg.to_index}: {leg.result.reason}")
+    dicts = [leg.as_dict() for leg in legs]
+    doc = paths_doc(dicts, seed, cfg.model_dump(mode="json"), plan.crs.to_wkt())
+    doc["summary"]["recheck"] = {"states": checked.states, "invalid": checked.invalid, "step_m": 0.05}
+    plan.legs = dicts
+    plan.paths = {"file": "paths.json", "legs": len(legs), "solved": len(legs) - len(bad), "seed": seed}
+    solved = len(legs) - len(bad)
+    ui.info(f"navigation: {solved}/{len(legs)} leg(s) solved, {doc['summary']['length_m']:.1f} m; re-check: {checked.invalid} invalid of {checked.states} states")
+    return paths_text(doc)
