@@ -28,8 +28,7 @@ def plan_paths(plan: Any, grid: Any, planner_cfg: Any, config: Path | None, site
         nonlocal checked
         r = leg.result
         if r.solved:
-            tol = max(cfg.dug_tolerance_m, nav.resolution * 2**0.5 * 1.01)
-            checked += recheck_states(r.states, nav, leg.dug, plan.machine, tol)
+            checked += recheck_states(r.states, nav, leg.dug, plan.machine, leg.dug_tolerance_m, dug_core=leg.dug_core)
         ui.debug(f"leg {leg.from_index} -> {leg.to_index}: {'solved' if r.solved else 'UNSOLVED'} ({r.method or r.reason}), {r.time_s:.2f} s")
 
     with ui.progress() as prog:

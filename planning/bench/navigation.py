@@ -48,12 +48,11 @@ def navigate_poses(site: BenchSite, poses: np.ndarray, machine: MachineProfile, 
     plan = _plan(site, poses, machine)
     checked = Recheck()
     rows: list[dict[str, Any]] = []
-    tol = max(cfg.dug_tolerance_m, nav.resolution * math.sqrt(2.0) * 1.01)
 
     def on_leg(leg) -> None:
         nonlocal checked
         r = leg.result
-        rc = recheck_states(r.states, nav, leg.dug, machine, tol) if r.solved else Recheck()
+        rc = recheck_states(r.states, nav, leg.dug, machine, leg.dug_tolerance_m, dug_core=leg.dug_core) if r.solved else Recheck()
         checked += rc
         rows.append(
             {

@@ -90,9 +90,17 @@ def _blocked_parts(nav: NavigationMap, around: tuple[float, float, float, float]
 
 
 def recheck_states(
-    states: np.ndarray, nav: NavigationMap, dug: BaseGeometry | None, machine: MachineProfile, dug_tolerance_m: float, step: float = 0.05
+    states: np.ndarray,
+    nav: NavigationMap,
+    dug: BaseGeometry | None,
+    machine: MachineProfile,
+    dug_tolerance_m: float,
+    step: float = 0.05,
+    dug_core: BaseGeometry | None = None,
 ) -> Recheck:
-    """Counts of re-sampled states in collision, on dug ground or off the map."""
+    """Counts of re-sampled states in collision, on dug ground or off the map.
+
+    ``dug_core``: ``dug`` already eroded by ``dug_tolerance_m`` (saves the buffer)."""
     dense = resample(states, step)
     out = Recheck(states=len(dense))
     if len(dense) == 0:
@@ -110,7 +118,7 @@ def recheck_states(
         hit[np.unique(idx[0])] = True
     on_dug = np.zeros(len(dense), dtype=bool)
     if dug is not None and not dug.is_empty:
-        core = dug.buffer(-dug_tolerance_m)
+        core = dug_core if dug_core is not None else dug.buffer(-dug_tolerance_m)
         if not core.is_empty:
             shapely.prepare(core)
             hl0, hw0 = footprint_half_extents(machine, margin=False)

@@ -64,6 +64,8 @@ class Leg:
     to_index: int
     result: LegResult
     dug: BaseGeometry | None = field(default=None, repr=False)
+    dug_core: BaseGeometry | None = field(default=None, repr=False)  # eroded by the leg map's tolerance
+    dug_tolerance_m: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
         return {"from": int(self.from_index), "to": int(self.to_index), **self.result.as_dict()}
@@ -89,13 +91,13 @@ def plan_legs(
         res = None
         if cfg.direct_first:
             # Most legs back up along a lane: the direct curve on a small map settles them.
-            small = nav.crop(leg_bounds(start, goal, plan.machine, cfg, cfg.direct_margin_m)).with_dug(dug, cfg.dug_tolerance_m)
-            res = plan_leg(small, start, goal, plan.machine, cfg, rrt=False)
+            leg_nav = nav.crop(leg_bounds(start, goal, plan.machine, cfg, cfg.direct_margin_m)).with_dug(dug, cfg.dug_tolerance_m)
+            res = plan_leg(leg_nav, start, goal, plan.machine, cfg, rrt=False)
         if res is None or (not res.solved and res.reason == DIRECT_BLOCKED):
             leg_nav = nav.crop(leg_bounds(start, goal, plan.machine, cfg)).with_dug(dug, cfg.dug_tolerance_m)
             res = plan_leg(leg_nav, start, goal, plan.machine, cfg)
         res.time_s = time.perf_counter() - t0  # with the leg's map
-        leg = Leg(a.index, b.index, res, dug)
+        leg = Leg(a.index, b.index, res, dug, leg_nav.dug_core, leg_nav.dug_tolerance_m)
         legs.append(leg)
         if on_leg:
             on_leg(leg)

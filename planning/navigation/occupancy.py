@@ -44,7 +44,7 @@ class NavigationMap:
     blocked_geom: BaseGeometry | None = None  # vector form of `blocked` inside the extent (re-check)
     dug_geom: BaseGeometry | None = None  # the dug region itself (not eroded)
     dug_tolerance_m: float = 0.0
-    _sdf: np.ndarray | None = field(default=None, repr=False)
+    dug_core: BaseGeometry | None = None  # dug_geom eroded by dug_tolerance_m: what a footprint may not overlap
     _edt: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     @property
@@ -60,32 +60,34 @@ class NavigationMap:
     # -- derived rasters (lazy, cached) --------------------------------------------------
     def edt(self, layer: str) -> np.ndarray:
         """Distance (m) from each cell centre to the nearest centre of a ``layer`` cell
-        (cells beyond the grid count as blocked)."""
+        (for ``blocked``, cells beyond the grid count as blocked)."""
         if layer not in self._edt:
             m = getattr(self, layer)
-            if layer == "blocked":
-                m = np.pad(m, 1, constant_values=True)
-                d = ndimage.distance_transform_edt(~m, sampling=self.resolution)[1:-1, 1:-1] if m.any() else np.full(self.shape, np.inf)
+            res = self.resolution
+            if layer == "blocked" and not m.any():
+                # Nothing inside: the distance to the cells just beyond the grid's edge.
+                rows, cols = self.shape
+                r = np.arange(rows, dtype=np.float64)
+                c = np.arange(cols, dtype=np.float64)
+                d = np.minimum.outer(np.minimum(r + 1, rows - r), np.minimum(c + 1, cols - c)) * res
+            elif layer == "blocked":
+                d = ndimage.distance_transform_edt(~np.pad(m, 1, constant_values=True), sampling=res)[1:-1, 1:-1]
             else:
-                d = ndimage.distance_transform_edt(~m, sampling=self.resolution) if m.any() else np.full(self.shape, np.inf)
+                d = ndimage.distance_transform_edt(~m, sampling=res) if m.any() else np.full(self.shape, np.inf)
             self._edt[layer] = d
         return self._edt[layer]
 
     def sdf_dug(self) -> np.ndarray:
-        """Signed distance (m) to the dug cells: positive outside, negative inside, +inf if none."""
-        if self._sdf is None:
-            if not self.dug.any():
-                self._sdf = np.full(self.shape, np.inf)
-            else:
-                outside = ndimage.distance_transform_edt(~self.dug, sampling=self.resolution)
-                inside = ndimage.distance_transform_edt(self.dug, sampling=self.resolution)
-                self._sdf = np.where(self.dug, -inside, outside)
-        return self._sdf
+        """Distance (m) to the dug cells, +inf if none. Clipped at 0 inside them: a valid
+        footprint overlaps dug cells by at most the tolerance, so the negative side is
+        never needed and costs a second distance transform."""
+        return self.edt("dug")
 
     def with_dug(self, dug: BaseGeometry | None, tolerance_m: float) -> NavigationMap:
         """This map with ``dug`` (a polygon in the map's CRS) as the dug ground of the leg."""
         t = max(float(tolerance_m), self.resolution * math.sqrt(2.0) * 1.01)
         mask = np.zeros(self.shape, dtype=bool)
+        core = None
         if dug is not None and not dug.is_empty:
             core = dug.buffer(-t)
             if not core.is_empty:
@@ -93,7 +95,7 @@ class NavigationMap:
                 mask = features.rasterize([(core, 1)], out_shape=self.shape, transform=self.transform, all_touched=True, dtype="uint8").astype(bool)
         else:
             dug = None
-        return replace(self, dug=mask, dug_geom=dug, dug_tolerance_m=t, _sdf=None, _edt={k: v for k, v in self._edt.items() if k == "blocked"})
+        return replace(self, dug=mask, dug_geom=dug, dug_core=core, dug_tolerance_m=t, _edt={k: v for k, v in self._edt.items() if k == "blocked"})
 
     def crop(self, bounds: tuple[float, float, float, float]) -> NavigationMap:
         """The part of the map inside ``bounds`` (whole cells; at least one). A leg's
@@ -114,7 +116,6 @@ class NavigationMap:
             blocked=self.blocked[r0:r1, c0:c1],
             dug=self.dug[r0:r1, c0:c1],
             extent=ext,
-            _sdf=None,
             _edt={},
         )
 

@@ -88,7 +88,7 @@ class _Eq9:
         self.u, self.v = uu.ravel(), vv.ravel()
         sdf = nav.sdf_dug()
         self.active = bool(np.isfinite(sdf).any()) and cfg.beta_n > 0
-        self.field = cfg.beta_n * np.exp(-cfg.gamma_n * np.clip(sdf, -50.0, 50.0)) if self.active else None
+        self.field = cfg.beta_n * np.exp(-cfg.gamma_n * np.minimum(sdf, 50.0)) if self.active else None
         t = nav.transform
         self.x0, self.y1, self.res = float(t.c), float(t.f), float(t.a)
         self.rows, self.cols = nav.shape
@@ -258,7 +258,7 @@ def plan_leg(
             return False
         res.states, res.reverse = dense[keep], _reverse_flags(dense)[keep]
         res.length_m = float(sum(setup.space.distance(a, b) for a, b in zip(waypoints[:-1], waypoints[1:])))
-        res.cost = setup.path_cost(dense)[1]
+        res.cost = setup.path_cost(res.states)[1]  # at ≤ interpolation_m: the trapezoid rule is plenty
         res.solved, res.method, res.trials, res.reason = True, method, trials, None
         return True
 
