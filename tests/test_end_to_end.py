@@ -84,3 +84,47 @@ def test_plan_covers_the_dig_area_and_keeps_clear_of_the_fence(site: Path, truth
     xmin, ymin, xmax, ymax = truth.world.features["bounds"]
     assert all(xmin <= f.centroid.x <= xmax and ymin <= f.centroid.y <= ymax for f in feet)
     assert not any(Point(f.centroid.x, f.centroid.y).within(truth.world.features["pit"]) for f in feet)
+
+
+def test_navigation_paths_avoid_the_fence_and_the_dug_lane(site: Path, truth) -> None:
+    """Every leg of paths.json, in the simulator's frame: the footprint (with margin) never
+    touches the fence, and (without margin, up to the 0.15 m crest tolerance) never stands
+    on design ground an earlier stand dug and no later stand reaches."""
+    import shapely
+    from pyproj import CRS
+
+    from planning.io.plan_json import lonlat, true_headings_deg
+    from planning.workspace import footprint_polygon, points_in_dig_zones
+    from sitemap.machine import MachineProfile
+
+    machine = MachineProfile()
+    plan = json.loads((site / "plan" / "plan.json").read_text())
+    paths = json.loads((site / "plan" / "paths.json").read_text())
+    assert plan["paths"]["file"] == "paths.json" and all(leg["solved"] for leg in paths["legs"])
+    crs = CRS.from_wkt(plan["site"]["crs"]["wkt"])
+    frame = truth.world.frame
+    h = float(np.mean([p["height_ellipsoidal_m"] for p in plan["base_poses"]]))
+
+    def to_enu(x, y, yaw):
+        lon, lat = lonlat(crs, np.asarray(x), np.asarray(y))
+        hd = true_headings_deg(crs, np.asarray(x), np.asarray(y), np.asarray(yaw))
+        enu = frame.lla_to_enu(lat, lon, np.full(len(lat), h))
+        return enu[:, 0], enu[:, 1], np.radians(90.0 - hd)
+
+    pe, pn, pyaw = to_enu([p["x_m"] for p in plan["base_poses"]], [p["y_m"] for p in plan["base_poses"]], [p["yaw_rad"] for p in plan["base_poses"]])
+    dig = truth.world.features["design"]["dig"]
+    fence = truth.world.features["fence"][0]
+    x0, y0, x1, y1 = dig.bounds
+    gx, gy = np.meshgrid(np.arange(x0, x1, 0.1), np.arange(y0, y1, 0.1))
+    inside = shapely.contains_xy(dig, gx.ravel(), gy.ravel())
+    gx, gy = gx.ravel()[inside], gy.ravel()[inside]
+    reach = np.array([points_in_dig_zones(machine, e, n, a, gx, gy) for e, n, a in zip(pe, pn, pyaw)])
+    last = np.where(reach.any(axis=0), len(pe) - 1 - np.argmax(reach[::-1], axis=0), -1)
+    for leg in paths["legs"]:
+        s = leg["states"]
+        e, n, a = to_enu([q["x_m"] for q in s], [q["y_m"] for q in s], [q["yaw_rad"] for q in s])
+        dug = (last >= 0) & (last < leg["to"])
+        for ei, ni, ai in zip(e, n, a):
+            assert not footprint_polygon(machine, ei, ni, ai, margin=True).intersects(fence)
+            foot = footprint_polygon(machine, ei, ni, ai, margin=False).buffer(-0.15)
+            assert not shapely.contains_xy(foot, gx[dug], gy[dug]).any()

@@ -236,10 +236,10 @@ def test_sitemap_plan_writes_all_four_files_for_the_paper_pit(tmp_path: Path):
     from planning.workspace import footprint_polygon
 
     pit_site(tmp_path)
-    res = _run(["plan", "--site", str(tmp_path), "--quiet"])
+    res = _run(["plan", "--site", str(tmp_path), "--quiet", "--no-paths"])  # navigation: tests/test_navigation.py
     assert res.exit_code == 0, res.output
     out = tmp_path / "plan"
-    assert sorted(p.name for p in out.iterdir()) == ["paths.json", "plan.geojson", "plan.json", "plan.kml", "plan.png"]
+    assert sorted(p.name for p in out.iterdir()) == ["plan.geojson", "plan.json", "plan.kml", "plan.png"]
     doc = json.loads((out / "plan.json").read_text())
     validate(doc)  # a real planner run follows the schema
     assert doc["site"]["grid"]["resolution_m"] == pytest.approx(0.1) and doc["site"]["crs"]["epsg"] == 32632

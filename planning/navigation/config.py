@@ -35,7 +35,7 @@ class NavigationConfig(BaseModel):
     converge_iterations: int = Field(400, ge=10)
     converge_rel: float = Field(0.01, ge=0)
     time_budget_s: float = Field(2.0, gt=0, description="per trial")
-    range_m: float = Field(6.0, gt=0, description="RRT* extension length")
+    range_m: float = Field(3.0, gt=0, description="RRT* extension length (short edges: fewer Python validity calls, better in narrow passages)")
     direct_first: bool = Field(True, description="use the obstacle-free Reeds–Shepp curve when it is valid (the length lower bound)")
 
     # Geometry of the checks
@@ -47,6 +47,10 @@ class NavigationConfig(BaseModel):
     )
     cost_sample_m: float = Field(0.5, gt=0, description="spacing of the footprint cells averaged in the dug-ground term")
     region_margin_m: float = Field(20.0, gt=0, description="the state space is the poses' bounding box grown by this (clipped to the map)")
+    # Trial k samples the box grown by region_margins_m[k] (the last entry repeats, capped
+    # at region_margin_m): most legs are local, and a small box puts RRT*'s samples where
+    # the manoeuvre is; later trials widen it for detours.
+    region_margins_m: list[float] = Field(default_factory=lambda: [5.0, 5.0, 10.0, 10.0, 20.0])
     # The boundary band (mask code 5, 0.5 m outside each dig edge) bans dumping; the global
     # planner's stands stand on it to dig the edge, so blocking it strands them.
     block_boundary: bool = Field(False, description="treat the boundary band (mask code 5) as no-drive")

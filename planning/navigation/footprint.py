@@ -41,6 +41,7 @@ class _Layer:
         half = self.a / k
         self.cover = [-self.a + half * (2 * i + 1) for i in range(k)]
         self.cover_r = math.hypot(half, self.b)
+        self.circum = math.hypot(self.a, self.b)
         n = max(2, k + 1)
         self.inner = [-(self.a - self.b) + 2 * (self.a - self.b) * i / (n - 1) for i in range(n)]
 
@@ -89,6 +90,8 @@ class FootprintChecker:
         return 0.0
 
     def _free(self, L: _Layer, x: float, y: float, yaw: float, r: int, c: int) -> bool:
+        if float(L.edt[r, c]) > L.circum + 2.0 * self.h:  # the circumscribed disc is clear: one lookup
+            return True
         cs, sn = math.cos(yaw), math.sin(yaw)
         # Accept: the discs covering the rectangle are all clear.
         ok = True

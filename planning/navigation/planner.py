@@ -119,14 +119,14 @@ def _xyyaw(s) -> tuple[float, float, float]:
 class _Setup:
     """OMPL objects of one leg (state space, validity, objective), built once for all trials."""
 
-    def __init__(self, nav: NavigationMap, machine: MachineProfile, cfg: NavigationConfig, start, goal) -> None:
+    def __init__(self, nav: NavigationMap, machine: MachineProfile, cfg: NavigationConfig, start, goal, margin: float | None = None) -> None:
         from ompl import base as ob
 
         self.cfg = cfg
         self.rho = float(cfg.turning_radius_m or machine.turning_radius_m)
         self.space = ob.ReedsSheppStateSpace(self.rho)
         bx0, by0, bx1, by1 = nav.bounds
-        m = cfg.region_margin_m
+        m = cfg.region_margin_m if margin is None else margin
         lo_x, hi_x = max(min(start[0], goal[0]) - m, bx0), min(max(start[0], goal[0]) + m, bx1)
         lo_y, hi_y = max(min(start[1], goal[1]) - m, by0), min(max(start[1], goal[1]) + m, by1)
         b = ob.RealVectorBounds(2)
@@ -242,7 +242,7 @@ def plan_leg(
     cfg = cfg or NavigationConfig()
     seed_ompl(cfg.seed)
     t0 = time.perf_counter()
-    setup = _Setup(leg_map(nav, start, goal, machine, cfg, cfg.direct_margin_m if not rrt else None), machine, cfg, start, goal)
+    setup = _Setup(leg_map(nav, start, goal, machine, cfg, cfg.direct_margin_m), machine, cfg, start, goal, cfg.direct_margin_m)
     rs = float(setup.space.distance(setup.start, setup.goal))
     res = LegResult(solved=False, reeds_shepp_m=rs)
     for label, s in (("start", start), ("goal", goal)):
@@ -271,7 +271,12 @@ def plan_leg(
         res.time_s = time.perf_counter() - t0
         return res
     last = "no path found within the iteration and time budget"
+    setups: dict[float, _Setup] = {}
     for trial in range(1, cfg.trials + 1):
+        margin = min(cfg.region_margins_m[min(trial, len(cfg.region_margins_m)) - 1] if cfg.region_margins_m else cfg.region_margin_m, cfg.region_margin_m)
+        if margin not in setups:
+            setups[margin] = _Setup(leg_map(nav, start, goal, machine, cfg, margin), machine, cfg, start, goal, margin)
+        setup = setups[margin]
         pdef = ob.ProblemDefinition(setup.si)
         pdef.setStartAndGoalStates(setup.start, setup.goal)
         obj = setup.objective()
