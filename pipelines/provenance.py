@@ -74,8 +74,8 @@ def rasterize_options(bounds: Any = None, cog: bool = False) -> dict[str, Any]:
     return {"bounds": bounds, "cog": bool(cog)}
 
 
-def plan_options(no_zones: bool = False) -> dict[str, Any]:
-    return {"no_zones": bool(no_zones)}
+def plan_options(no_zones: bool = False, no_paths: bool = False) -> dict[str, Any]:
+    return {"no_zones": bool(no_zones), "no_paths": bool(no_paths)}
 
 
 def read_record(sf: StageFiles) -> dict[str, Any] | None:

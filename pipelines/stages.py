@@ -72,7 +72,7 @@ STAGES: tuple[Stage, ...] = (
     Stage(
         "plan",
         "pipelines.plan",
-        {"plan_dir": "plan", "plan_json": "plan/plan.json", "plan_geojson": "plan/plan.geojson", "plan_kml": "plan/plan.kml", "plan_png": "plan/plan.png"},
+        {"plan_dir": "plan", "plan_json": "plan/plan.json", "plan_geojson": "plan/plan.geojson", "plan_kml": "plan/plan.kml", "plan_png": "plan/plan.png", "plan_paths": "plan/paths.json"},
         in_run=True,
         run_inputs=("site_tif",),
         run_outputs=("plan_json",),

@@ -38,6 +38,9 @@ FLIPPED_COLOUR = "#9467bd"
 MAX_FRONT_ZONES = 600  # above this many poses the per-pose front zones only blur the figure
 
 
+FORWARD_COLOUR, REVERSE_COLOUR = "#2ca02c", "#d62728"  # paper Fig. 16
+
+
 def _path(geom: BaseGeometry, ox: float, oy: float) -> MplPath:
     verts: list[np.ndarray] = []
     codes: list[np.ndarray] = []
@@ -157,7 +160,7 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
         xs = np.array([p.x for p in poses]) - ox
         ys = np.array([p.y for p in poses]) - oy
         ax.plot(xs, ys, color=DRIVE_COLOUR, lw=0.6, zorder=5)
-        if len(poses) <= MAX_FRONT_ZONES:  # the drive from stand to stand
+        if len(poses) <= MAX_FRONT_ZONES and not plan.legs:  # the drive from stand to stand (the legs' paths replace it)
             for a, b in zip(poses, poses[1:]):
                 ax.annotate("", xy=(b.x - ox, b.y - oy), xytext=(a.x - ox, a.y - oy),
                             arrowprops=dict(arrowstyle="-|>", color=DRIVE_COLOUR, lw=1.0, shrinkA=1, shrinkB=1, mutation_scale=9), zorder=6.5)
@@ -167,6 +170,17 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
         ax.quiver(xs, ys, np.cos([p.yaw for p in poses]) * L, np.sin([p.yaw for p in poses]) * L, angles="xy", scale_units="xy", scale=1,
                   color="black", width=0.0025, zorder=6)
         ax.plot(xs[:1], ys[:1], "o", color="#2ca02c", ms=6, zorder=7)
+    if plan.legs:
+        from planning.io.paths_json import runs
+
+        for leg in plan.legs:
+            for rev, pts in runs(leg):
+                a = np.asarray(pts, dtype=np.float64)
+                ax.plot(a[:, 0] - ox, a[:, 1] - oy, color=REVERSE_COLOUR if rev else FORWARD_COLOUR, lw=1.4, zorder=6.8)
+        handles += [
+            Line2D([], [], color=FORWARD_COLOUR, lw=1.1, label="navigation path, forward"),
+            Line2D([], [], color=REVERSE_COLOUR, lw=1.1, label="navigation path, reverse"),
+        ]
     handles += [
         Line2D([], [], color=LANE_COLOUR, lw=2, alpha=0.6, label="lane"),
         Line2D([], [], color=FLIPPED_COLOUR, lw=2, alpha=0.6, label="flipped last lane"),
