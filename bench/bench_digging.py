@@ -267,6 +267,17 @@ def section(res: dict) -> str:
             f" {o['median_cpu_s']:.3f} s CPU). The paper reports {PAPER['mean_error_m3']} m³ mean error and needs"
             f" {PAPER['grid_samples']} grid samples for it."
         ),
+        "",
+        (
+            f"The run shares its 2 CPUs with other jobs (load average ≈ {res['load_average_after'][0]:.0f}): the"
+            f" optimiser's wall time is {o['median_time_s'] / max(o['median_cpu_s'], 1e-9):.1f}x its CPU time, which is"
+            " the decision's own cost (single-threaded). In CPU time the 30-point grid and the random samples"
+            f" cost {res['grid30']['median_cpu_s'] / o['median_cpu_s']:.2f}x and"
+            f" {res['random30']['median_cpu_s'] / o['median_cpu_s']:.2f}x the optimiser (no Gaussian process) with"
+            f" {res['grid30']['mean_error_m3'] / max(o['mean_error_m3'], 1e-12):.0f}x and"
+            f" {res['random30']['mean_error_m3'] / max(o['mean_error_m3'], 1e-12):.0f}x its mean error;"
+            f" the exhaustive grid costs {res['exhaustive']['median_cpu_s'] / o['median_cpu_s']:.1f}x."
+        ),
     ]
     return "\n".join(lines) + "\n"
 
