@@ -243,3 +243,21 @@ def test_dig_dump_cycle_on_a_site_grid_conserves_volume(machine):
     # part of each bucket comes from beside the zone (the paper counts the next workspace's soil)
     left = zone_cut_volume(state, POSE, "front", machine)
     assert cut0 - moved - 1e-9 <= left < cut0 - 0.5 * moved
+
+
+def test_nothing_to_dig_gives_a_zero_volume_scoop(machine):
+    st = flat(depth=0.0)
+    s = plan_scoop(st, POSE, "front", machine, seed=1)
+    assert s.expected_volume_m3 == 0.0 and s.evaluations == 30
+    assert apply_scoop(st, s).volume_m3 == 0.0
+
+
+def test_table1_values_come_from_the_machine_profile(tmp_path):
+    f = tmp_path / "machine.yaml"
+    f.write_text("digging: {h_max: 0.15, bucket_width: 0.8, v_max: 5.0}\n")
+    m = MachineProfile.load(f)
+    assert m.digging.h_max == 0.15 and m.digging.gamma_min == 0.5  # the rest keeps Table 1
+    st = flat()
+    s = scoop_at(st, POSE, "front", 7.0, 0.0, m)
+    assert s.expected_volume_m3 == pytest.approx(prism(2.5, 0.8, 0.15, math.tan(0.5)), rel=0.02)
+    assert np.all(s.waypoints[:-1, 2] >= H0 - 0.15 - 1e-9)
