@@ -120,10 +120,15 @@ class SiteGrid:
 
         All bands share ``dtype`` (GeoTIFF needs one type per file); integer layers
         are stored exactly in float32 (codes and counts are far below 2**24).
-        ``cog=True`` writes a Cloud-Optimized GeoTIFF through GDAL's COG driver, which
-        builds the overviews (once, from the full-resolution bands). ``colormap``
-        (code -> RGBA) is a colour table for a single integer band (a TIFF palette
-        belongs to a one-band file); overviews of such a band are nearest, not averages.
+        ``colormap`` (code -> RGBA) is a colour table for a single integer band (a TIFF
+        palette belongs to a one-band file); overviews of such a band are nearest, not averages.
+
+        ``cog=True`` writes a Cloud-Optimized GeoTIFF the way rio-cogeo does: the bands
+        and their overviews (built once) go to an uncompressed temporary GeoTIFF, which
+        GDAL's GTiff driver copies with ``COPY_SRC_OVERVIEWS`` into the COG layout (IFDs
+        first, overviews before the full resolution, tiles in order), band-interleaved
+        and compressed once. GDAL's own COG driver (3.10) interleaves pixels: for 12
+        float bands it wrote 2-3x slower and 20 % bigger (``python -m bench.bench_outputs``).
         """
         path = Path(path)
         names = list(names or self.layers)
@@ -134,6 +139,9 @@ class SiteGrid:
             raise ValueError("a colour table needs one integer band")
         resampling = "average" if is_float else "nearest"
         rows, cols = self.shape
+        # GDAL tiles must be multiples of 16; small rasters use one small tile.
+        block = (min(256, 16 * math.ceil(cols / 16)), min(256, 16 * math.ceil(rows / 16)))
+        compression = dict(compress="deflate", predictor=3 if is_float else 2)
         profile = dict(
             driver="GTiff",
             width=cols,
@@ -144,20 +152,16 @@ class SiteGrid:
             transform=self.transform,
             nodata=float("nan") if is_float else None,
             tiled=True,
-            blockxsize=256,
-            blockysize=256,
-            compress="deflate",
-            predictor=3 if is_float else 2,
+            blockxsize=block[0],
+            blockysize=block[1],
             interleave="band",
             BIGTIFF="IF_SAFER",
+            **({} if cog else compression),
         )
-        # GDAL tiles must be multiples of 16; small rasters use one small tile.
-        profile["blockxsize"] = min(256, 16 * math.ceil(cols / 16))
-        profile["blockysize"] = min(256, 16 * math.ceil(rows / 16))
         with atomic_path(path) as tmp:
-            gtiff_tmp = tmp.with_name(tmp.name + ".gtiff.tif") if cog else tmp
+            src_tmp = tmp.with_name(tmp.name + ".raw.tif") if cog else tmp
             try:
-                with rasterio.open(gtiff_tmp, "w", **profile) as dst:
+                with rasterio.open(src_tmp, "w", **profile) as dst:
                     for i, name in enumerate(names, start=1):
                         dst.write(np.asarray(self[name]).astype(dtype, copy=False), i)
                         dst.set_band_description(i, name)
@@ -166,8 +170,7 @@ class SiteGrid:
                     if colormap is not None:
                         dst.write_colormap(1, colormap)
                     dst.update_tags(**self.tags)
-                    # With cog the COG driver makes the overviews; building them here too would do it twice.
-                    if overviews and not cog and min(rows, cols) >= 512:
+                    if overviews and min(rows, cols) >= 512:
                         factors = [f for f in (2, 4, 8, 16, 32) if min(rows, cols) // f >= 128]
                         if factors:
                             dst.build_overviews(factors, Resampling[resampling])
@@ -176,21 +179,23 @@ class SiteGrid:
                     from rasterio.shutil import copy as rio_copy
 
                     rio_copy(
-                        gtiff_tmp,
+                        src_tmp,
                         tmp,
-                        driver="COG",
+                        driver="GTiff",
+                        COPY_SRC_OVERVIEWS="YES",
+                        TILED="YES",
+                        BLOCKXSIZE=block[0],
+                        BLOCKYSIZE=block[1],
+                        INTERLEAVE="BAND",
                         COMPRESS="DEFLATE",
-                        PREDICTOR="YES" if is_float else "2",
-                        BLOCKSIZE=256,
-                        OVERVIEWS="AUTO" if overviews else "NONE",
-                        OVERVIEW_RESAMPLING=resampling.upper(),
+                        PREDICTOR=compression["predictor"],
                         BIGTIFF="IF_SAFER",
                     )
             except rasterio.errors.RasterioIOError as exc:
                 raise SitemapError(f"cannot write GeoTIFF ({exc})", path) from exc
             finally:
-                if cog and gtiff_tmp.exists():
-                    gtiff_tmp.unlink()
+                if cog and src_tmp.exists():
+                    src_tmp.unlink()
         return path
 
     @classmethod

@@ -61,8 +61,28 @@ def test_rasterize_writes_a_valid_cog_with_units_and_stage_tag(tmp_path):
     with rasterio.open(tif) as src:
         units = dict(zip(src.descriptions, src.units))
         assert src.tags()["sitemap_stage"] == "rasterize"
-        assert src.overviews(1)  # built by the COG driver
     assert units["elevation"] == "m" and units["ground"] == "m" and units["slope"] == "degree"
+
+
+def test_cog_of_a_larger_grid_has_overviews_band_interleave_and_keeps_names_and_units(tmp_path):
+    g = SiteGrid.from_bounds(CRS.from_epsg(32632), (E0, N0, E0 + 70.0, N0 + 60.0), 0.1)  # 700 x 600 cells
+    X, Y = g.cell_centers()
+    g["elevation"] = (540.0 + 0.01 * (X - E0)).astype(np.float32)
+    g["slope"] = np.full(g.shape, 0.57, np.float32)
+    g.units.update({"elevation": "m", "slope": "degree"})
+    g.tags["sitemap_stage"] = "rasterize"
+    g.write(tmp_path / "t.tif", cog=True)
+    valid, errors, warnings = cog_validate(str(tmp_path / "t.tif"))
+    assert valid and not errors and not warnings
+    with rasterio.open(tmp_path / "t.tif") as src:
+        assert src.overviews(1) == [2, 4] and src.tags(ns="IMAGE_STRUCTURE")["INTERLEAVE"] == "BAND"
+        assert src.descriptions == ("elevation", "slope") and src.units == ("m", "degree")
+        assert src.tags()["sitemap_stage"] == "rasterize"
+        assert np.array_equal(src.read(1), g["elevation"])
+        # Overviews are averages of the full-resolution cells (a plane averages to itself).
+        ov = src.read(1, out_shape=(300, 350))
+    assert np.allclose(ov, 540.0 + 0.01 * (X[::2, ::2] + 0.05 - E0), atol=2e-3)
+    assert not list(tmp_path.glob(".*"))  # no temporary left
 
 
 def test_site_tif_cog_mask_colour_table_and_one_palette(tmp_path):
