@@ -22,15 +22,19 @@ from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_
 NO_ARGS_IS_HELP = True
 
 # GDAL band units of site.tif (codes and flags have none).
-SITE_UNITS = {"elevation": "m", "target_elevation": "m", "dump_sdf": "m", "ground": "m"}
-
-
 class Datum(str, Enum):
     egm96 = "egm96"
     ellipsoidal = "ellipsoidal"
 
 
-@user_errors("layers")
+def _prune(kwargs: dict[str, Any]) -> None:
+    from pipelines.provenance import prune_after_failure
+
+    if kwargs.get("site") is not None and not kwargs.get("template"):
+        prune_after_failure(kwargs["site"], "layers", design=kwargs.get("design"))
+
+
+@user_errors("layers", on_error=_prune)
 def command(
     site: SiteOpt,
     design: Annotated[Optional[Path], typer.Argument(help="Design: .kml, .kmz, .geojson or .json.", show_default=False)] = None,
@@ -76,7 +80,7 @@ def command(
         return
     if design is None:
         raise SitemapError("give the design file (KML, KMZ or GeoJSON), or --template to write one")
-    report = run_layers(design, sd, cfg, ui)
+    report = run_layers(design, sd, cfg, ui, config=config)
     t = report["totals"]
     for w in report["warnings"]:
         ui.info(f"[yellow]warning:[/yellow] {w}")
@@ -131,7 +135,7 @@ def check_terrain(terrain: Any, path: Path) -> None:
         raise SitemapError(f"grid CRS {crs.name} is not projected in metres; rasterize to a UTM or other metric CRS", path)
 
 
-def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui) -> dict[str, Any]:
+def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui, config: Path | None = None) -> dict[str, Any]:
     """The stage: read, resolve, merge, then write every output (nothing is written on error)."""
     import sitemap
     from sitemap.grid import SiteGrid
@@ -142,6 +146,7 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui) -> dict[str, Any]:
     from sitemap.layers.palette import color_table
     from sitemap.layers.read import read_design
     from sitemap.layers.review import site_kml, site_png
+    from sitemap.errors import SitemapError
     from sitemap.layers.roles import Role
 
     from pipelines.site import write_report
@@ -150,7 +155,10 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui) -> dict[str, Any]:
     check_terrain(terrain, sd.terrain_tif)
     # Everything a user can get wrong is checked here, before the progress bar starts.
     design = read_design(design_path)
-    resolved = resolve(design, terrain, cfg, lambda: egm96(cfg.proj_data_dir))
+    try:
+        resolved = resolve(design, terrain, cfg, lambda: egm96(cfg.proj_data_dir))
+    except SitemapError as exc:  # the library names rasterize's parameter; say the command
+        raise exc.naming({"vertical_crs": "--vertical-crs"}) from None
     for f in resolved.features:
         ui.debug(f"{f.role}: {f.label}")
     with ui.progress() as p:
@@ -171,7 +179,7 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui) -> dict[str, Any]:
             "format": design.format,
             "terrain": str(sd.terrain_tif),
             "grid": {"crs": terrain.crs.to_string(), "resolution_m": terrain.resolution, "shape": list(terrain.shape), "bounds": list(terrain.bounds)},
-            "heights": "WGS84 ellipsoidal",
+            "heights": merged.site.tags["heights"],
             "elevation_datum": resolved.datum,
             "geoid": resolved.geoid.info() if resolved.geoid is not None else None,  # type: ignore[attr-defined]
             "config": cfg.model_dump(mode="json"),
@@ -185,10 +193,15 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui) -> dict[str, Any]:
             "ignored": resolved.ignored,
             "notes": resolved.notes,
         }
+        import json
+
+        from sitemap.provenance import TIFF_TAG, record
+
+        report["provenance"] = record("layers", {"design": design_path, "terrain": sd.terrain_tif}, config, {"layers": cfg})
         site = merged.site
         site.tags["layers_design"] = design_path.name
         site.tags["sitemap_stage"] = "layers"
-        site.units.update(SITE_UNITS)
+        site.tags[TIFF_TAG] = json.dumps(report["provenance"], sort_keys=True)
         site.write(sd.site_tif, cog=True)
         # The mask again as one integer band with the Fig. 4 colour table: a TIFF palette
         # belongs to a one-band integer file, and site.tif's bands share one float type.

@@ -22,7 +22,13 @@ import typer
 from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_errors
 
 
-@user_errors("plan")
+def _prune(kwargs: dict) -> None:
+    from pipelines.provenance import prune_after_failure
+
+    prune_after_failure(kwargs.get("site", Path("site")), "plan")
+
+
+@user_errors("plan", on_error=_prune)
 def command(
     site: SiteOpt,
     machine_file: Annotated[Optional[Path], typer.Option("--machine", help="Machine profile YAML (default: the config's machine: section, else the M545-like defaults).", show_default=False)] = None,
@@ -45,7 +51,7 @@ def command(
     from planning.coverage import PlanningInfeasible
     from planning.coverage.planner import plan_site
     from planning.io.plan_geojson import plan_to_geojson
-    from planning.io.plan_json import json_safe, sample_heights, to_json
+    from planning.io.plan_json import json_safe, to_json
     from planning.io.plan_kml import plan_to_kml
     from planning.io.plan_png import render_plan
     from sitemap.config import load_model
@@ -80,8 +86,7 @@ def command(
     plan_time = time.perf_counter() - t0
     if not plan.base_poses:
         raise SitemapError("the planner returned no base poses", site_tif)
-    if "elevation" in grid:
-        sample_heights(plan, grid["elevation"], grid.transform)
+    if "elevation" in grid:  # plan_site set each pose's height from the elevation band
         missing = sum(p.height is None for p in plan.base_poses)
         if missing:
             plan.warnings.append(f"{missing} base pose(s) without a ground height (no valid elevation in site.tif)")
@@ -105,8 +110,15 @@ def command(
     plan.warnings[:] = name_areas_in_warnings(plan, grid)  # "area 0" -> 'area 0 ("Graben Leitung")'
 
     # Everything is rendered before anything is written: no partial plan directory.
+    from pipelines.provenance import plan_options
+    from planning.io.plan_json import validate
+    from sitemap.provenance import record
+
+    doc = json.loads(to_json(plan, validate_output=False))
+    doc["provenance"] = record("plan", {"site": site_tif}, config, {"plan": cfg, "machine": machine, "options": plan_options(no_zones)})
+    validate(doc)
     texts = {
-        sd.plan_json: to_json(plan),
+        sd.plan_json: json.dumps(doc, indent=1, allow_nan=False) + "\n",
         sd.plan_geojson: json.dumps(json_safe(plan_to_geojson(plan, zones=not no_zones)), allow_nan=False) + "\n",
         sd.plan_kml: plan_to_kml(plan, zones=not no_zones).kml(),
     }

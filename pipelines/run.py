@@ -1,8 +1,11 @@
 """Run every stage: register -> rasterize -> layers -> plan, skipping stages that are up to date.
 
-A stage is skipped when all its outputs exist and are newer than its inputs (the
-rule Make uses), so re-running after editing the design KML only redoes layers and
-plan. --force redoes everything.
+A stage is skipped when all its outputs exist and the provenance record they
+were written with still matches: the content (sha256) of its inputs, the --config
+file, the settings and the sitemap version. Re-running after editing or swapping
+the design KML redoes layers and plan; a file only touched redoes nothing. A stage
+that fails removes the outputs it leaves stale, so the site never keeps a plan made
+for another design. --force redoes everything.
 
 Example:
 
@@ -17,6 +20,7 @@ from typing import Annotated, Optional
 import typer
 
 from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_errors
+from pipelines.site import SiteDir
 
 NO_ARGS_IS_HELP = True
 
@@ -32,14 +36,21 @@ def _survey_inputs(survey: Path) -> list[Path]:
     return [survey]
 
 
-def _stages(survey: Path, design: Path, site, config: Path | None) -> list[tuple[str, list[str], list[Path], list[Path]]]:
-    """(name, CLI args, inputs, outputs) for each stage, in pipeline order."""
+def _stages(survey: Path, design: Path, site: SiteDir, config: Path | None) -> list[tuple[str, list[str], list[Path], list[Path]]]:
+    """(name, CLI args, inputs, outputs) for each stage of pipelines.stages.PIPELINE, in order."""
+    from pipelines.stages import PIPELINE
+
     extra = [config] if config is not None else []
+    args = {"survey": [str(survey)], "design": [str(design)]}
+    inputs = {"survey": _survey_inputs(survey), "design": [design]}
     return [
-        ("register", ["register", str(survey)], _survey_inputs(survey) + extra, [site.map_laz, site.trajectory_csv]),
-        ("rasterize", ["rasterize", str(site.map_laz)], [site.map_laz] + extra, [site.terrain_tif]),
-        ("layers", ["layers", str(design)], [design, site.terrain_tif] + extra, [site.site_tif]),
-        ("plan", ["plan"], [site.site_tif] + extra, [site.plan_json]),
+        (
+            s.name,
+            [s.name] + [a for k in s.run_args for a in (args[k] if k in args else [str(site.file(k))])],
+            [p for k in s.run_inputs for p in (inputs[k] if k in inputs else [site.file(k)])] + extra,
+            [site.file(k) for k in s.run_outputs],
+        )
+        for s in PIPELINE
     ]
 
 
@@ -55,7 +66,7 @@ def command(
     verbose: VerboseOpt = False,
 ) -> None:
     from pipelines.cli import app
-    from pipelines.site import SiteDir, up_to_date
+    from pipelines.provenance import stale_reasons
     from sitemap.errors import SitemapError
 
     ui = Ui(quiet, verbose)
@@ -71,11 +82,12 @@ def command(
     common = ["--site", str(site)] + (["--config", str(config)] if config else []) + (["--quiet"] if quiet else []) + (["--verbose"] if verbose else [])
     stale = force
     for name, args, inputs, outputs in stages:
-        stale = stale or not up_to_date(outputs, inputs)
+        why = [] if stale else stale_reasons(sd, name, survey, design, config)
+        stale = stale or bool(why)
         if not stale:
             ui.info(f"[green]✓[/green] {name}: up to date")
         else:
-            ui.info(f"[bold]▶ {name}[/bold]")
+            ui.info(f"[bold]▶ {name}[/bold]" + (f" ({'; '.join(why)})" if why else ""))
             try:
                 rc = app(args + common, standalone_mode=False)
             except SystemExit as exc:

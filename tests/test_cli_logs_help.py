@@ -79,7 +79,7 @@ def test_a_stage_run_without_a_terminal_logs_plain_progress_lines(tmp_path):
 
 
 def _commands() -> list[str]:
-    return [""] + [name for name, _ in STAGES if name in typer_commands()]
+    return [""] + [s.name for s in STAGES if s.name in typer_commands()]
 
 
 def typer_commands() -> set[str]:

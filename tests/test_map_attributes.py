@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from pipelines.cli import app
 from sitemap.io.map_laz import read_map_laz, write_map_laz
-from sitemap.io.survey import RawCloud, las_intensity, make_sweep
+from sitemap.io.sweeps import RawCloud, las_intensity, make_sweep
 from sitemap.registration.mapping import VoxelMap
 
 
