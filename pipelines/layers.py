@@ -21,7 +21,7 @@ from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_
 
 NO_ARGS_IS_HELP = True
 
-# GDAL band units of site.tif (codes and flags have none).
+
 class Datum(str, Enum):
     egm96 = "egm96"
     ellipsoidal = "ellipsoidal"
