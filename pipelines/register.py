@@ -102,7 +102,10 @@ def command(
     cfg = cfg.model_copy(update=updates)
     sd = SiteDir.open(site)
 
-    srv = open_survey(survey, cloud_topic=cloud_topic, gps_topic=gps_topic)
+    try:
+        srv = open_survey(survey, cloud_topic=cloud_topic, gps_topic=gps_topic)
+    except SitemapError as exc:  # the library names its parameters; say the options
+        raise exc.naming({"cloud_topic": "--cloud-topic", "gps_topic": "--gps-topic"}) from None
     srv.config = survey_config(srv.config, config, lever_arm=arm, time_offset_s=time_offset)
     ui.debug(f"{srv!r}; survey config {srv.config.model_dump()}")
 

@@ -244,8 +244,10 @@ def test_topic_detection_and_errors(tmp_path: Path, kind: str) -> None:
         "/b/points": ("sensor_msgs/msg/PointCloud2", other),
         "/fix": ("sensor_msgs/msg/NavSatFix", fixes),
     })
-    with pytest.raises(SitemapError, match=r"several PointCloud2 topics \(/a/points, /b/points\): choose one with --cloud-topic"):
+    with pytest.raises(SitemapError, match=r"several PointCloud2 topics \(/a/points, /b/points\): choose one with cloud_topic$") as several:
         open_survey(two)
+    # the library names its parameter; `sitemap register` words it as its option
+    assert several.value.naming({"cloud_topic": "--cloud-topic"}).problem.endswith("choose one with --cloud-topic")
     b = open_survey(two, cloud_topic="/b/points")
     assert b.gps_topic == "/fix" and len(b) == 3
     np.testing.assert_array_equal(next(b.sweeps()).points[0], [101, 102, 103])

@@ -102,7 +102,7 @@ def _topic_list(reader: object) -> str:
     return ", ".join(f"{t} [{ty}]" for t, ty in topics) or "none"
 
 
-def _pick_topic(reader: object, msgtype: str, wanted: str | None, option: str, path: Path) -> str:
+def _pick_topic(reader: object, msgtype: str, wanted: str | None, param: str, path: Path) -> str:
     conns = reader.connections  # type: ignore[attr-defined]
     kind = msgtype.rsplit("/", 1)[-1]
     if wanted is not None:
@@ -116,7 +116,7 @@ def _pick_topic(reader: object, msgtype: str, wanted: str | None, option: str, p
     if not found:
         raise SitemapError(f"no {kind} topic in the bag (topics: {_topic_list(reader)})", path)
     if len(found) > 1:
-        raise SitemapError(f"several {kind} topics ({', '.join(found)}): choose one with {option}", path)
+        raise SitemapError(f"several {kind} topics ({', '.join(found)}): choose one with {param}", path, param=param)
     return found[0]
 
 
@@ -142,8 +142,8 @@ class RosBagSurvey(Survey):
         self.config = config if config is not None else load_survey_config(_config_path(self.source))
         reader = self._open()
         try:
-            self.cloud_topic = _pick_topic(reader, CLOUD_TYPE, cloud_topic, "--cloud-topic", self.source)
-            self.gps_topic = _pick_topic(reader, FIX_TYPE, gps_topic, "--gps-topic", self.source)
+            self.cloud_topic = _pick_topic(reader, CLOUD_TYPE, cloud_topic, "cloud_topic", self.source)
+            self.gps_topic = _pick_topic(reader, FIX_TYPE, gps_topic, "gps_topic", self.source)
             self._times, self._bad = self._scan_times(reader)
             self.gps = self._read_gps(reader)
         finally:
