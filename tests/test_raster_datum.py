@@ -200,3 +200,47 @@ def test_absolute_target_on_unknown_datum_terrain_is_refused(tmp_path):
     assert "unknown datum" in r.stderr and "--vertical-crs" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     d = _design(tmp_path / "depth.geojson", terrain, "dig depth=1", (e0 + 10, n0 + 10, e0 + 20, n0 + 20))
     assert CliRunner().invoke(app, ["layers", str(d), "--site", str(site), "--quiet"]).exit_code == 0  # depths need no datum
+
+
+def _geotiff_las(path: Path, x, y, z, keys: list[tuple[int, int]]) -> Path:
+    """LAS 1.2 with only a GeoTIFF GeoKeyDirectory VLR holding ``keys`` (id, value)."""
+    from laspy.vlrs.known import GeoKeyDirectoryVlr, GeoKeyEntryStruct
+
+    vlr = GeoKeyDirectoryVlr()
+    entries = []
+    for key_id, value in [(1024, 1), *keys]:  # GTModelTypeGeoKey = projected
+        e = GeoKeyEntryStruct()
+        e.id, e.tiff_tag_location, e.count, e.value_offset = key_id, 0, 1, value
+        entries.append(e)
+    vlr.geo_keys = entries
+    vlr.geo_keys_header.number_of_keys = len(entries)
+    header = laspy.LasHeader(point_format=3, version="1.2")
+    header.offsets = [float(np.floor(np.min(x))), float(np.floor(np.min(y))), float(np.floor(np.min(z)))]
+    header.scales = [1e-3] * 3
+    header.vlrs.append(vlr)
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = x, y, z
+    las.write(path)
+    return path
+
+
+def test_geotiff_vertical_keys_give_the_same_terrain(tiles, tmp_path):
+    """ProjectedCSTypeGeoKey 3436 + VerticalCSTypeGeoKey 5773 (EGM96) + VerticalUnitsGeoKey 9003
+    (US survey foot): keys laspy does not read, and the same heights as the WKT compound tile."""
+    las = laspy.read(tiles["feet"])
+    f = _geotiff_las(tmp_path / "geokeys.las", np.asarray(las.x), np.asarray(las.y), np.asarray(las.z), [(3072, 3436), (4096, 5773), (4099, 9003)])
+    from sitemap.raster.source import open_cloud
+
+    src = open_cloud(f)
+    assert src.crs.is_compound and src.crs_record == "geotiff" and src.z_unit == ("US survey foot", FTUS)
+    got = rasterize(f, RasterConfig(resolution=RES), workers=1)
+    ref = rasterize(tiles["feet"], RasterConfig(resolution=RES), workers=1)
+    assert got.grid.tags["vertical_datum"] == "WGS84 ellipsoidal"
+    assert got.grid.transform == ref.grid.transform and got.grid.shape == ref.grid.shape
+    d = got.grid["elevation"] - ref.grid["elevation"]
+    assert np.nanmax(np.abs(d)) < 0.01
+    # Units only (no vertical CS): heights in feet, datum unknown, converted to metres.
+    f2 = _geotiff_las(tmp_path / "units_only.las", np.asarray(las.x), np.asarray(las.y), np.asarray(las.z), [(3072, 3436), (4099, 9003)])
+    unk = rasterize(f2, RasterConfig(resolution=RES), workers=1)
+    assert unk.grid.tags["vertical_datum"] == "unknown"
+    assert np.nanmedian(unk.grid["elevation"]) == pytest.approx(np.median(tiles["H_ft"]) * FTUS, abs=0.05)
