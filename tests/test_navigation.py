@@ -72,10 +72,11 @@ def test_straight_backup_is_the_reeds_shepp_segment_driven_in_reverse():
     assert res.cost == pytest.approx(10.0 * 2.5, rel=1e-6)
 
 
+@pytest.mark.slow  # RRT* / the global planner: seconds of CPU, minutes on a loaded machine
 def test_rrtstar_goes_round_a_wall_and_is_never_shorter_than_reeds_shepp():
     wall = box(-1.0, -8.0, 1.0, 30.0)  # the way round is below y = -8
     nav = map_from_geometry((-25, -25, 25, 25), 0.1, obstacles=wall)
-    res = plan_leg(nav, (-10.0, 0.0, 0.0), (10.0, 0.0, 0.0), M, NavigationConfig(max_iterations=1500, time_budget_s=20))
+    res = plan_leg(nav, (-10.0, 0.0, 0.0), (10.0, 0.0, 0.0), M, NavigationConfig(max_iterations=800, time_budget_s=20))
     assert res.solved and res.method == "rrtstar", res.reason
     dense = resample(res.states, 0.05)
     assert not _footprints_hit(dense, wall).any()
@@ -187,6 +188,7 @@ def pit_plan(tmp_path_factory):
     return d
 
 
+@pytest.mark.slow  # RRT* / the global planner: seconds of CPU, minutes on a loaded machine
 def test_plan_legs_avoid_the_fence_and_the_ground_dug_before_them(pit_plan: Path):
     from tests.test_plan_io import E0, N0, PIT
 
@@ -231,6 +233,7 @@ def test_plan_legs_avoid_the_fence_and_the_ground_dug_before_them(pit_plan: Path
     assert "Navigation paths" in (pit_plan / "plan" / "plan.kml").read_text()
 
 
+@pytest.mark.slow  # RRT* / the global planner: seconds of CPU, minutes on a loaded machine
 def test_no_paths_skips_them(tmp_path: Path):
     from tests.test_plan_io import pit_site
 
@@ -241,6 +244,7 @@ def test_no_paths_skips_them(tmp_path: Path):
     assert "paths" not in json.loads((tmp_path / "plan" / "plan.json").read_text())
 
 
+@pytest.mark.slow  # RRT* / the global planner: seconds of CPU, minutes on a loaded machine
 def test_an_unsolved_leg_is_named_exit_2_and_nothing_is_written_unless_allow_partial(tmp_path: Path, monkeypatch):
     import planning.navigation.legs as legs_mod
     from planning.navigation.planner import LegResult
@@ -285,3 +289,18 @@ def test_old_plan_json_without_paths_still_reads(tmp_path: Path):
     p = tmp_path / "plan.json"
     p.write_text(json.dumps(doc))
     assert from_json(p).paths is None
+
+
+@pytest.mark.slow  # the global planner and every leg of three sites
+def test_sitemap_bench_paths_adds_the_navigation_block(tmp_path: Path):
+    from tests.test_bench_cli import _bench, three_footprints
+
+    out = tmp_path / "r.json"
+    res = _bench([str(three_footprints(tmp_path)), "--dataset", "exterior", "--workers", "1", "--no-compare", "--paths", "--out", str(out), "--quiet"])
+    assert res.exit_code == 0, res.output
+    nav = json.loads(out.read_text())["navigation"]
+    assert {"legs", "leg_success_rate", "invalid_states", "plan_time_s", "length_over_reeds_shepp", "failures"} <= set(nav)
+    assert {"median", "max"} <= set(nav["plan_time_s"]) and "median" in nav["length_over_reeds_shepp"]
+    assert nav["legs"] > 10 and nav["invalid_states"] == 0 and nav["checked_states"] > nav["legs"]
+    assert nav["length_over_reeds_shepp"]["median"] >= 1.0 - 1e-9
+    assert len(nav["failures"]) == round(nav["legs"] * (1 - nav["leg_success_rate"]))
