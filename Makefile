@@ -42,3 +42,43 @@ sample: setup
 
 clean:
 	rm -rf out .pytest_cache
+
+# -- Batch planning: one site directory under $(OUT) for every site in $(SITES_DIR) --
+#   $(SITES_DIR)/NAME/survey        survey directory or bag (or a link to one)
+#   $(SITES_DIR)/NAME/design.kml    the design
+#   $(SITES_DIR)/NAME/config.yaml   optional: --config of every stage
+# `make -j 4 plans` plans them in parallel; `make -k plans` goes on past a failing
+# site; `make plans SITES="a b"` picks some. Only stale stages re-run: the stamps
+# hold the sha256 of a site's inputs and change only when their content does, and
+# a failed stage removes the outputs it leaves stale.
+SITES_DIR ?= sites
+OUT       ?= out
+SITES     ?= $(patsubst $(SITES_DIR)/%/,%,$(wildcard $(SITES_DIR)/*/))
+SETUP     ?= setup
+site_cfg   = $(if $(wildcard $(SITES_DIR)/$*/config.yaml),--config $(SITES_DIR)/$*/config.yaml)
+
+.PHONY: plans FORCE
+# The stages' outputs are chained by pattern rules; keep them (not Make intermediates).
+.SECONDARY:
+
+plans: $(foreach s,$(SITES),$(OUT)/$(s)/plan/plan.json)
+
+$(OUT)/%/.survey.sha256: FORCE | $(SETUP)
+	@$(SITEMAP) stamp $@ $(SITES_DIR)/$*/survey $(wildcard $(SITES_DIR)/$*/config.yaml)
+
+$(OUT)/%/.design.sha256: FORCE | $(SETUP)
+	@$(SITEMAP) stamp $@ $(SITES_DIR)/$*/design.kml $(wildcard $(SITES_DIR)/$*/config.yaml)
+
+$(OUT)/%/map.laz: $(OUT)/%/.survey.sha256
+	$(SITEMAP) register $(SITES_DIR)/$*/survey --site $(OUT)/$* $(site_cfg) --quiet
+
+$(OUT)/%/terrain.tif: $(OUT)/%/map.laz
+	$(SITEMAP) rasterize --site $(OUT)/$* $(site_cfg) --quiet
+
+$(OUT)/%/site.tif: $(OUT)/%/terrain.tif $(OUT)/%/.design.sha256
+	$(SITEMAP) layers $(SITES_DIR)/$*/design.kml --site $(OUT)/$* $(site_cfg) --quiet
+
+$(OUT)/%/plan/plan.json: $(OUT)/%/site.tif
+	$(SITEMAP) plan --site $(OUT)/$* $(site_cfg) --quiet
+
+FORCE:

@@ -34,6 +34,8 @@ STAGES: list[tuple[str, str]] = [
     ("plan", "pipelines.plan"),
     ("run", "pipelines.run"),
     ("bench", "pipelines.bench"),
+    ("plan-batch", "pipelines.batch"),
+    ("stamp", "pipelines.stamp"),
 ]
 
 for _name, _module in STAGES:
