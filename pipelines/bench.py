@@ -2,8 +2,8 @@
 
 Builds one of the five datasets from a GeoJSON of WGS84 building polygons (any
 source; only the geometry is used; each site is projected to its UTM zone), plans
-every site with the full planner or the zig-zag baseline, in parallel with dask,
-and prints success rate, S_p, S_w (paper and digbench forms), coverage (paper and
+every site with the full planner or the zig-zag baseline, in parallel with dask
+(a LocalCluster, or the cluster of --scheduler tcp://HOST:PORT), and prints success rate, S_p, S_w (paper and digbench forms), coverage (paper and
 strict) and planning time as mean (std) over the successful sites.
 
 Example:
@@ -40,6 +40,9 @@ def command(
     machine_file: Annotated[Optional[Path], typer.Option("--machine", help="Machine profile YAML.", show_default=False)] = None,
     limit: Annotated[Optional[int], typer.Option("--limit", min=1, help="Only the first N sites (file order).", show_default=False)] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", min=1, help="Parallel worker processes (default: all cores).", show_default=False)] = None,
+    scheduler: Annotated[
+        Optional[str], typer.Option("--scheduler", help="Address of a running dask.distributed scheduler (tcp://HOST:PORT) to plan on.", show_default=False)
+    ] = None,
     out: Annotated[Optional[Path], typer.Option("--out", help="Write the results as JSON (CONTRACTS.md §5).", show_default=False)] = None,
     csv: Annotated[Optional[Path], typer.Option("--csv", help="Write one row a site as CSV.", show_default=False)] = None,
     compare: Annotated[
@@ -95,7 +98,14 @@ def command(
         return sp.planner if sp.planner != "full" else ("full" if sp.orientation_optimization else "full, θ = φ")
 
     summaries = []
-    with ui.progress() as prog, (local_cluster(min(n_workers, len(sites))) if n_workers > 1 and len(sites) > 1 else nullcontext()) as client:
+    if scheduler is not None:
+        from sitemap.cluster import connect
+
+        cluster = connect(scheduler)
+        ui.info(f"planning on the dask scheduler at {scheduler}")
+    else:
+        cluster = local_cluster(min(n_workers, len(sites))) if n_workers > 1 and len(sites) > 1 else nullcontext()
+    with ui.progress() as prog, cluster as client:
         for sp in specs:
             task = prog.add_task(f"{dataset} ({label(sp)})", total=len(sites))
             results = run_sites(sites, sp, n_workers, on_done=lambda r, t=task: prog.advance(t), client=client)

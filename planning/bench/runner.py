@@ -127,42 +127,32 @@ def run_sites(
 
 @contextlib.contextmanager
 def local_cluster(workers: int) -> Iterator[Any]:
-    """A dask.distributed Client on single-threaded worker processes, quiet."""
-    import dask
-    from distributed import Client, LocalCluster
+    """A dask.distributed Client on single-threaded worker processes, quiet (sitemap.cluster)."""
+    from sitemap.cluster import local_cluster as _local
 
-    # distributed resets its loggers to INFO on import; a benchmark wants only errors.
-    for name in ("distributed", "dask"):
-        if not logging.getLogger().isEnabledFor(logging.DEBUG):
-            logging.getLogger(name).setLevel(logging.ERROR)
-    # A site that crashes its worker (a segfault in a native library) is recorded as
-    # failed at once instead of being retried on, and killing, every other worker.
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=":0",  # a free port: runs side by side must not fight over 8787
-        silence_logs=logging.ERROR,
-    ) as cluster, Client(cluster) as client:
+    with _local(workers) as client:
         yield client
 
 
-def _run_on(client: Any, sites: Sequence[BenchSite], spec: RunSpec, on_done: Callable[[dict[str, Any]], None] | None) -> list[dict[str, Any]]:
-    from distributed import as_completed
+def _run_job(job: tuple[BenchSite, RunSpec]) -> dict[str, Any]:
+    return run_site(*job)
 
-    results: list[dict[str, Any] | None] = [None] * len(sites)
-    spec_f = client.scatter(spec, broadcast=True)
-    futures = {client.submit(run_site, s, spec_f, pure=False): i for i, s in enumerate(sites)}
-    for fut in as_completed(futures):
-        i = futures[fut]
-        try:
-            r = fut.result()
-        except Exception as exc:  # noqa: BLE001 - a worker died (segfault, memory): record and go on
-            r = {"id": sites[i].id, "success": False, "error": f"worker error: {type(exc).__name__}: {exc}", "plan_time_s": math.nan}
-        results[i] = r
+
+def _run_on(client: Any, sites: Sequence[BenchSite], spec: RunSpec, on_done: Callable[[dict[str, Any]], None] | None) -> list[dict[str, Any]]:
+    """Every site once, in the sites' order. A site whose worker died (a segfault, killed
+    for memory) is run once more, then recorded as a ``worker error`` and the run goes on."""
+    from sitemap.cluster import run_each
+
+    jobs = {str(i): (s, spec) for i, s in enumerate(sites)}
+
+    def done(key: str, r: dict[str, Any]) -> None:
+        if "id" not in r:  # the task did not return: the worker died twice, or the task failed to run
+            r.update(id=sites[int(key)].id, error=f"worker error: {r.get('error')}", plan_time_s=math.nan)
         if on_done:
             on_done(r)
-    return [r for r in results if r is not None]
+
+    results = run_each(client, jobs, _run_job, on_done=done, prefix="bench")
+    return [results[str(i)] for i in range(len(sites))]
 
 
 # -- summaries -------------------------------------------------------------------------------
