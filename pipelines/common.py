@@ -80,6 +80,8 @@ def user_errors(command: str, on_error: Callable[[dict[str, Any]], None] | None 
                 _after_failure(on_error, kwargs)
                 sys.stderr.write(f"sitemap {command}: interrupted\n")
                 raise typer.Exit(130) from None
+            except (typer.Exit, typer.Abort):
+                raise  # an exit the command chose, not a failure of its stage
             except Exception:
                 _after_failure(on_error, kwargs)
                 raise
