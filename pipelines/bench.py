@@ -92,7 +92,7 @@ def command(
         specs.append(RunSpec("full", machine, planner_cfg.model_copy(update={"optimize_orientation": not planner_cfg.optimize_orientation}), bench_cfg.metrics))
         specs.append(RunSpec("zigzag", machine, None, bench_cfg.metrics))
     n_workers = workers or os.cpu_count() or 1
-    ui.info(f"{dataset}: {len(sites)} site(s), {len(specs)} run(s), {n_workers} worker(s)")
+    ui.info(f"{dataset}: {len(sites)} site(s), {len(specs)} run(s), " + (f"scheduler {scheduler}" if scheduler else f"{n_workers} worker(s)"))
 
     def label(sp: RunSpec) -> str:
         return sp.planner if sp.planner != "full" else ("full" if sp.orientation_optimization else "full, θ = φ")
@@ -102,7 +102,6 @@ def command(
         from sitemap.cluster import connect
 
         cluster = connect(scheduler)
-        ui.info(f"planning on the dask scheduler at {scheduler}")
     else:
         cluster = local_cluster(min(n_workers, len(sites))) if n_workers > 1 and len(sites) > 1 else nullcontext()
     with ui.progress() as prog, cluster as client:

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pyproj import CRS
+from pyproj import CRS, Transformer
+from shapely.geometry import Polygon
 from typer.testing import CliRunner
 
 pytestmark = pytest.mark.slow
@@ -196,3 +197,33 @@ def test_batch_on_a_cluster_survives_killed_workers(cluster, site_tif: Path, tmp
         plans[s] = [(p["x_m"], p["y_m"], p["yaw_rad"]) for p in plan["base_poses"]]
     first = next(iter(plans.values()))
     assert all(v == first for v in plans.values())  # the retried site's plan is the same plan
+
+
+def test_bench_on_a_cluster_matches_local(cluster, tmp_path: Path) -> None:
+    """`sitemap bench --scheduler` plans on the cluster's workers: the same per-site results
+    as planning in this process (the planner is deterministic)."""
+    from shapely.geometry import box, mapping
+
+    address, client, env = cluster
+    to_ll = Transformer.from_crs(32632, 4326, always_xy=True)
+    feats = []
+    for x, side in ((0.0, 24.0), (200.0, 32.0), (400.0, 18.0)):  # square building pits in Zürich
+        sq = box(465000.0 + x, 5247000.0, 465000.0 + x + side, 5247000.0 + side)
+        lon, lat = to_ll.transform(*np.asarray(sq.exterior.coords).T)
+        feats.append({"type": "Feature", "properties": {}, "geometry": mapping(Polygon(np.c_[lon, lat]))})
+    fp = tmp_path / "three.geojson"
+    fp.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
+    runs = {}
+    for label, extra in (("cluster", ["--scheduler", address]), ("local", ["--workers", "1"])):
+        out = tmp_path / f"{label}.json"
+        r = subprocess.run(
+            [sys.executable, "-m", "pipelines.cli", "bench", str(fp), "--dataset", "foundations", "--no-compare", "--out", str(out), "--quiet", *extra],
+            env=env, cwd=REPO, capture_output=True, text=True, timeout=600,
+        )
+        assert r.returncode == 0, r.stderr
+        runs[label] = {s["id"]: s for s in json.loads(out.read_text())["per_site"]}
+    assert sorted(runs["cluster"]) == sorted(runs["local"]) and len(runs["local"]) == 3
+    for sid, row in runs["local"].items():
+        other = runs["cluster"][sid]
+        assert other["success"] == row["success"] and other.get("n_poses") == row.get("n_poses")
+        assert other.get("coverage") == pytest.approx(row.get("coverage"))
