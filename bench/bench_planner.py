@@ -519,10 +519,14 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter() - t_all
     if args.paths and args.paths_reference:
         from planning.bench.navigation import reference_ratios
+        from planning.bench.runner import RunSpec, plan_site_poses
+
+        def poses_of(site: Any) -> Any:  # a BenchSite -> its full-planner base poses
+            return plan_site_poses(site, RunSpec("full", machine))[0]
 
         for s in summaries:
             if s.get("navigation"):
-                s["navigation"]["reference_20s"] = reference_ratios(s, site_lists[s["dataset"]], machine, args.paths_reference)
+                s["navigation"]["reference_20s"] = reference_ratios(s, site_lists[s["dataset"]], machine, args.paths_reference, poses_of)
     add_ceilings(summaries, site_lists.__getitem__, machine)
 
     ratios = paired_ratios(summaries)

@@ -2,8 +2,8 @@
 
 Builds one of the five datasets from a GeoJSON of WGS84 building polygons (any
 source; only the geometry is used; each site is projected to its UTM zone), plans
-every site with the full planner or the zig-zag baseline, in parallel with dask,
-and prints success rate, S_p, S_w (paper and digbench forms), coverage (paper and
+every site with the full planner or the zig-zag baseline, in parallel with dask
+(a LocalCluster, or the cluster of --scheduler tcp://HOST:PORT), and prints success rate, S_p, S_w (paper and digbench forms), coverage (paper and
 strict) and planning time as mean (std) over the successful sites.
 
 Example:
@@ -41,6 +41,9 @@ def command(
     machine_file: Annotated[Optional[Path], typer.Option("--machine", help="Machine profile YAML.", show_default=False)] = None,
     limit: Annotated[Optional[int], typer.Option("--limit", min=1, metavar="N", help="Only the first N sites (file order).", show_default=False)] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", min=1, metavar="N", help="Parallel worker processes (default: all cores).", show_default=False)] = None,
+    scheduler: Annotated[
+        Optional[str], typer.Option("--scheduler", metavar="ADDRESS", help="A running dask.distributed scheduler (tcp://HOST:PORT) to plan on.", show_default=False)
+    ] = None,
     out: Annotated[Optional[Path], typer.Option("--out", help="Write the results as JSON (format: docs/plan_files.md).", show_default=False)] = None,
     csv: Annotated[Optional[Path], typer.Option("--csv", help="Write one row a site as CSV.", show_default=False)] = None,
     compare: Annotated[
@@ -96,13 +99,19 @@ def command(
         specs.append(RunSpec("full", machine, planner_cfg.model_copy(update={"optimize_orientation": not planner_cfg.optimize_orientation}), bench_cfg.metrics))
         specs.append(RunSpec("zigzag", machine, None, bench_cfg.metrics))
     n_workers = workers or os.cpu_count() or 1
-    ui.info(f"{dataset}: {len(sites)} site(s), {len(specs)} run(s), {n_workers} worker(s)")
+    ui.info(f"{dataset}: {len(sites)} site(s), {len(specs)} run(s), " + (f"scheduler {scheduler}" if scheduler else f"{n_workers} worker(s)"))
 
     def label(sp: RunSpec) -> str:
         return sp.planner if sp.planner != "full" else ("full" if sp.orientation_optimization else "full, θ = φ")
 
     summaries = []
-    with ui.progress() as prog, (local_cluster(min(n_workers, len(sites))) if n_workers > 1 and len(sites) > 1 else nullcontext()) as client:
+    if scheduler is not None:
+        from sitemap.cluster import connect
+
+        cluster = connect(scheduler)
+    else:
+        cluster = local_cluster(min(n_workers, len(sites))) if n_workers > 1 and len(sites) > 1 else nullcontext()
+    with ui.progress() as prog, cluster as client:
         for sp in specs:
             task = prog.add_task(f"{dataset} ({label(sp)})", total=len(sites))
             results = run_sites(sites, sp, n_workers, on_done=lambda r, t=task: prog.advance(t), client=client)

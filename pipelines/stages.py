@@ -81,6 +81,8 @@ STAGES: tuple[Stage, ...] = (
     ),
     Stage("run", "pipelines.run"),
     Stage("bench", "pipelines.bench"),
+    Stage("plan-batch", "pipelines.batch"),
+    Stage("stamp", "pipelines.stamp"),
 )
 
 PIPELINE: tuple[Stage, ...] = tuple(s for s in STAGES if s.in_run)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import statistics
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -121,9 +122,13 @@ def reference_run(site: BenchSite, poses: np.ndarray, machine: MachineProfile, i
 
 
 
-def reference_ratios(summary: dict[str, Any], sites: list[BenchSite], machine: MachineProfile, k: int, budget_s: float = 20.0) -> dict[str, Any]:
+def reference_ratios(
+    summary: dict[str, Any], sites: list[BenchSite], machine: MachineProfile, k: int, poses_of: Callable[[BenchSite], Any], budget_s: float = 20.0
+) -> dict[str, Any]:
     """Lengths and costs of ``k`` RRT* legs (spread over the sites, in file order) over a
-    ``budget_s`` reference run of the same planner on the same leg."""
+    ``budget_s`` reference run of the same planner on the same leg. ``poses_of(site)``
+    gives the site's base poses again (the benchmark runner's planner; passed in so this
+    module does not import the runner that imports it)."""
     by_id = {s.id: s for s in sites}
     picks = []
     for r in summary["per_site"]:
@@ -136,9 +141,7 @@ def reference_ratios(summary: dict[str, Any], sites: list[BenchSite], machine: M
     rows = []
     for r, leg in picks:
         site = by_id[r["id"]]
-        from planning.bench.runner import RunSpec, plan_site_poses
-
-        poses, _ = plan_site_poses(site, RunSpec("full", machine))
+        poses = poses_of(site)
         ref = reference_run(site, poses, machine, leg["from"], budget_s)
         rows.append(
             {
