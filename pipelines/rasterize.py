@@ -158,6 +158,8 @@ def command(
     )
     for note in report["notes"]:
         ui.info(f"note: {note}")
+    if report["crs"]["vertical"]["datum"] == "unknown":
+        ui.info("note: the file has no vertical CRS: heights keep its datum (tagged unknown, in metres); --vertical-crs declares it")
     for warning in report["warnings"]:
         ui.info(f"[yellow]warning:[/yellow] {warning}")
     ui.debug(f"timings: {report['timings']}")

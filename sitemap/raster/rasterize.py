@@ -689,7 +689,7 @@ def heights_text(h: Heights) -> str:
     """What terrain.tif's heights are, as its ``heights`` tag and the report say it."""
     if h.ellipsoidal:
         return f"WGS84 ellipsoidal (EPSG:4979), m; from {h.source}"
-    return f"unknown vertical datum (the file has no vertical CRS; set vertical_crs), m; {h.source}"
+    return f"unknown vertical datum (the point cloud has no vertical CRS), m; {h.source}"
 
 
 def _coverage_report(grid: SiteGrid, bands: BandsProduct) -> dict[str, Any]:
