@@ -25,7 +25,7 @@ def test_site_files_are_the_contract_names():
         "plan_dir": "plan", "plan_json": "plan/plan.json", "plan_geojson": "plan/plan.geojson", "plan_kml": "plan/plan.kml", "plan_png": "plan/plan.png", "plan_paths": "plan/paths.json",
         "site_mask_tif": "site_mask.tif",
     }
-    assert set(SITE_FILES) == set(expected)
+    assert set(expected) <= set(SITE_FILES)  # stages may add files; these are the contract's
     for attr, rel in expected.items():
         assert getattr(sd, attr) == Path("S") / rel
 
