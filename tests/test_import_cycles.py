@@ -99,9 +99,7 @@ def test_graph_resolves_imports() -> None:
     "package",
     [
         "sitemap",
-        # planning/ is being restructured; planning.bench.runner <-> planning.bench.navigation
-        # (both function-level imports) is a cycle until that lands.
-        pytest.param("planning", marks=pytest.mark.xfail(reason="planning.bench.runner <-> planning.bench.navigation, restructuring in progress", strict=False)),
+        "planning",
         "pipelines",
         "bench",
     ],
