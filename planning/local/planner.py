@@ -1,0 +1,433 @@
+"""The local excavation planner as an online object and the paper's state machine (§III-D, §IV-C).
+
+:class:`LocalPlanner` takes the machine's live elevation grid (the site grid's shape)
+and the index of the base pose it stands at, and returns the next :class:`Action`:
+
+* ``scoop`` - a dig (a :class:`planning.digging.Scoop` from the digging planner),
+* ``refine`` - a grading sweep (also a ``Scoop``),
+* ``dump`` - where the bucket's soil goes (zone by eq. 6, point by eq. 8),
+* ``done`` - the pose is finished, with the reason.
+
+Per pose the state machine runs: initialise the workspace -> (check workspace -> find
+dig point -> dig -> dump)* over the front zone, then the lateral zones -> refinement ->
+(re-handle neutral soil) -> done. Corner cases end a zone or the pose with a named
+reason, never silently: ``no_dump_zone_with_room``, ``no_scoop_removes_soil`` (K
+scoops in a row below ``min_scoop_volume``), ``max_cycles``; ground of the patch still
+above target is left to the next pose that reaches it and counted.
+
+The offline command (``sitemap excavate``) drives the same object over a soil
+simulation (:func:`planning.local.simulate.excavate`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planning.digging import Motion, Scoop, air_motion, approach_motion, grading_sweeps, plan_scoop
+from planning.local.config import LocalPlannerConfig
+from planning.local.dumping import DumpOption, dirt_height, dump_options
+from planning.local.mask import SiteInputs, Workspace, build_workspace, zone_order
+from planning.local.plan_inputs import PoseInputs
+from planning.soil import SoilState, apply_dump
+from sitemap.errors import SitemapError
+from sitemap.grid import SiteGrid
+from sitemap.machine import MachineProfile
+
+SPILL_TOLERANCE = 1e-3  # m: a trial dump raising a forbidden cell above its lowest so far by more is rejected
+
+REASONS = ("complete", "no_dump_zone_with_room", "no_scoop_removes_soil", "max_cycles", "nothing_to_dig")
+
+
+@dataclass
+class Action:
+    kind: str  # scoop | refine | dump | done
+    pose_index: int
+    zone: str | None = None
+    scoop: Scoop | None = None
+    point: tuple[float, float] | None = None  # dump point (site CRS)
+    heading: float | None = None  # bucket heading at the dump (rad, CCW from +x)
+    volume_m3: float = 0.0
+    motion: Motion | None = None  # in-air path: approach before a dig, swing before a dump
+    duration_s: float = 0.0
+    reason: str | None = None
+    rehandle: bool = False  # soil taken from neutral ground (scoop) / going on to the permanent dump
+
+
+@dataclass
+class ZoneLog:
+    name: str
+    role: str  # dig | dump
+    cells: int = 0  # cells of the zone in the mask (patch cells for dig zones, usable cells for dump zones)
+    volume0_m3: float = 0.0
+    ended: str | None = None
+
+
+@dataclass
+class PoseState:
+    ws: Workspace
+    patch0: np.ndarray  # window
+    volume0: dict[str, float]
+    zones: dict[str, ZoneLog] = field(default_factory=dict)
+    phase: str = "dig"
+    zone_i: int = 0
+    no_progress: int = 0
+    cycles: int = 0
+    loaded: float = 0.0
+    loaded_rehandle: bool = False
+    last_scoop: Scoop | None = None
+    bucket: tuple[float, float, float] | None = None  # where the bucket is (x, y, z)
+    sweeps: list[Scoop] = field(default_factory=list)
+    sweep_k: int = 0
+    refine_zone: int = 0
+    refine_pass: int = 0
+    refine_removed: float = 0.0
+    reason: str | None = None
+    corner: list[str] = field(default_factory=list)
+
+
+class LocalPlanner:
+    """Next action at a base pose from the live elevation grid.
+
+    ``site``: the static inputs of site.tif; ``inputs``: the plan's poses and patches
+    (:mod:`planning.local.plan_inputs`). ``seed`` drives the digging planner; each
+    scoop's seed is derived from it, the pose and the cycle, and recorded on the scoop.
+    """
+
+    def __init__(self, site: SiteInputs, inputs: PoseInputs, machine: MachineProfile, config: LocalPlannerConfig | None = None, seed: int = 0) -> None:
+        self.site, self.inputs, self.machine = site, inputs, machine
+        self.config = config or LocalPlannerConfig()
+        self.seed = int(seed)
+        self.order = zone_order(machine)
+        self.dump_zones = [z.name for z in machine.zones if z.dump]
+        self._tv = np.full(site.grid.shape, np.nan)  # target as the digging planner sees it: NaN = do not dig
+        self._loose = np.zeros(site.grid.shape)
+        self.pose: PoseState | None = None
+        self._allowed: np.ndarray | None = None
+        self._floor = site.elevation0.copy()  # lowest surface seen per cell (cut cells go down, never up)
+
+    # -- helpers -------------------------------------------------------------------------
+    def pending(self, elevation: np.ndarray) -> np.ndarray:
+        """Dig cells still above target + tolerance (whole grid)."""
+        with np.errstate(invalid="ignore"):
+            return self.site.dig & (elevation - self.site.target > self.config.dig_tolerance)
+
+    def _view(self, elevation: np.ndarray, diggable: np.ndarray, target: np.ndarray | None = None) -> SoilState:
+        """A soil state sharing ``elevation`` whose target lets the digging planner cut only ``diggable`` (window)."""
+        ws = self.pose.ws
+        rs, cs = ws.window
+        t = self.site.target[rs, cs] if target is None else target
+        self._tv[rs, cs] = np.where(diggable, t, np.nan)
+        self._loose[rs, cs] = dirt_height(elevation[rs, cs], self.site.elevation0[rs, cs])
+        return SoilState(self.site.grid, elevation, self._tv, self._loose)
+
+    def _seed(self, i: int, cycle: int) -> int:
+        return int(np.random.SeedSequence([self.seed, i, cycle]).generate_state(1)[0])
+
+    def _zone_stats(self, elevation: np.ndarray, name: str) -> tuple[float, float, int]:
+        """(fraction of the zone's patch cells > zone_off_threshold above target, volume left m3, cells)."""
+        p = self.pose
+        rs, cs = p.ws.window
+        cells = p.patch0 & p.ws.zones[name]
+        n = int(cells.sum())
+        if n == 0:
+            return 0.0, 0.0, 0
+        with np.errstate(invalid="ignore"):
+            d = (elevation[rs, cs] - self.site.target[rs, cs])[cells]
+        d = np.where(np.isfinite(d), d, 0.0)
+        off = float(np.mean(d > self.config.zone_off_threshold))
+        return off, float(np.maximum(d, 0).sum() * self.site.grid.resolution**2), n
+
+    def zone_complete(self, elevation: np.ndarray, name: str) -> bool:
+        """The paper's completion criteria for a dig zone (both must hold)."""
+        off, left, n = self._zone_stats(elevation, name)
+        if n == 0:
+            return True
+        v0 = self.pose.volume0.get(name, 0.0)
+        return off < self.config.zone_cells_off_fraction and (v0 <= 0 or left < self.config.zone_volume_left_fraction * v0)
+
+    # -- pose life cycle -----------------------------------------------------------------
+    def begin_pose(self, i: int, elevation: np.ndarray) -> Workspace:
+        """Initialise the workspace of pose ``i`` on the current elevation."""
+        if not 0 <= i < len(self.inputs.poses):
+            raise SitemapError(f"base pose {i} is not in the plan (it has {len(self.inputs.poses)})")
+        if self.pose is not None:
+            rs, cs = self.pose.ws.window
+            self._tv[rs, cs] = np.nan
+        ws = build_workspace(self.site, self.inputs, i, self.machine, self.pending(elevation))
+        self._allowed = self.site.soil_allowed & ~self.inputs.future_blocked(i)
+        rs, cs = ws.window
+        with np.errstate(invalid="ignore"):
+            d = np.where(ws.patch, elevation[rs, cs] - self.site.target[rs, cs], 0.0)
+        a = self.site.grid.resolution**2
+        vol0 = {}
+        zones = {}
+        for name in self.order:
+            cells = ws.patch & ws.zones[name]
+            vol0[name] = float(np.maximum(d[cells], 0).sum() * a)
+            zones[name] = ZoneLog(name, "dig", int(cells.sum()), vol0[name])
+        self.pose = PoseState(ws, ws.patch.copy(), vol0, zones)
+        if not ws.patch.any():
+            self.pose.phase = "rehandle" if self.config.rehandle else "done"
+            self.pose.corner.append("nothing_to_dig")
+        return ws
+
+    def next_action(self, elevation: np.ndarray, pose_index: int | None = None, bucket_volume_m3: float | None = None) -> Action:
+        """The next action at pose ``pose_index`` (default: the current one) on the live ``elevation``.
+
+        ``bucket_volume_m3``: what the last dig actually holds, if measured (default:
+        the digging planner's expected volume).
+        """
+        if elevation.shape != self.site.grid.shape:
+            raise SitemapError(f"elevation grid has shape {elevation.shape}, the site grid is {self.site.grid.shape}")
+        if pose_index is not None and (self.pose is None or self.pose.ws.index != pose_index):
+            self.begin_pose(pose_index, elevation)
+        if self.pose is None:
+            raise SitemapError("no base pose started: pass pose_index")
+        p = self.pose
+        rs, cs = p.ws.window
+        np.fmin(self._floor[rs, cs], elevation[rs, cs], out=self._floor[rs, cs])
+        if bucket_volume_m3 is not None:
+            p.loaded = float(bucket_volume_m3)
+        if p.loaded > 0:
+            return self._dump(elevation)
+        if p.cycles >= self.config.max_cycles_per_pose and p.phase != "done":
+            p.corner.append("max_cycles")
+            p.phase = "done"
+        while True:
+            if p.phase == "dig":
+                a = self._dig(elevation)
+            elif p.phase == "refine":
+                a = self._refine(elevation)
+            elif p.phase == "rehandle":
+                a = self._rehandle(elevation)
+            else:
+                return self._done(elevation)
+            if a is not None:
+                return a
+
+    def executed(self, volume_m3: float) -> None:
+        """Tell the planner what the last dig really removed (the offline simulation does)."""
+        if self.pose is not None and self.pose.loaded > 0:
+            self.pose.loaded = float(volume_m3)
+
+    # -- phases ----------------------------------------------------------------------------
+    def _has_room(self, elevation: np.ndarray, x_dig: tuple[float, float], permanent_only: bool = False) -> list[DumpOption]:
+        p = self.pose
+        ws = p.ws
+        rs, cs = ws.window
+        names = [n for n in self._dump_zone_names() if n not in p.zones or self._zone_done_for_dump(n)]
+        return dump_options(
+            X=self.site.X[rs, cs], Y=self.site.Y[rs, cs], zones=ws.zones, names=names, allowed=ws.soil_allowed,
+            dirt=dirt_height(elevation[rs, cs], self.site.elevation0[rs, cs]), sdf=self.site.sdf[rs, cs], x_dig=x_dig,
+            resolution=self.site.grid.resolution, bucket_width=self.machine.digging.bucket_width, r_max=self.machine.r_max,
+            repose_deg=self.config.soil.repose_angle_deg, config=self.config, only=ws.permanent if permanent_only else None,
+            n_points=self.config.dump_attempts,
+        )
+
+    def _dump_zone_names(self) -> list[str]:
+        """Dump zones, and dig zones whose digging at this pose is over (the front sides "dig, or
+        dump earlier soil"; a front zone with nothing to dig takes soil the same way)."""
+        extra = [n for n in self.order if n not in self.dump_zones]
+        return [n for n in self.dump_zones + extra if n in self.dump_zones or self._zone_done_for_dump(n)]
+
+    def _zone_done_for_dump(self, name: str) -> bool:
+        """A dig zone takes soil only once its digging at this pose is over."""
+        p = self.pose
+        z = p.zones.get(name)
+        if z is None or z.cells == 0:
+            return True
+        i = self.order.index(name)
+        return z.ended is not None or i < p.zone_i
+
+    def _scoop_action(self, elevation: np.ndarray, scoop: Scoop, kind: str, rehandle: bool = False) -> Action:
+        p = self.pose
+        pose = p.ws.pose
+        motion = None
+        if p.bucket is not None:
+            view = SoilState(self.site.grid, elevation, self._tv, self._loose)
+            motion = approach_motion(view, pose, p.bucket, scoop, self.machine)
+        p.loaded = scoop.expected_volume_m3
+        p.loaded_rehandle = rehandle
+        p.last_scoop = scoop
+        p.cycles += 1
+        dur = scoop.duration_s + (motion.duration_s if motion is not None else 0.0)
+        return Action(kind, p.ws.index, scoop.zone, scoop=scoop, volume_m3=scoop.expected_volume_m3, motion=motion, duration_s=dur, rehandle=rehandle)
+
+    def _dig(self, elevation: np.ndarray) -> Action | None:
+        p, cfg = self.pose, self.config
+        if p.zone_i >= len(self.order):
+            p.phase = "refine"
+            return None
+        name = self.order[p.zone_i]
+        log = p.zones[name]
+        if log.cells == 0 or self.zone_complete(elevation, name):
+            if log.ended is None:
+                log.ended = "complete" if log.cells else "empty"
+            p.zone_i += 1
+            p.no_progress = 0
+            return None
+        from planning.local.mask import zone_centre
+
+        if not self._has_room(elevation, zone_centre(self.machine, name, p.ws.pose)):
+            log.ended = "no_dump_zone_with_room"
+            p.corner.append("no_dump_zone_with_room")
+            p.phase = "done"
+            return None
+        rs, cs = p.ws.window
+        diggable = p.patch0 & self.pending(elevation)[rs, cs]
+        view = self._view(elevation, diggable)
+        scoop = plan_scoop(view, p.ws.pose, name, self.machine, seed=self._seed(p.ws.index, p.cycles))
+        if scoop.expected_volume_m3 < cfg.min_scoop_volume:
+            p.no_progress += 1
+            if p.no_progress >= cfg.no_progress_cycles:
+                log.ended = "no_scoop_removes_soil"
+                p.corner.append(f"no_scoop_removes_soil:{name}")
+                p.zone_i += 1
+                p.no_progress = 0
+            return None
+        p.no_progress = 0
+        return self._scoop_action(elevation, scoop, "scoop")
+
+    def _refine(self, elevation: np.ndarray) -> Action | None:
+        """Grading sweeps over each dug zone (front zone grown by 10 %), the edge on the target."""
+        p, cfg = self.pose, self.config
+        dug = [n for n in self.order if p.zones[n].cells > 0]
+        if p.refine_pass >= cfg.refinement_passes or not dug:
+            p.phase = "rehandle" if cfg.rehandle else "done"
+            return None
+        rs, cs = p.ws.window
+        if not p.sweeps or p.sweep_k >= len(p.sweeps):
+            if p.sweeps:  # a zone's pass is over
+                p.refine_zone += 1
+                p.sweeps, p.sweep_k = [], 0
+            if p.refine_zone >= len(dug):
+                p.refine_zone = 0
+                p.refine_pass += 1
+                if p.refine_removed <= 0:  # a pass that removed nothing ends the refinement
+                    p.refine_pass = cfg.refinement_passes
+                p.refine_removed = 0.0
+                return None
+            with np.errstate(invalid="ignore"):
+                diggable = p.patch0 & (elevation[rs, cs] - self.site.target[rs, cs] > 1e-3)
+            view = self._view(elevation, diggable)
+            p.sweeps = grading_sweeps(view, p.ws.pose, self.machine, dug[p.refine_zone])
+            p.sweep_k = 0
+            if not p.sweeps:
+                p.sweeps = [None]  # type: ignore[list-item]
+                p.sweep_k = 1
+                return None
+        while p.sweep_k < len(p.sweeps):
+            s = p.sweeps[p.sweep_k]
+            p.sweep_k += 1
+            if s is not None and s.expected_volume_m3 > 1e-4:
+                if not self._has_room(elevation, s.end[:2]):
+                    p.corner.append("no_dump_zone_with_room")
+                    p.phase = "done"
+                    return None
+                p.refine_removed += s.expected_volume_m3
+                return self._scoop_action(elevation, s, "refine")
+        return None
+
+    def _rehandle(self, elevation: np.ndarray) -> Action | None:
+        """Neutral soil in reach of a dig zone goes on to a permanent dump in reach of a dump zone."""
+        p, cfg = self.pose, self.config
+        ws = p.ws
+        if not cfg.rehandle or not ws.permanent.any():
+            p.phase = "done"
+            return None
+        rs, cs = ws.window
+        d = dirt_height(elevation[rs, cs], self.site.elevation0[rs, cs])
+        reach = np.zeros_like(ws.neutral)
+        for n in self.order:
+            reach |= ws.zones[n]
+        src = ws.neutral & reach & (d > cfg.rehandle_min_thickness)
+        if not src.any() or p.zone_i >= 2 * len(self.order):
+            p.phase = "done"
+            return None
+        zi = p.zone_i % len(self.order) if p.zone_i >= len(self.order) else p.zone_i
+        if p.zone_i < len(self.order):  # restart the zone sweep for re-handling
+            p.zone_i = len(self.order)
+            zi = 0
+        name = self.order[zi]
+        if not self._has_room(elevation, ws.pose[:2], permanent_only=True):
+            p.phase = "done"
+            return None
+        view = self._view(elevation, src, target=self.site.elevation0[rs, cs])
+        scoop = plan_scoop(view, ws.pose, name, self.machine, seed=self._seed(ws.index, p.cycles))
+        if scoop.expected_volume_m3 < cfg.min_scoop_volume:
+            p.no_progress += 1
+            if p.no_progress >= cfg.no_progress_cycles:
+                p.zone_i += 1
+                p.no_progress = 0
+            return None
+        p.no_progress = 0
+        return self._scoop_action(elevation, scoop, "scoop", rehandle=True)
+
+    def _dump(self, elevation: np.ndarray) -> Action:
+        p = self.pose
+        scoop = p.last_scoop
+        x_dig = scoop.end[:2] if scoop is not None else p.ws.pose[:2]
+        opts = self._has_room(elevation, x_dig, permanent_only=p.loaded_rehandle)
+        vol = p.loaded
+        for opt in opts:
+            for x, y in opt.points:
+                heading = math.atan2(y - p.ws.pose[1], x - p.ws.pose[0])
+                if self._trial_dump_ok(elevation, x, y, heading, vol):
+                    return self._dump_action(elevation, opt.zone, (x, y), heading, vol)
+        # No point takes the soil without a spill: the pose ends; the bucket's soil goes back where it came from.
+        p.corner.append("no_dump_zone_with_room")
+        p.phase = "done"
+        pt = scoop.start[:2] if scoop is not None else p.ws.pose[:2]
+        heading = math.atan2(pt[1] - p.ws.pose[1], pt[0] - p.ws.pose[0])
+        a = self._dump_action(elevation, scoop.zone if scoop else None, pt, heading, vol)
+        a.reason = "returned: no dump zone with room"
+        return a
+
+    def _dump_action(self, elevation: np.ndarray, zone: str | None, pt: tuple[float, float], heading: float, vol: float) -> Action:
+        p = self.pose
+        motion = None
+        if p.last_scoop is not None:
+            view = SoilState(self.site.grid, elevation, self._tv, self._loose)
+            motion = air_motion(view, p.ws.pose, p.last_scoop.end, pt, self.machine)
+            p.bucket = tuple(float(v) for v in motion.waypoints[-1])
+        p.loaded = 0.0
+        dur = (motion.duration_s if motion else 0.0) + self.config.dump_time_s
+        return Action("dump", p.ws.index, zone, point=(float(pt[0]), float(pt[1])), heading=float(heading), volume_m3=float(vol), motion=motion, duration_s=dur, rehandle=p.loaded_rehandle)
+
+    def _trial_dump_ok(self, elevation: np.ndarray, x: float, y: float, heading: float, vol: float) -> bool:
+        """Simulate the dump on a copy of its neighbourhood: no soil may reach a forbidden cell."""
+        cfg = self.config.soil
+        reach = cfg.dump_truncate_sigma * max(cfg.dump_sigma_along, cfg.dump_sigma_across) + 0.5 * self.machine.digging.bucket_width + 2.0
+        g = self.site.grid
+        rows, cols = g.shape
+        (r0,), (c0,) = g.rowcol(np.array([x - reach]), np.array([y + reach]))
+        (r1,), (c1,) = g.rowcol(np.array([x + reach]), np.array([y - reach]))
+        rs = slice(int(np.clip(r0, 0, rows)), int(np.clip(r1 + 1, 0, rows)))
+        cs = slice(int(np.clip(c0, 0, cols)), int(np.clip(c1 + 1, 0, cols)))
+        sub_grid = SiteGrid(g.crs, g.transform * g.transform.translation(cs.start, rs.start), (rs.stop - rs.start, cs.stop - cs.start))
+        h = elevation[rs, cs]
+        sub = SoilState(sub_grid, h.copy(), np.full(h.shape, np.inf), dirt_height(h, self.site.elevation0[rs, cs]))
+        try:
+            apply_dump(sub, x, y, heading, vol, self.machine.digging.bucket_width, cfg)
+        except SitemapError:
+            return False
+        forbidden = ~self._allowed[rs, cs]
+        # Against each cell's lowest surface so far (the original ground off the dig area), so
+        # Gaussian tails below the tolerance cannot add up over many dumps.
+        with np.errstate(invalid="ignore"):
+            rise = np.where(np.isfinite(h), sub.elevation - self._floor[rs, cs], 0.0)
+        return not np.any((rise > SPILL_TOLERANCE) & forbidden)
+
+    def _done(self, elevation: np.ndarray) -> Action:
+        p = self.pose
+        if p.reason is None:
+            corner = [c for c in p.corner if c != "nothing_to_dig"]
+            p.reason = corner[0].split(":")[0] if corner else ("nothing_to_dig" if "nothing_to_dig" in p.corner else "complete")
+        return Action("done", p.ws.index, reason=p.reason)
+
+    def dig_state(self, state: SoilState) -> SoilState:
+        """``state`` as the last dig sees it: it cuts only the cells the planner let it (offline simulation)."""
+        return SoilState(state.grid, state.elevation, self._tv, state.loose)

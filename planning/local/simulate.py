@@ -1,0 +1,173 @@
+"""Offline excavation: the local planner driven over the soil simulation, pose by pose.
+
+``excavate(site, inputs, machine, config, seed)`` starts from the site's surface,
+asks :class:`planning.local.planner.LocalPlanner` for actions and applies them with
+:mod:`planning.soil` (a dig on the planner's view: the bucket cuts the pose's patch
+only, never ground left for a later pose or under a future stand). It returns one
+:class:`PoseRecord` per base pose and the final soil state.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import shapely
+
+from planning.local.config import LocalPlannerConfig
+from planning.local.mask import DUMP, NEUTRAL, OUTSIDE, SiteInputs
+from planning.local.plan_inputs import PoseInputs
+from planning.local.planner import LocalPlanner
+from planning.soil import SoilState, apply_dump, apply_scoop
+from planning.workspace import footprint_polygon
+from sitemap.machine import MachineProfile
+
+STAND_TOLERANCE = 1e-3  # m: a stand is on a pile / on dug ground beyond this change of its ground
+SURFACE = {OUTSIDE: "outside", DUMP: "permanent", NEUTRAL: "neutral"}
+
+
+@dataclass
+class PoseRecord:
+    index: int
+    pose: tuple[float, float, float]
+    zones: list[dict[str, Any]]
+    actions: list[dict[str, Any]] = field(default_factory=list)
+    dug_m3: float = 0.0
+    dumped_m3: dict[str, float] = field(default_factory=dict)  # per dump zone
+    dumped_on_m3: dict[str, float] = field(default_factory=dict)  # per surface: permanent, neutral, outside
+    rehandled_m3: float = 0.0
+    scoops: int = 0
+    refinements: int = 0
+    cycles: int = 0
+    time_s: float = 0.0
+    reason: str = "complete"
+    zone_endings: dict[str, str] = field(default_factory=dict)
+    left_m3: float = 0.0  # patch soil still above target + tolerance when the pose ended
+    stood_on_pile: bool = False
+    stood_on_dug: bool = False
+    compute_s: float = 0.0
+
+
+@dataclass
+class ExcavationResult:
+    records: list[PoseRecord]
+    state: SoilState
+    seed: int
+    compute_s: float
+
+
+def _stand_check(site: SiteInputs, state: SoilState, machine: MachineProfile, pose) -> tuple[bool, bool]:
+    fp = footprint_polygon(machine, *pose, margin=False)
+    xmin, ymin, xmax, ymax = fp.bounds
+    rs, cs = state.window(xmin, ymin, xmax, ymax)
+    inside = shapely.contains_xy(fp, site.X[rs, cs], site.Y[rs, cs])
+    with np.errstate(invalid="ignore"):
+        d = (state.elevation[rs, cs] - site.elevation0[rs, cs])[inside]
+    d = d[np.isfinite(d)]
+    return bool(np.any(d > STAND_TOLERANCE)), bool(np.any(d < -STAND_TOLERANCE))
+
+
+def excavate(
+    site: SiteInputs,
+    inputs: PoseInputs,
+    machine: MachineProfile,
+    config: LocalPlannerConfig | None = None,
+    seed: int = 0,
+    until_pose: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> ExcavationResult:
+    """Run the plan's poses ``0..until_pose`` (default: all) in simulation."""
+    cfg = config or LocalPlannerConfig()
+    t_start = time.perf_counter()
+    state = SoilState(site.grid, site.elevation0.copy(), site.target.copy(), np.zeros(site.grid.shape))
+    planner = LocalPlanner(site, inputs, machine, cfg, seed)
+    n = len(inputs.poses) if until_pose is None else min(len(inputs.poses), until_pose + 1)
+    area = site.grid.resolution**2
+    records: list[PoseRecord] = []
+    for i in range(n):
+        t0 = time.perf_counter()
+        pose = tuple(float(v) for v in inputs.poses[i])
+        pile, dug = _stand_check(site, state, machine, pose)
+        ws = planner.begin_pose(i, state.elevation)
+        zones = []
+        for z in machine.zones:
+            cells = ws.zones[z.name]
+            zones.append(
+                {
+                    "name": z.name,
+                    "dig": bool(z.dig),
+                    "dump": bool(z.dump),
+                    "cells": int(cells.sum()),
+                    "dig_cells": int((cells & ws.patch).sum()),
+                    "dump_cells": int((cells & ws.soil_allowed).sum()) if z.dump else 0,
+                    "volume_to_dig_m3": round(planner.pose.volume0.get(z.name, 0.0), 4),
+                }
+            )
+        rec = PoseRecord(i, pose, zones, stood_on_pile=pile, stood_on_dug=dug)
+        while True:
+            a = planner.next_action(state.elevation)
+            if a.kind == "done":
+                rec.reason = a.reason or "complete"
+                break
+            if a.kind in ("scoop", "refine"):
+                got = apply_scoop(planner.dig_state(state), a.scoop)
+                planner.executed(got.volume_m3)
+                s = a.scoop
+                rec.actions.append(
+                    {
+                        "type": "scoop" if a.kind == "scoop" else "refinement",
+                        "zone": a.zone,
+                        "entry_xy": [float(s.start[0]), float(s.start[1])],
+                        "r_m": float(s.r),
+                        "theta_rad": float(s.theta),
+                        "volume_m3": float(got.volume_m3),
+                        "duration_s": float(a.duration_s),
+                        "rehandle": bool(a.rehandle),
+                    }
+                )
+                if a.kind == "scoop":
+                    rec.scoops += 1
+                else:
+                    rec.refinements += 1
+                rec.cycles += 1
+                if a.rehandle:
+                    rec.rehandled_m3 += got.volume_m3
+                else:
+                    rec.dug_m3 += got.volume_m3
+            else:
+                apply_dump(state, a.point[0], a.point[1], a.heading, a.volume_m3, machine.digging.bucket_width, cfg.soil)
+                (r,), (c,) = site.grid.rowcol(np.array([a.point[0]]), np.array([a.point[1]]))
+                surface = SURFACE.get(int(site.mask[r, c]), "other")
+                rec.actions.append(
+                    {
+                        "type": "dump",
+                        "zone": a.zone,
+                        "point_xy": [a.point[0], a.point[1]],
+                        "volume_m3": float(a.volume_m3),
+                        "surface": surface,
+                        "duration_s": float(a.duration_s),
+                        "rehandle": bool(a.rehandle),
+                    }
+                )
+                if a.reason:
+                    rec.actions[-1]["note"] = a.reason
+                key = a.zone or "none"
+                rec.dumped_m3[key] = rec.dumped_m3.get(key, 0.0) + a.volume_m3
+                rec.dumped_on_m3[surface] = rec.dumped_on_m3.get(surface, 0.0) + a.volume_m3
+            rec.time_s += a.duration_s
+        rec.zone_endings = {k: (v.ended or "not_reached") for k, v in planner.pose.zones.items()}
+        rs, cs = ws.window
+        with np.errstate(invalid="ignore"):
+            d = state.elevation[rs, cs] - site.target[rs, cs]
+        left = planner.pose.patch0 & (d > cfg.dig_tolerance)
+        rec.left_m3 = float(np.where(left, d, 0.0).sum() * area)
+        if i + 1 < n:
+            rec.time_s += cfg.pose_change_time_s
+        rec.compute_s = time.perf_counter() - t0
+        records.append(rec)
+        if progress is not None:
+            progress(i + 1, n)
+    return ExcavationResult(records, state, int(seed), time.perf_counter() - t_start)
