@@ -25,6 +25,9 @@ $(SITE)/site.tif: $(SITE)/terrain.tif $(DESIGN) | setup
 $(SITE)/plan/plan.json: $(SITE)/site.tif | setup
 	$(SITEMAP) plan --site $(SITE)
 
+$(SITE)/asdug.tif: $(SITE)/plan/plan.json | setup
+	$(SITEMAP) excavate --site $(SITE)
+
 demo: setup
 	$(SITEMAP) run $(SURVEY) $(DESIGN) --site $(SITE)
 

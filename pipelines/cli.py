@@ -17,7 +17,8 @@ app = typer.Typer(
     "  sitemap register SURVEY --site DIR\n\n"
     "  sitemap rasterize --site DIR\n\n"
     "  sitemap layers DESIGN.kml --site DIR\n\n"
-    "  sitemap plan --site DIR",
+    "  sitemap plan --site DIR\n\n"
+    "  sitemap excavate --site DIR",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -32,6 +33,7 @@ STAGES: list[tuple[str, str]] = [
     ("rasterize", "pipelines.rasterize"),
     ("layers", "pipelines.layers"),
     ("plan", "pipelines.plan"),
+    ("excavate", "pipelines.excavate"),
     ("run", "pipelines.run"),
     ("bench", "pipelines.bench"),
 ]

@@ -29,6 +29,7 @@ def command(
     preset: Annotated[Optional[str], typer.Option("--preset", help="Cost weights of eq. 3: bulk (pits) or trench.", show_default=False)] = None,
     no_orientation_opt: Annotated[bool, typer.Option("--no-orientation-opt", help="Lanes along each area's main axis (no search over θ).")] = False,
     no_zones: Annotated[bool, typer.Option("--no-zones", help="Leave the per-pose workspace zones out of plan.geojson and plan.kml (smaller files).")] = False,
+    allow_no_dump: Annotated[bool, typer.Option("--allow-no-dump", help="Warn instead of failing when a dig area has no ground to dump on within reach.")] = False,
     config: ConfigOpt = None,
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
@@ -69,6 +70,13 @@ def command(
     cfg = load_model(PlannerConfig, config, section="plan", preset=preset, optimize_orientation=False if no_orientation_opt else None)
     ui.debug(f"machine: {machine.name}; preset {cfg.preset}, orientation optimisation {'on' if cfg.optimize_orientation else 'off'}")
 
+    # Soil with nowhere to go fails here, before any planning (planning/local/feasibility.py).
+    from planning.local.feasibility import dump_room_problems
+
+    dump_problems = [p.message for p in dump_room_problems(grid, machine)]
+    if dump_problems and not allow_no_dump:
+        raise SitemapError(f"no feasible plan: {dump_problems[0]}" + (f" (and {len(dump_problems) - 1} more area(s))" if len(dump_problems) > 1 else ""), site_tif)
+
     t0 = time.perf_counter()
     with ui.progress() as prog:
         task = prog.add_task("planning", total=None)
@@ -80,6 +88,7 @@ def command(
     plan_time = time.perf_counter() - t0
     if not plan.base_poses:
         raise SitemapError("the planner returned no base poses", site_tif)
+    plan.warnings.extend(dump_problems)
     if "elevation" in grid:
         sample_heights(plan, grid["elevation"], grid.transform)
         missing = sum(p.height is None for p in plan.base_poses)

@@ -1,4 +1,4 @@
-"""Run every stage: register -> rasterize -> layers -> plan, skipping stages that are up to date.
+"""Run every stage: register -> rasterize -> layers -> plan -> excavate, skipping stages that are up to date.
 
 A stage is skipped when all its outputs exist and are newer than its inputs (the
 rule Make uses), so re-running after editing the design KML only redoes layers and
@@ -40,6 +40,7 @@ def _stages(survey: Path, design: Path, site, config: Path | None) -> list[tuple
         ("rasterize", ["rasterize", str(site.map_laz)], [site.map_laz] + extra, [site.terrain_tif]),
         ("layers", ["layers", str(design)], [design, site.terrain_tif] + extra, [site.site_tif]),
         ("plan", ["plan"], [site.site_tif] + extra, [site.plan_json]),
+        ("excavate", ["excavate"], [site.site_tif, site.plan_json] + extra, [site.asdug_tif, site.excavation_json]),
     ]
 
 
@@ -49,7 +50,7 @@ def command(
     design: Annotated[Path, typer.Argument(help="Design KML/KMZ/GeoJSON with the dig, dump, no-go... polygons.", show_default=False)],
     site: SiteOpt = Path("site"),
     force: Annotated[bool, typer.Option("--force", help="Run every stage even if its outputs are up to date.")] = False,
-    until: Annotated[Optional[str], typer.Option("--until", help="Stop after this stage (register, rasterize, layers, plan).")] = None,
+    until: Annotated[Optional[str], typer.Option("--until", help="Stop after this stage (register, rasterize, layers, plan, excavate).")] = None,
     config: ConfigOpt = None,
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,

@@ -92,6 +92,27 @@ class SiteDir:
     def plan_png(self) -> Path:
         return self.plan_dir / "plan.png"
 
+    # excavate
+    @property
+    def asdug_tif(self) -> Path:
+        return self.root / "asdug.tif"
+
+    @property
+    def excavation_json(self) -> Path:
+        return self.plan_dir / "excavation.json"
+
+    @property
+    def excavation_png(self) -> Path:
+        return self.plan_dir / "excavation.png"
+
+    @property
+    def excavation_gif(self) -> Path:
+        return self.plan_dir / "excavation.gif"
+
+    @property
+    def excavate_report(self) -> Path:
+        return self.root / "excavate_report.json"
+
     def require(self, path: Path, stage: str) -> Path:
         """The input a stage needs, or a one-line error saying which stage makes it."""
         if not path.exists():

@@ -61,6 +61,7 @@ def dump_options(
     config: LocalPlannerConfig,
     only: np.ndarray | None = None,
     n_points: int = 6,
+    clear: np.ndarray | None = None,
 ) -> list[DumpOption]:
     """Dump zones among ``names`` with room, cheapest first (eq. 6), each with its best points (eq. 8).
 
@@ -69,30 +70,34 @@ def dump_options(
     """
     k = max(1, int(round(bucket_width / resolution)))
     fd = ndimage.uniform_filter(dirt, size=k, mode="nearest")
-    clear = ndimage.distance_transform_edt(allowed) * resolution
+    if clear is None:  # distance (m) from each cell to the nearest cell soil may not reach
+        clear = ndimage.distance_transform_edt(allowed) * resolution
     spread = fd / math.tan(math.radians(repose_deg))
     usable = allowed & (clear >= config.deposit_clearance + spread) & (fd <= config.max_pile_height)
     if only is not None:
         usable &= only
     s = np.where(np.isfinite(sdf), sdf, 0.0)
-    dist = np.hypot(X - x_dig[0], Y - x_dig[1])
     out: list[DumpOption] = []
+    j8 = None
     for name in names:
         cells = zones[name] & usable
         if not cells.any():
             continue
-        cx, cy = float(X[cells].mean()), float(Y[cells].mean())
-        j6 = float(s[cells].mean()) + config.alpha_zone * (math.hypot(cx - x_dig[0], cy - x_dig[1]) / r_max) ** 2
-        j8 = config.alpha_d * fd + config.beta * s + config.gamma * dist
-        idx = np.flatnonzero(cells)
-        order = idx[np.argsort(j8.ravel()[idx], kind="stable")]
+        xs, ys, ss = X[cells], Y[cells], s[cells]
+        cx, cy = float(xs.mean()), float(ys.mean())
+        j6 = float(ss.mean()) + config.alpha_zone * (math.hypot(cx - x_dig[0], cy - x_dig[1]) / r_max) ** 2
+        if n_points <= 0:
+            out.append(DumpOption(name, j6))
+            continue
+        j8 = config.alpha_d * fd[cells] + config.beta * ss + config.gamma * np.hypot(xs - x_dig[0], ys - x_dig[1])
+        order = np.argsort(j8, kind="stable")
         pts: list[tuple[float, float]] = []
         costs: list[float] = []
         for f in order:  # best points at least a bucket width apart, so a retry lands elsewhere
-            px, py = float(X.ravel()[f]), float(Y.ravel()[f])
+            px, py = float(xs[f]), float(ys[f])
             if all(math.hypot(px - a, py - b) >= bucket_width for a, b in pts):
                 pts.append((px, py))
-                costs.append(float(j8.ravel()[f]))
+                costs.append(float(j8[f]))
                 if len(pts) >= n_points:
                     break
         out.append(DumpOption(name, j6, pts, costs))

@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage
 
 from planning.digging import Motion, Scoop, air_motion, approach_motion, grading_sweeps, plan_scoop
 from planning.local.config import LocalPlannerConfig
@@ -159,6 +160,7 @@ class LocalPlanner:
         ws = build_workspace(self.site, self.inputs, i, self.machine, self.pending(elevation))
         self._allowed = self.site.soil_allowed & ~self.inputs.future_blocked(i)
         rs, cs = ws.window
+        self._clear = ndimage.distance_transform_edt(ws.soil_allowed) * self.site.grid.resolution
         with np.errstate(invalid="ignore"):
             d = np.where(ws.patch, elevation[rs, cs] - self.site.target[rs, cs], 0.0)
         a = self.site.grid.resolution**2
@@ -214,7 +216,7 @@ class LocalPlanner:
             self.pose.loaded = float(volume_m3)
 
     # -- phases ----------------------------------------------------------------------------
-    def _has_room(self, elevation: np.ndarray, x_dig: tuple[float, float], permanent_only: bool = False) -> list[DumpOption]:
+    def _has_room(self, elevation: np.ndarray, x_dig: tuple[float, float], permanent_only: bool = False, points: bool = False) -> list[DumpOption]:
         p = self.pose
         ws = p.ws
         rs, cs = ws.window
@@ -224,7 +226,7 @@ class LocalPlanner:
             dirt=dirt_height(elevation[rs, cs], self.site.elevation0[rs, cs]), sdf=self.site.sdf[rs, cs], x_dig=x_dig,
             resolution=self.site.grid.resolution, bucket_width=self.machine.digging.bucket_width, r_max=self.machine.r_max,
             repose_deg=self.config.soil.repose_angle_deg, config=self.config, only=ws.permanent if permanent_only else None,
-            n_points=self.config.dump_attempts,
+            n_points=self.config.dump_attempts if points else 0, clear=self._clear,
         )
 
     def _dump_zone_names(self) -> list[str]:
@@ -370,7 +372,7 @@ class LocalPlanner:
         p = self.pose
         scoop = p.last_scoop
         x_dig = scoop.end[:2] if scoop is not None else p.ws.pose[:2]
-        opts = self._has_room(elevation, x_dig, permanent_only=p.loaded_rehandle)
+        opts = self._has_room(elevation, x_dig, permanent_only=p.loaded_rehandle, points=True)
         vol = p.loaded
         for opt in opts:
             for x, y in opt.points:
@@ -425,6 +427,8 @@ class LocalPlanner:
         p = self.pose
         if p.reason is None:
             corner = [c for c in p.corner if c != "nothing_to_dig"]
+            if all(c.startswith("no_scoop_removes_soil") for c in corner) and all(self.zone_complete(elevation, n) for n in self.order):
+                corner = []  # the zone's digging stalled, but refinement finished it: the pose is complete
             p.reason = corner[0].split(":")[0] if corner else ("nothing_to_dig" if "nothing_to_dig" in p.corner else "complete")
         return Action("done", p.ws.index, reason=p.reason)
 

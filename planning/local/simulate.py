@@ -57,6 +57,7 @@ class ExcavationResult:
     state: SoilState
     seed: int
     compute_s: float
+    frames: list[np.ndarray] = field(default_factory=list)
 
 
 def _stand_check(site: SiteInputs, state: SoilState, machine: MachineProfile, pose) -> tuple[bool, bool]:
@@ -78,6 +79,7 @@ def excavate(
     seed: int = 0,
     until_pose: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    frame_step: int = 0,
 ) -> ExcavationResult:
     """Run the plan's poses ``0..until_pose`` (default: all) in simulation."""
     cfg = config or LocalPlannerConfig()
@@ -87,6 +89,7 @@ def excavate(
     n = len(inputs.poses) if until_pose is None else min(len(inputs.poses), until_pose + 1)
     area = site.grid.resolution**2
     records: list[PoseRecord] = []
+    frames: list[np.ndarray] = []
     for i in range(n):
         t0 = time.perf_counter()
         pose = tuple(float(v) for v in inputs.poses[i])
@@ -168,6 +171,8 @@ def excavate(
             rec.time_s += cfg.pose_change_time_s
         rec.compute_s = time.perf_counter() - t0
         records.append(rec)
+        if frame_step > 0:  # decimated elevation after the pose, for the animation
+            frames.append(state.elevation[::frame_step, ::frame_step].astype(np.float32))
         if progress is not None:
             progress(i + 1, n)
-    return ExcavationResult(records, state, int(seed), time.perf_counter() - t_start)
+    return ExcavationResult(records, state, int(seed), time.perf_counter() - t_start, frames)
