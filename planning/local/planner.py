@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from affine import Affine
 from scipy import ndimage
 
 from planning.digging import Motion, Scoop, air_motion, approach_motion, grading_sweeps, plan_scoop
@@ -409,7 +410,7 @@ class LocalPlanner:
         (r1,), (c1,) = g.rowcol(np.array([x + reach]), np.array([y - reach]))
         rs = slice(int(np.clip(r0, 0, rows)), int(np.clip(r1 + 1, 0, rows)))
         cs = slice(int(np.clip(c0, 0, cols)), int(np.clip(c1 + 1, 0, cols)))
-        sub_grid = SiteGrid(g.crs, g.transform * g.transform.translation(cs.start, rs.start), (rs.stop - rs.start, cs.stop - cs.start))
+        sub_grid = SiteGrid(g.crs, g.transform @ Affine.translation(cs.start, rs.start), (rs.stop - rs.start, cs.stop - cs.start))
         h = elevation[rs, cs]
         sub = SoilState(sub_grid, h.copy(), np.full(h.shape, np.inf), dirt_height(h, self.site.elevation0[rs, cs]))
         try:

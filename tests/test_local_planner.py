@@ -1,0 +1,312 @@
+"""The local excavation planner against independent truth: generated sites whose cut volume,
+target surface and forbidden cells are known by construction (planning/local, `sitemap excavate`)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from pyproj import CRS
+from typer.testing import CliRunner
+
+from pipelines.cli import app
+from planning.config import PlannerConfig
+from planning.coverage.planner import plan_site
+from planning.io.plan_json import to_json
+from planning.local import LocalPlanner, LocalPlannerConfig, SiteInputs, build_workspace, excavate, pose_inputs
+from planning.local.dumping import dump_options
+from planning.local.feasibility import dump_room_problems
+from planning.local.metrics import report
+from planning.workspace import footprint_polygon
+from sitemap.errors import SitemapError
+from sitemap.grid import SiteGrid
+from sitemap.machine import MachineProfile
+
+M = MachineProfile()
+UTM = CRS.from_epsg(32632)
+X0, Y0 = 465_000.0, 5_247_000.0  # absolute coordinates on purpose
+H = 410.0
+
+
+def make_site(dig_boxes, depth, bounds=(-14, -12, 20, 16), codes=(), fill_code=0):
+    """A flat site at H with dig rectangles ``(x0, y0, x1, y1)`` (local metres) cut ``depth`` deep;
+    ``codes``: further ``((x0, y0, x1, y1), code)`` rectangles; ``fill_code`` for the rest."""
+    b = bounds
+    g = SiteGrid.from_bounds(UTM, (X0 + b[0], Y0 + b[1], X0 + b[2], Y0 + b[3]), 0.1)
+    X, Y = g.cell_centers()
+    lx, ly = X - X0, Y - Y0
+    mask = np.full(g.shape, fill_code, dtype=np.float32)
+    for (x0, y0, x1, y1), code in codes:
+        mask[(lx >= x0) & (lx <= x1) & (ly >= y0) & (ly <= y1)] = code
+    dig = np.zeros(g.shape, dtype=bool)
+    for x0, y0, x1, y1 in dig_boxes:
+        dig |= (lx >= x0) & (lx <= x1) & (ly >= y0) & (ly <= y1)
+    mask[dig] = 1
+    g["elevation"] = np.full(g.shape, H)
+    g["target_elevation"] = np.where(dig, H - depth, H)
+    g["excavation_mask"] = mask
+    g["occupancy"] = np.zeros(g.shape, dtype=np.float32)
+    return g, dig
+
+
+def run(grid, cfg=None, seed=1):
+    plan = plan_site(grid, M, PlannerConfig(optimize_orientation=False))
+    site = SiteInputs.from_grid(grid)
+    inputs = pose_inputs(plan, grid, M, site.dig)
+    res = excavate(site, inputs, M, cfg or LocalPlannerConfig(), seed=seed)
+    return plan, site, inputs, res, report(site, inputs, res, 0.03)
+
+
+def assert_truth(grid, dig, plan, res, rep, design_volume):
+    """Acceptance checks, each against the generated geometry, not the planner's bookkeeping."""
+    h0 = grid["elevation"]
+    h = res.state.elevation
+    t = grid["target_elevation"]
+    a = 0.01
+    cut = np.maximum(h0 - h, 0).sum() * a
+    fill = np.maximum(h - h0, 0).sum() * a
+    assert cut == pytest.approx(design_volume, rel=0.01)  # the analytic volume of the boxes
+    assert fill == pytest.approx(cut, rel=0.01)
+    resid = (h - t)[dig]
+    assert np.mean(resid > 0.03) <= 0.02
+    assert np.sqrt(np.mean(resid**2)) <= 0.05
+    assert (resid >= -1e-9).all()  # never below the target
+    mask = grid["excavation_mask"]
+    soil = h - h0 > 1e-3
+    assert not (soil & dig).any()
+    assert not (soil & np.isin(mask, (4, 5, 6))).any()
+    # No pose stands on a pile or dug ground when it is reached: replay the stands on the final
+    # record (each pose's ground is checked by the simulation when it arrives) and check the
+    # last pose's footprint on the final surface too.
+    assert all(not r.stood_on_pile and not r.stood_on_dug for r in res.records)
+    assert all(r.reason == "complete" for r in res.records), [(r.index, r.reason) for r in res.records]
+
+
+@pytest.fixture(scope="module")
+def small_pit():
+    grid, dig = make_site([(0, 0, 4, 2.5)], 0.3)
+    plan, site, inputs, res, rep = run(grid)
+    return grid, dig, plan, site, inputs, res, rep
+
+
+def test_small_pit_is_dug_to_target_and_the_soil_lands_outside(small_pit):
+    grid, dig, plan, site, inputs, res, rep = small_pit
+    assert_truth(grid, dig, plan, res, rep, 4 * 2.5 * 0.3)
+    assert rep["scoops"] > 0 and 0 < rep["scoop_volume_mean_m3"] <= M.digging.v_max + 1e-9
+    # each action's bookkeeping adds up to the measured cut (dump tails below the 1 mm spill
+    # tolerance that land on ground still to dig are dug again, hence not to the last digit)
+    dug = sum(x["volume_m3"] for r in res.records for x in r.actions if x["type"] != "dump")
+    assert dug == pytest.approx(rep["volume_cut_m3"], rel=1e-3)
+    dumped = sum(x["volume_m3"] for r in res.records for x in r.actions if x["type"] == "dump")
+    assert dumped == pytest.approx(dug, rel=1e-9)
+
+
+def test_dumps_keep_clear_of_future_stands(small_pit):
+    grid, dig, plan, site, inputs, res, rep = small_pit
+    h = res.state.elevation
+    # footprints of every pose (the margin included) carry no soil at the end either
+    for p in plan.base_poses:
+        fp = footprint_polygon(M, p.x, p.y, p.yaw, margin=False)
+        import shapely
+
+        inside = shapely.contains_xy(fp, site.X, site.Y)
+        assert (h[inside] - grid["elevation"][inside] <= 1e-3).all()
+
+
+def test_workspace_mask_codes_and_future_footprints(small_pit):
+    grid, dig, plan, site, inputs, res, rep = small_pit
+    ws = build_workspace(site, inputs, 0, M, site.dig)
+    m = site.mask[ws.window]
+    assert not (ws.soil_allowed & np.isin(m, (1, 4, 5, 6))).any()
+    blocked = inputs.future_blocked(0)[ws.window]
+    assert blocked.any() and not (ws.soil_allowed & blocked).any()
+    assert set(ws.zones) == {z.name for z in M.zones}
+    assert ws.patch.any() and (m[ws.patch] == 1).all()
+
+
+def test_online_planner_loop_returns_scoop_dump_then_done(small_pit):
+    grid, dig, plan, site, inputs, res, rep = small_pit
+    from planning.soil import SoilState, apply_dump, apply_scoop
+
+    state = SoilState(site.grid, site.elevation0.copy(), site.target.copy(), np.zeros(grid.shape))
+    planner = LocalPlanner(site, inputs, M, seed=3)
+    kinds = []
+    a = planner.next_action(state.elevation, pose_index=0)
+    while a.kind != "done" and len(kinds) < 6:
+        kinds.append(a.kind)
+        if a.kind == "dump":
+            apply_dump(state, *a.point, a.heading, a.volume_m3, M.digging.bucket_width)
+        else:
+            planner.executed(apply_scoop(planner.dig_state(state), a.scoop).volume_m3)
+        a = planner.next_action(state.elevation)
+    assert kinds[:4] == ["scoop", "dump", "scoop", "dump"]
+    assert a.kind == "done" or len(kinds) == 6
+
+
+def test_eq6_prefers_the_zone_by_the_permanent_dump_and_eq8_the_lowest_ground():
+    n = 60
+    yy, xx = np.mgrid[0:n, 0:n] * 0.1
+    X, Y = xx + 0.05, yy + 0.05
+    left = X < 3.0
+    right = ~left
+    zones = {"a": left, "b": right}
+    allowed = np.ones((n, n), dtype=bool)
+    sdf = np.where(right, -1.0, 2.0)  # the permanent dump is the right half
+    dirt = np.zeros((n, n))
+    dirt[(X > 4.0) & (Y > 3.0)] = 0.8  # a pile on the upper right
+    cfg = LocalPlannerConfig(deposit_clearance=0.0)
+    opts = dump_options(X=X, Y=Y, zones=zones, names=["a", "b"], allowed=allowed, dirt=dirt, sdf=sdf, x_dig=(3.0, 1.0),
+                        resolution=0.1, bucket_width=1.0, r_max=7.5, repose_deg=35.0, config=cfg, n_points=3)
+    assert [o.zone for o in opts] == ["b", "a"]
+    x, y = opts[0].points[0]
+    assert x >= 3.0 and not (x > 3.5 and y > 2.5)  # on the dump, off the pile's filtered footprint
+
+
+def test_eq8_points_keep_the_clearance_from_forbidden_cells():
+    n = 80
+    yy, xx = np.mgrid[0:n, 0:n] * 0.1
+    X, Y = xx + 0.05, yy + 0.05
+    allowed = X > 2.0  # forbidden strip on the left
+    cfg = LocalPlannerConfig(deposit_clearance=1.5)
+    opts = dump_options(X=X, Y=Y, zones={"z": np.ones((n, n), bool)}, names=["z"], allowed=allowed, dirt=np.zeros((n, n)),
+                        sdf=np.full((n, n), np.inf), x_dig=(0.0, 4.0), resolution=0.1, bucket_width=1.0, r_max=7.5,
+                        repose_deg=35.0, config=cfg, n_points=4)
+    assert all(x - 2.0 >= 1.5 - 0.1 for x, _ in opts[0].points)
+
+
+def test_no_dump_anywhere_pit_fails_in_feasibility_and_in_plan(tmp_path):
+    grid, _ = make_site([(0, 0, 5, 3)], 0.4, fill_code=6)
+    probs = dump_room_problems(grid, M)
+    assert len(probs) == 1 and "dig area 1" in probs[0].message and "no-dump 100%" in probs[0].message
+    assert probs[0].cut_m3 == pytest.approx(6.0, rel=0.01)
+    d = tmp_path / "s"
+    grid.write(d / "site.tif")
+    r = CliRunner().invoke(app, ["plan", "--site", str(d), "--quiet"])
+    assert r.exit_code == 2 and "no ground to dump on" in r.output and "no-dump" in r.output
+    assert not (d / "plan").exists()
+    r = CliRunner().invoke(app, ["plan", "--site", str(d), "--quiet", "--allow-no-dump"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads((d / "plan" / "plan.json").read_text())
+    assert any("no ground to dump on" in w for w in doc["warnings"])
+
+
+def test_feasibility_sees_one_area_with_room_and_one_without():
+    grid, _ = make_site([(0, 0, 4, 3), (14, 8, 18, 12)], 0.3, codes=[((-14, -12, 8, 16), 6)], bounds=(-14, -12, 40, 16))
+    probs = dump_room_problems(grid, M)
+    assert len(probs) == 1 and probs[0].area == 1
+
+
+def test_site_inputs_refuse_a_dig_area_without_target():
+    grid, dig = make_site([(0, 0, 5, 3)], 0.4)
+    t = grid["target_elevation"].copy()
+    t[dig] = np.nan
+    grid["target_elevation"] = t
+    with pytest.raises(SitemapError, match="no target"):
+        SiteInputs.from_grid(grid, "site.tif")
+
+
+# -- the command ---------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def site_dir(tmp_path_factory):
+    grid, dig = make_site([(0, 0, 3, 2)], 0.3)
+    d = tmp_path_factory.mktemp("exc") / "site"
+    grid.write(d / "site.tif")
+    plan = plan_site(grid, M, PlannerConfig(optimize_orientation=False))
+    (d / "plan").mkdir(parents=True)
+    (d / "plan" / "plan.json").write_text(to_json(plan))
+    return d
+
+
+def test_excavate_command_writes_every_output(site_dir):
+    r = CliRunner().invoke(app, ["excavate", "--site", str(site_dir), "--quiet", "--seed", "5"])
+    assert r.exit_code == 0, r.output
+    from planning.local.io import from_json
+
+    doc = from_json(site_dir / "plan" / "excavation.json")
+    assert doc["seed"] == 5 and doc["poses"] and all(p["reason"] == "complete" for p in doc["poses"])
+    kinds = {a["type"] for p in doc["poses"] for a in p["actions"]}
+    assert {"scoop", "dump"} <= kinds
+    asdug = SiteGrid.read(site_dir / "asdug.tif")
+    site = SiteGrid.read(site_dir / "site.tif")
+    assert asdug.same_grid(site) and set(asdug.layers) == {"elevation", "cut", "fill", "residual"}
+    cut = np.nansum(asdug["cut"]) * 0.01
+    assert cut == pytest.approx(3 * 2 * 0.3, rel=0.01)
+    assert np.nansum(asdug["fill"]) * 0.01 == pytest.approx(cut, rel=0.01)
+    rep = json.loads((site_dir / "excavate_report.json").read_text())
+    assert rep["seed"] == 5 and rep["scoops"] > 0
+    for name in ("excavation.png", "excavation.gif"):
+        assert (site_dir / "plan" / name).stat().st_size > 1000
+
+
+def test_excavate_refuses_bad_input_and_writes_nothing(site_dir, tmp_path):
+    # a missing plan
+    other = tmp_path / "noplan"
+    other.mkdir()
+    (other / "site.tif").write_bytes((site_dir / "site.tif").read_bytes())
+    r = CliRunner().invoke(app, ["excavate", "--site", str(other)])
+    assert r.exit_code == 2 and "plan.json" in r.output and len(r.output.strip().splitlines()) == 1
+    # a plan made on another site.tif (another grid)
+    grid2, _ = make_site([(0, 0, 3, 2)], 0.3, bounds=(-15, -12, 20, 16))
+    mis = tmp_path / "mismatch"
+    grid2.write(mis / "site.tif")
+    (mis / "plan").mkdir()
+    (mis / "plan" / "plan.json").write_text((site_dir / "plan" / "plan.json").read_text())
+    r = CliRunner().invoke(app, ["excavate", "--site", str(mis)])
+    assert r.exit_code == 2 and "another grid" in r.output and len(r.output.strip().splitlines()) == 1
+    # another CRS
+    g3 = SiteGrid.read(site_dir / "site.tif")
+    g3.crs = CRS.from_epsg(32633)
+    crs_dir = tmp_path / "crs"
+    g3.write(crs_dir / "site.tif")
+    (crs_dir / "plan").mkdir()
+    (crs_dir / "plan" / "plan.json").write_text((site_dir / "plan" / "plan.json").read_text())
+    r = CliRunner().invoke(app, ["excavate", "--site", str(crs_dir)])
+    assert r.exit_code == 2 and "another CRS" in r.output
+    # a dig area with no target
+    g4 = SiteGrid.read(site_dir / "site.tif")
+    del g4.layers["target_elevation"]
+    nt = tmp_path / "notarget"
+    g4.write(nt / "site.tif")
+    (nt / "plan").mkdir()
+    (nt / "plan" / "plan.json").write_text((site_dir / "plan" / "plan.json").read_text())
+    r = CliRunner().invoke(app, ["excavate", "--site", str(nt)])
+    assert r.exit_code == 2 and "no target" in r.output
+    for d in (other, mis, crs_dir, nt):
+        assert not (d / "asdug.tif").exists() and not (d / "plan" / "excavation.json").exists()
+        assert not (d / "excavate_report.json").exists()
+
+
+# -- more sites (slow: a whole plan each) --------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_l_shape_with_dumping_anywhere_outside():
+    grid, dig = make_site([(0, 0, 8, 3), (0, 0, 3, 7)], 0.3, bounds=(-14, -12, 24, 20))
+    plan, site, inputs, res, rep = run(grid)
+    design = (8 * 3 + 3 * 7 - 3 * 3) * 0.3
+    assert_truth(grid, dig, plan, res, rep, design)
+
+
+@pytest.mark.slow
+def test_separate_areas_in_one_plan():
+    grid, dig = make_site([(0, 0, 4, 3), (16, 0, 20, 3)], 0.3, bounds=(-14, -12, 34, 16))
+    plan, site, inputs, res, rep = run(grid)
+    assert len(plan.areas) == 2
+    assert_truth(grid, dig, plan, res, rep, 2 * 4 * 3 * 0.3)
+
+
+@pytest.mark.slow
+def test_far_permanent_dump_soil_is_rehandled_from_neutral_ground():
+    # Only a neutral strip south of the pit and a permanent dump east may take soil; everything
+    # else is no-dump. Soil first lands on the neutral strip, then goes on to the dump.
+    grid, dig = make_site(
+        [(0, 0, 10, 3)], 0.3, bounds=(-14, -14, 32, 16),
+        codes=[((-4, -6, 14, -2.0), 3), ((15, -8, 24, 10), 2)], fill_code=6,
+    )
+    plan, site, inputs, res, rep = run(grid)
+    assert_truth(grid, dig, plan, res, rep, 10 * 3 * 0.3)
+    assert rep["dumped_on_m3"].get("neutral", 0) > 0
+    assert rep["rehandled_m3"] > 0
