@@ -56,6 +56,7 @@ class Action:
     duration_s: float = 0.0
     reason: str | None = None
     rehandle: bool = False  # soil taken from neutral ground (scoop) / going on to the permanent dump
+    deposit: tuple | None = None  # dump: (rows, cols, elevation, loose) of the simulated deposit's neighbourhood
 
 
 @dataclass
@@ -126,7 +127,8 @@ class LocalPlanner:
         return SoilState(self.site.grid, elevation, self._tv, self._loose)
 
     def _seed(self, i: int, cycle: int) -> int:
-        return int(np.random.SeedSequence([self.seed, i, cycle]).generate_state(1)[0])
+        # a retry after a scoop without progress samples afresh
+        return int(np.random.SeedSequence([self.seed, i, cycle, self.pose.no_progress]).generate_state(1)[0])
 
     def _zone_stats(self, elevation: np.ndarray, name: str) -> tuple[float, float, int]:
         """(fraction of the zone's patch cells > zone_off_threshold above target, volume left m3, cells)."""
@@ -379,7 +381,9 @@ class LocalPlanner:
             for x, y in opt.points:
                 heading = math.atan2(y - p.ws.pose[1], x - p.ws.pose[0])
                 if self._trial_dump_ok(elevation, x, y, heading, vol):
-                    return self._dump_action(elevation, opt.zone, (x, y), heading, vol)
+                    a = self._dump_action(elevation, opt.zone, (x, y), heading, vol)
+                    a.deposit = self._trial
+                    return a
         # No point takes the soil without a spill: the pose ends; the bucket's soil goes back where it came from.
         p.corner.append("no_dump_zone_with_room")
         p.phase = "done"
@@ -417,6 +421,7 @@ class LocalPlanner:
             apply_dump(sub, x, y, heading, vol, self.machine.digging.bucket_width, cfg)
         except SitemapError:
             return False
+        self._trial = (rs, cs, sub.elevation, sub.loose)
         forbidden = ~self._allowed[rs, cs]
         # Against each cell's lowest surface so far (the original ground off the dig area), so
         # Gaussian tails below the tolerance cannot add up over many dumps.

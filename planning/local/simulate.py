@@ -141,7 +141,12 @@ def excavate(
                 else:
                     rec.dug_m3 += got.volume_m3
             else:
-                apply_dump(state, a.point[0], a.point[1], a.heading, a.volume_m3, machine.digging.bucket_width, cfg.soil)
+                if a.deposit is not None:  # the planner simulated this very dump to check it spills nowhere
+                    rs, cs, h_new, loose_new = a.deposit
+                    state.elevation[rs, cs] = h_new
+                    state.loose[rs, cs] = loose_new
+                else:
+                    apply_dump(state, a.point[0], a.point[1], a.heading, a.volume_m3, machine.digging.bucket_width, cfg.soil)
                 (r,), (c,) = site.grid.rowcol(np.array([a.point[0]]), np.array([a.point[1]]))
                 surface = SURFACE.get(int(site.mask[r, c]), "other")
                 rec.actions.append(
