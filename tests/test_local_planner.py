@@ -192,7 +192,8 @@ def test_no_dump_anywhere_pit_fails_in_feasibility_and_in_plan(tmp_path):
 
 
 def test_feasibility_sees_one_area_with_room_and_one_without():
-    grid, _ = make_site([(0, 0, 4, 3), (14, 8, 18, 12)], 0.3, codes=[((-14, -12, 8, 16), 6)], bounds=(-14, -12, 40, 16))
+    # area 1's surroundings within 2 R_max = 15 m are all no-dump; area 2 has open ground beside it
+    grid, _ = make_site([(0, 0, 4, 3), (34, 0, 38, 3)], 0.3, codes=[((-14, -12, 22, 16), 6)], bounds=(-14, -12, 60, 16))
     probs = dump_room_problems(grid, M)
     assert len(probs) == 1 and probs[0].area == 1
 
@@ -304,7 +305,7 @@ def test_far_permanent_dump_soil_is_rehandled_from_neutral_ground():
     # else is no-dump. Soil first lands on the neutral strip, then goes on to the dump.
     grid, dig = make_site(
         [(0, 0, 10, 3)], 0.3, bounds=(-14, -14, 32, 16),
-        codes=[((-4, -6, 14, -2.0), 3), ((15, -8, 24, 10), 2)], fill_code=6,
+        codes=[((-6, -9, 16, -2.0), 3), ((17, -8, 26, 10), 2)], fill_code=6,
     )
     plan, site, inputs, res, rep = run(grid)
     assert_truth(grid, dig, plan, res, rep, 10 * 3 * 0.3)
