@@ -311,3 +311,23 @@ def test_far_permanent_dump_soil_is_rehandled_from_neutral_ground():
     assert_truth(grid, dig, plan, res, rep, 10 * 3 * 0.3)
     assert rep["dumped_on_m3"].get("neutral", 0) > 0
     assert rep["rehandled_m3"] > 0
+
+
+def test_excavation_schema_refuses_a_pose_without_its_reason(tmp_path):
+    from planning.local.io import EXCAVATION_SCHEMA_VERSION, from_json, validate
+
+    pose = {"index": 0, "pose": {"x_m": 1.0, "y_m": 2.0, "yaw_rad": 0.0}, "zones": [], "actions": [{"type": "dump", "zone": "back_left", "point_xy": [1.0, 2.0], "volume_m3": 0.5, "duration_s": 9.0}],
+            "volume_dug_m3": 0.5, "volume_dumped_m3": {"back_left": 0.5}, "cycles": 1, "estimated_time_s": 30.0, "reason": "complete"}
+    doc = {"schema_version": EXCAVATION_SCHEMA_VERSION, "generator": {}, "seed": 0, "config": {}, "totals": {},
+           "site": {"crs": {"wkt": "x"}, "grid": {"transform": [0.1, 0, 0, 0, -0.1, 0], "rows": 1, "cols": 1}, "plan": "plan.json"}, "poses": [pose]}
+    validate(doc)
+    del pose["reason"]
+    p = tmp_path / "excavation.json"
+    p.write_text(json.dumps(doc))
+    with pytest.raises(SitemapError, match="poses/0"):
+        from_json(p)
+    pose["reason"] = "complete"
+    pose["actions"][0].pop("point_xy")  # a dump must say where
+    p.write_text(json.dumps(doc))
+    with pytest.raises(SitemapError, match="excavation schema"):
+        from_json(p)
