@@ -301,14 +301,15 @@ def test_separate_areas_in_one_plan():
 
 @pytest.mark.slow
 def test_far_permanent_dump_soil_is_rehandled_from_neutral_ground():
-    # Only a neutral strip south of the pit and a permanent dump east may take soil; everything
-    # else is no-dump. Soil first lands on the neutral strip, then goes on to the dump.
+    # Only neutral ground around the pit and a permanent dump east of it may take soil; the rest
+    # is no-dump. The first stands reach only neutral ground; the last ones reach the dump too
+    # and take the neutral soil in reach of their dig zones on to it.
     grid, dig = make_site(
-        [(0, 0, 10, 3)], 0.3, bounds=(-14, -14, 32, 16),
-        codes=[((-6, -9, 16, -2.0), 3), ((17, -8, 26, 10), 2)], fill_code=6,
+        [(0, 0, 16, 3)], 0.2, bounds=(-14, -14, 42, 18),
+        codes=[((-8, -9, 22, 13), 3), ((24, -8, 33, 12), 2)], fill_code=6,
     )
     plan, site, inputs, res, rep = run(grid)
-    assert_truth(grid, dig, plan, res, rep, 10 * 3 * 0.3)
+    assert_truth(grid, dig, plan, res, rep, 16 * 3 * 0.2)
     assert rep["dumped_on_m3"].get("neutral", 0) > 0
     assert rep["rehandled_m3"] > 0
 
