@@ -42,7 +42,7 @@ def paper_pit():
     return g
 
 
-def run(grid, plan, seed: int) -> dict:
+def run(grid, plan, seed: int, dump_on_later_dig: bool = False) -> dict:
     from planning.local import LocalPlannerConfig, SiteInputs, excavate, pose_inputs
     from planning.local.metrics import report
 
@@ -50,7 +50,7 @@ def run(grid, plan, seed: int) -> dict:
     inputs = pose_inputs(plan, grid, plan.machine, site.dig)
     t0 = time.perf_counter()
     c0 = time.process_time()
-    res = excavate(site, inputs, plan.machine, LocalPlannerConfig(), seed=seed)
+    res = excavate(site, inputs, plan.machine, LocalPlannerConfig(dump_on_later_dig=dump_on_later_dig), seed=seed)
     rep = report(site, inputs, res, 0.03)
     rep["wall_s"] = time.perf_counter() - t0
     rep["cpu_s"] = time.process_time() - c0
@@ -61,6 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench excavation")
     ap.add_argument("--site", type=Path, default=None, help="site directory with site.tif and plan/plan.json")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--dump-on-later-dig", action="store_true", help="let soil wait on dig ground a later pose digs")
+    ap.add_argument("--out", default="excavation", help="results name (bench/results/NAME.json; NAME=excavation also writes bench/excavation.md)")
     ap.add_argument("--full", action="store_true", help="(no larger size; accepted for `python -m bench --full`)")
     args = ap.parse_args(argv)
     from planning.config import PlannerConfig
@@ -78,23 +80,37 @@ def main(argv: list[str] | None = None) -> int:
         plan = plan_site(grid, MachineProfile(), PlannerConfig())
         name = "generated paper pit (15.6 x 11.5 x 1 m, dump east)"
     load0 = os.getloadavg()[0]
-    rep = run(grid, plan, args.seed)
+    rep = run(grid, plan, args.seed, args.dump_on_later_dig)
     load1 = os.getloadavg()[0]
     out = {"site": name, "seed": args.seed, "load_average": [load0, load1], "paper": PAPER, "result": rep}
     (HERE / "results").mkdir(exist_ok=True)
-    (HERE / "results" / "excavation.json").write_text(json.dumps(out, indent=1, default=float) + "\n")
-    r = rep
+    out["dump_on_later_dig"] = bool(args.dump_on_later_dig)
+    (HERE / "results" / f"{args.out}.json").write_text(json.dumps(out, indent=1, default=float) + "\n")
+    md = render(out)
+    if args.out != "excavation":
+        print(md)
+        return 0
+    (HERE / "excavation.md").write_text(md, encoding="utf-8")
+    print(md)
+    return 0
+
+
+def render(out: dict) -> str:
+    """The BENCHMARKS.md section from a results document."""
+    r, name, seed = out["result"], out["site"], out["seed"]
+    load0, load1 = out["load_average"]
+    reasons = ", ".join(f"{k} {v}" for k, v in sorted(r["pose_reasons"].items()))
     md = f"""## Local planner: a whole plan in simulation (`sitemap excavate`)
 
 `python -m bench excavation` ({name}; `--site DIR` for a site directory such as the shipped
 sample after `sitemap run`). The local planner and state machine of `planning.local` run every
 base pose of the plan over the soil simulation; all metrics are measured on the final surface
-against the site's own layers. Seed {args.seed}. Machine shared with other jobs (load average
+against the site's own layers. Seed {seed}. Machine shared with other jobs (load average
 {load0:.1f} -> {load1:.1f} on 2 cores): wall time is not a clean measurement, CPU time is closer.
 
 | | this run | paper (real machine, §V-B) |
 |---|---:|---:|
-| base poses (ended complete) | {r['poses']} ({r['pose_reasons'].get('complete', 0)}) | |
+| base poses; how they ended | {r['poses']}; {reasons} | |
 | scoops | {r['scoops']} | 380 |
 | mean scoop volume (σ) | {r['scoop_volume_mean_m3']:.2f} m³ ({r['scoop_volume_std_m3']:.2f}) | 0.45 m³ (0.16) |
 | refinement sweeps | {r['refinement_sweeps']} | |
@@ -110,9 +126,7 @@ against the site's own layers. Seed {args.seed}. Machine shared with other jobs 
 
 Results: `bench/results/excavation.json`.
 """
-    (HERE / "excavation.md").write_text(md, encoding="utf-8")
-    print(md)
-    return 0
+    return md
 
 
 if __name__ == "__main__":

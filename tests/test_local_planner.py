@@ -300,18 +300,43 @@ def test_separate_areas_in_one_plan():
 
 
 @pytest.mark.slow
-def test_far_permanent_dump_soil_is_rehandled_from_neutral_ground():
+def test_far_permanent_dump_soil_waits_on_neutral_ground():
     # Only neutral ground around the pit and a permanent dump east of it may take soil; the rest
-    # is no-dump. The first stands reach only neutral ground; the last ones reach the dump too
-    # and take the neutral soil in reach of their dig zones on to it.
+    # is no-dump. Stands out of the dump's reach put their soil on the neutral ground, and what
+    # the surface shows there is what the actions put there minus what was re-handled.
     grid, dig = make_site(
         [(0, 0, 16, 3)], 0.2, bounds=(-14, -14, 42, 18),
         codes=[((-8, -9, 22, 13), 3), ((24, -8, 33, 12), 2)], fill_code=6,
     )
     plan, site, inputs, res, rep = run(grid)
     assert_truth(grid, dig, plan, res, rep, 16 * 3 * 0.2)
-    assert rep["dumped_on_m3"].get("neutral", 0) > 0
-    assert rep["rehandled_m3"] > 0
+    on_neutral = rep["dumped_on_m3"].get("neutral", 0)
+    assert on_neutral > 0 and rep["dumped_on_m3"].get("permanent", 0) > 0
+    measured = np.maximum(res.state.elevation - grid["elevation"], 0)[grid["excavation_mask"] == 3].sum() * 0.01
+    assert measured == pytest.approx(on_neutral - rep["rehandled_m3"], rel=0.02)
+
+
+def test_neutral_soil_goes_on_to_a_permanent_dump_in_reach():
+    # One stand facing east: a pile on neutral ground in its front zone, a permanent dump behind it.
+    from planning.plan import BasePose, Plan
+
+    grid, _ = make_site([], 0.0, bounds=(-12, -12, 12, 12), codes=[((3, -3, 8, 3), 3), ((-10, -10, -3.2, 10), 2)])
+    plan = Plan(grid.crs, grid.transform, grid.shape, M, base_poses=[BasePose(0, X0, Y0, 0.0, 0, 0, 0)])
+    site = SiteInputs.from_grid(grid)
+    inputs = pose_inputs(plan, grid, M, site.dig)
+    lx, ly = site.X - X0, site.Y - Y0
+    elevation = site.elevation0 + 0.4 * np.exp(-((lx - 5.5) ** 2 + ly**2) / (2 * 0.6**2))  # ~0.9 m3 pile
+    planner = LocalPlanner(site, inputs, M, seed=2)
+    a = planner.next_action(elevation, pose_index=0)
+    assert a.kind == "scoop" and a.rehandle and a.volume_m3 > 0.1
+    from planning.soil import SoilState, apply_scoop
+
+    state = SoilState(site.grid, elevation, site.target.copy(), np.maximum(elevation - site.elevation0, 0))
+    planner.executed(apply_scoop(planner.dig_state(state), a.scoop).volume_m3)
+    d = planner.next_action(state.elevation)
+    assert d.kind == "dump" and d.rehandle
+    (r,), (c,) = grid.rowcol(np.array([d.point[0]]), np.array([d.point[1]]))
+    assert site.mask[r, c] == 2  # on the permanent dump
 
 
 def test_excavation_schema_refuses_a_pose_without_its_reason(tmp_path):

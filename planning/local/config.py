@@ -33,6 +33,7 @@ class LocalPlannerConfig(BaseModel):
     no_progress_cycles: int = Field(3, ge=1)  # K: a zone ends after this many scoops in a row without progress
     max_cycles_per_pose: int = Field(600, ge=1)
     refinement_passes: int = Field(2, ge=0)  # grading passes over each dug zone at the end of a pose
+    dump_on_later_dig: bool = False  # beyond the rule: soil may wait on dig ground a later pose digs (re-dug there)
     rehandle: bool = True  # move soil from neutral ground on to a permanent dump once one is in reach
     rehandle_min_thickness: float = Field(0.05, ge=0)  # m of loose soil on neutral ground worth re-handling
     # Time estimate

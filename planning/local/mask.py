@@ -108,7 +108,12 @@ class Workspace:
         return self.rows, self.cols
 
 
-def build_workspace(site: SiteInputs, inputs: PoseInputs, i: int, machine: MachineProfile, pending: np.ndarray) -> Workspace:
+def later_dig(site: SiteInputs, inputs: PoseInputs, i: int, pending: np.ndarray) -> np.ndarray:
+    """Dig ground a later pose digs, off every future stand and corridor (whole grid)."""
+    return site.dig & pending & (inputs.owner > i) & ~inputs.future_blocked(i)
+
+
+def build_workspace(site: SiteInputs, inputs: PoseInputs, i: int, machine: MachineProfile, pending: np.ndarray, dump_on_later_dig: bool = False) -> Workspace:
     """The workspace of pose ``i``; ``pending``: grid of dig cells still above target + tolerance."""
     x, y, yaw = (float(v) for v in inputs.poses[i])
     reach = machine.r_max + 3.0  # the zones plus a deposit's spread
@@ -122,6 +127,8 @@ def build_workspace(site: SiteInputs, inputs: PoseInputs, i: int, machine: Machi
     zones = {z.name: points_in_zone(z, x, y, yaw, X, Y) for z in machine.zones}
     blocked = inputs.future_blocked(i)[rs, cs]
     allowed = site.soil_allowed[rs, cs] & ~blocked
+    if dump_on_later_dig:
+        allowed |= later_dig(site, inputs, i, pending)[rs, cs]
     in_reach = np.zeros(X.shape, dtype=bool)
     for z in machine.zones:
         if z.dig:

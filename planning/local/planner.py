@@ -160,8 +160,13 @@ class LocalPlanner:
         if self.pose is not None:
             rs, cs = self.pose.ws.window
             self._tv[rs, cs] = np.nan
-        ws = build_workspace(self.site, self.inputs, i, self.machine, self.pending(elevation))
+        pending = self.pending(elevation)
+        ws = build_workspace(self.site, self.inputs, i, self.machine, pending, self.config.dump_on_later_dig)
         self._allowed = self.site.soil_allowed & ~self.inputs.future_blocked(i)
+        if self.config.dump_on_later_dig:
+            from planning.local.mask import later_dig
+
+            self._allowed |= later_dig(self.site, self.inputs, i, pending)
         rs, cs = ws.window
         self._clear = ndimage.distance_transform_edt(ws.soil_allowed) * self.site.grid.resolution
         with np.errstate(invalid="ignore"):
