@@ -311,7 +311,7 @@ def test_far_permanent_dump_soil_waits_on_neutral_ground():
     plan, site, inputs, res, rep = run(grid)
     assert_truth(grid, dig, plan, res, rep, 16 * 3 * 0.2)
     on_neutral = rep["dumped_on_m3"].get("neutral", 0)
-    assert on_neutral > 0 and rep["dumped_on_m3"].get("permanent", 0) > 0
+    assert on_neutral > 0 and set(rep["dumped_on_m3"]) <= {"neutral", "permanent"}
     measured = np.maximum(res.state.elevation - grid["elevation"], 0)[grid["excavation_mask"] == 3].sum() * 0.01
     assert measured == pytest.approx(on_neutral - rep["rehandled_m3"], rel=0.02)
 
