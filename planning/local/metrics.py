@@ -96,4 +96,5 @@ def report(site: SiteInputs, inputs: PoseInputs, result: ExcavationResult, dig_t
         "left_unreached_m3": float(np.sum(np.where(unreached, todo0, 0.0)) * a),
         "seed": result.seed,
         "compute_time_s": result.compute_s,
+        "compute_cpu_s": result.cpu_s,
     }

@@ -58,6 +58,7 @@ class ExcavationResult:
     seed: int
     compute_s: float
     frames: list[np.ndarray] = field(default_factory=list)
+    cpu_s: float = 0.0  # CPU time of this process (the machine may be shared: wall time is not the cost)
 
 
 def _stand_check(site: SiteInputs, state: SoilState, machine: MachineProfile, pose) -> tuple[bool, bool]:
@@ -84,6 +85,7 @@ def excavate(
     """Run the plan's poses ``0..until_pose`` (default: all) in simulation."""
     cfg = config or LocalPlannerConfig()
     t_start = time.perf_counter()
+    c_start = time.process_time()
     state = SoilState(site.grid, site.elevation0.copy(), site.target.copy(), np.zeros(site.grid.shape))
     planner = LocalPlanner(site, inputs, machine, cfg, seed)
     n = len(inputs.poses) if until_pose is None else min(len(inputs.poses), until_pose + 1)
@@ -180,4 +182,4 @@ def excavate(
             frames.append(state.elevation[::frame_step, ::frame_step].astype(np.float32))
         if progress is not None:
             progress(i + 1, n)
-    return ExcavationResult(records, state, int(seed), time.perf_counter() - t_start, frames)
+    return ExcavationResult(records, state, int(seed), time.perf_counter() - t_start, frames, time.process_time() - c_start)
