@@ -262,6 +262,11 @@ class LocalPlanner:
         p.loaded = scoop.expected_volume_m3
         p.loaded_rehandle = rehandle
         p.last_scoop = scoop
+        # The ground before the dig, to put the soil back exactly if no dump point takes it.
+        sw = scoop.sweep
+        reach = sw.length + sw.width + 1.0
+        rs, cs = SoilState(self.site.grid, elevation, self._tv, self._loose).window(sw.x0 - reach, sw.y0 - reach, sw.x0 + reach, sw.y0 + reach)
+        self._undo = (rs, cs, elevation[rs, cs].copy(), dirt_height(elevation[rs, cs], self.site.elevation0[rs, cs]))
         p.cycles += 1
         dur = scoop.duration_s + (motion.duration_s if motion is not None else 0.0)
         return Action(kind, p.ws.index, scoop.zone, scoop=scoop, volume_m3=scoop.expected_volume_m3, motion=motion, duration_s=dur, rehandle=rehandle)
@@ -389,13 +394,15 @@ class LocalPlanner:
                     a = self._dump_action(elevation, opt.zone, (x, y), heading, vol)
                     a.deposit = self._trial
                     return a
-        # No point takes the soil without a spill: the pose ends; the bucket's soil goes back where it came from.
+        # No point takes the soil without a spill: the pose ends and the bucket's soil goes back
+        # into its own cut (the ground as it was before the dig).
         p.corner.append("no_dump_zone_with_room")
         p.phase = "done"
         pt = scoop.start[:2] if scoop is not None else p.ws.pose[:2]
         heading = math.atan2(pt[1] - p.ws.pose[1], pt[0] - p.ws.pose[0])
         a = self._dump_action(elevation, scoop.zone if scoop else None, pt, heading, vol)
-        a.reason = "returned: no dump zone with room"
+        a.reason = "returned into its cut: no dump zone with room"
+        a.deposit = self._undo
         return a
 
     def _dump_action(self, elevation: np.ndarray, zone: str | None, pt: tuple[float, float], heading: float, vol: float) -> Action:

@@ -150,7 +150,7 @@ def excavate(
                 else:
                     apply_dump(state, a.point[0], a.point[1], a.heading, a.volume_m3, machine.digging.bucket_width, cfg.soil)
                 (r,), (c,) = site.grid.rowcol(np.array([a.point[0]]), np.array([a.point[1]]))
-                surface = SURFACE.get(int(site.mask[r, c]), "other")
+                surface = "returned" if a.reason else SURFACE.get(int(site.mask[r, c]), "other")
                 rec.actions.append(
                     {
                         "type": "dump",
@@ -162,8 +162,9 @@ def excavate(
                         "rehandle": bool(a.rehandle),
                     }
                 )
-                if a.reason:
+                if a.reason:  # the soil went back into its cut: that dig did not happen
                     rec.actions[-1]["note"] = a.reason
+                    rec.dug_m3 = max(rec.dug_m3 - a.volume_m3, 0.0)
                 key = a.zone or "none"
                 rec.dumped_m3[key] = rec.dumped_m3.get(key, 0.0) + a.volume_m3
                 rec.dumped_on_m3[surface] = rec.dumped_on_m3.get(surface, 0.0) + a.volume_m3
