@@ -19,7 +19,8 @@ app = typer.Typer(
     "  sitemap register SURVEY --site DIR\n\n"
     "  sitemap rasterize --site DIR\n\n"
     "  sitemap layers DESIGN.kml --site DIR\n\n"
-    "  sitemap plan --site DIR",
+    "  sitemap plan --site DIR\n\n"
+    "  sitemap excavate --site DIR",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,

@@ -62,6 +62,10 @@ def default_settings(name: str, config: Path | None) -> dict[str, Any]:
         from planning.config import PlannerConfig
 
         return {"plan": load_model(PlannerConfig, config, section="plan"), "machine": load_model(MachineProfile, config, section="machine"), "options": plan_options()}
+    if name == "excavate":
+        from planning.local import LocalPlannerConfig
+
+        return {"excavate": load_model(LocalPlannerConfig, config, section="excavate"), "options": excavate_options()}
     raise ValueError(f"unknown stage {name!r}")
 
 
@@ -76,6 +80,10 @@ def rasterize_options(bounds: Any = None, cog: bool = False) -> dict[str, Any]:
 
 def plan_options(no_zones: bool = False, no_paths: bool = False) -> dict[str, Any]:
     return {"no_zones": bool(no_zones), "no_paths": bool(no_paths)}
+
+
+def excavate_options(machine: Any = None, until_pose: Any = None, seed: int = 0) -> dict[str, Any]:
+    return {"machine": str(machine) if machine is not None else None, "until_pose": until_pose, "seed": int(seed)}
 
 
 def read_record(sf: StageFiles) -> dict[str, Any] | None:

@@ -1,4 +1,4 @@
-"""Run every stage: register -> rasterize -> layers -> plan, skipping stages that are up to date.
+"""Run every stage: register -> rasterize -> layers -> plan -> excavate, skipping stages that are up to date.
 
 A stage is skipped when all its outputs exist and the provenance record they
 were written with still matches: the content (sha256) of its inputs, the --config
@@ -60,7 +60,7 @@ def command(
     design: Annotated[Path, typer.Argument(help="Design KML/KMZ/GeoJSON with the dig, dump, no-go... polygons.", show_default=False)],
     site: SiteOpt,
     force: Annotated[bool, typer.Option("--force", help="Run every stage even if its outputs are up to date.")] = False,
-    until: Annotated[Optional[str], typer.Option("--until", help="Stop after this stage (register, rasterize, layers, plan).")] = None,
+    until: Annotated[Optional[str], typer.Option("--until", help="Stop after this stage (register, rasterize, layers, plan, excavate).")] = None,
     config: ConfigOpt = None,
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,

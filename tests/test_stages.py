@@ -23,6 +23,7 @@ def test_site_files_are_the_contract_names():
         "terrain_tif": "terrain.tif", "terrain_png": "terrain.png", "rasterize_report": "rasterize_report.json",
         "site_tif": "site.tif", "site_png": "site.png", "site_layers_kml": "site_layers.kml", "layers_report": "layers_report.json",
         "plan_dir": "plan", "plan_json": "plan/plan.json", "plan_geojson": "plan/plan.geojson", "plan_kml": "plan/plan.kml", "plan_png": "plan/plan.png", "plan_paths": "plan/paths.json",
+        "asdug_tif": "asdug.tif", "excavation_json": "plan/excavation.json", "excavation_png": "plan/excavation.png", "excavation_gif": "plan/excavation.gif", "excavate_report": "excavate_report.json",
         "site_mask_tif": "site_mask.tif",
     }
     assert set(expected) <= set(SITE_FILES)  # stages may add files; these are the contract's
@@ -32,9 +33,9 @@ def test_site_files_are_the_contract_names():
 
 def test_run_steps_chain_outputs_to_inputs():
     steps = _stages(Path("survey"), Path("design.kml"), SiteDir(Path("S")), None)
-    assert [s[0] for s in steps] == [s.name for s in PIPELINE] == ["register", "rasterize", "layers", "plan"]
+    assert [s[0] for s in steps] == [s.name for s in PIPELINE] == ["register", "rasterize", "layers", "plan", "excavate"]
     assert steps[0][1] == ["register", "survey"] and steps[1][1] == ["rasterize", "S/map.laz"]
-    assert steps[2][1] == ["layers", "design.kml"] and steps[3][1] == ["plan"]
+    assert steps[2][1] == ["layers", "design.kml"] and steps[3][1] == ["plan"] and steps[4][1] == ["excavate"]
     # every stage after the first reads what an earlier one wrote
     for k in range(1, len(steps)):
         earlier = {p for s in steps[:k] for p in s[3]}
