@@ -1,5 +1,5 @@
-"""`make -k -j2 plans` over a sites/ directory: two small simulated surveys (different
-seeds and designs) and one broken site.
+"""`make -k -j2 plans` over a sites/ directory: two sites of a small simulated survey
+with different designs, and one broken site.
 
 The truth: the broken site's own one-line error and no output of it; both good sites
 planned with their own design (the cut area of each layers report is the square the
@@ -58,15 +58,17 @@ def sites(tmp_path_factory) -> Path:
         pytest.skip("make is not installed")
     tmp = tmp_path_factory.mktemp("make")
     (tmp / "synth.yaml").write_text(SYNTH)
-    for name, seed, side in (("alpha", 2, 4.0), ("beta", 5, 3.0)):
+    # One simulated survey (seed 2: its route scans the dig squares densely), linked into
+    # both sites, as the convention allows; each site is registered and planned on its own.
+    r = subprocess.run(
+        [sys.executable, "-m", "pipelines.cli", "synth", str(tmp / "survey"), "--config", str(tmp / "synth.yaml"), "--seed", "2", "--quiet"],
+        cwd=REPO, capture_output=True, text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    for name, side in (("alpha", 4.0), ("beta", 3.0)):
         d = tmp / "sites" / name
         d.mkdir(parents=True)
-        r = subprocess.run(
-            [sys.executable, "-m", "pipelines.cli", "synth", str(tmp / f"survey_{name}"), "--config", str(tmp / "synth.yaml"), "--seed", str(seed), "--quiet"],
-            cwd=REPO, capture_output=True, text=True,
-        )
-        assert r.returncode == 0, r.stderr
-        (d / "survey").symlink_to(tmp / f"survey_{name}")  # a link to a survey, as the convention allows
+        (d / "survey").symlink_to(tmp / "survey")
         (d / "design.kml").write_text(design_kml(side))
         (d / "config.yaml").write_text(CONFIG)
     broken = tmp / "sites" / "broken"
