@@ -275,6 +275,22 @@ def write_site_files(dest: Path, files: dict[str, bytes]) -> None:
         raise
 
 
+def prune_failed(e: SiteEntry, dest: Path) -> None:
+    """A site that failed without sending its directory back (its worker died twice):
+    remove what ``dest`` holds from an earlier batch that no longer matches the inputs."""
+    from pipelines.provenance import prune_after_failure
+    from sitemap.provenance import digest
+
+    if not dest.is_dir():
+        return
+    if e.site is not None:  # the copied site.tif / terrain.tif must be the one listed
+        for f in _SITE_FILES_IN[e.mode][:1]:
+            if (dest / f).exists() and (e.site / f).exists() and digest(dest / f)["sha256"] != digest(e.site / f)["sha256"]:
+                (dest / f).unlink()
+    first = {"run": "register", "layers": "layers", "plan": "plan"}[e.mode]
+    prune_after_failure(dest, first, survey=e.survey, design=e.design)
+
+
 def summary_csv(rows: list[dict[str, Any]]) -> str:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(COLUMNS), extrasaction="ignore", lineterminator="\n")
@@ -341,6 +357,7 @@ def command(
     out.mkdir(parents=True, exist_ok=True)
     n_workers = min(workers or os.cpu_count() or 1, len(entries))
     jobs = {e.name: make_job(e, out, by_value) for e in entries}
+    by_name = {e.name: e for e in entries}
     where = scheduler or f"{n_workers} local worker process(es)"
     ui.info(f"{len(entries)} site(s) on {where}" + (" (inputs by value)" if by_value else ""))
 
@@ -364,6 +381,8 @@ def command(
                 files = r.pop("files", None)
                 if files is not None:
                     write_site_files(out / name, files)
+                elif not r.get("success"):
+                    prune_failed(by_name[name], out / name)
                 prog.advance(task)
                 if r.get("success"):
                     msg = f"{name}: {r['poses']} base poses, coverage {r['coverage']:.3f}, S_p {r['S_p']:.2f}, S_w {r['S_w']:.2f} ({r['time_s']:.1f} s)"

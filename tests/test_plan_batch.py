@@ -117,3 +117,24 @@ def test_stamp_changes_only_with_content(tmp_path: Path) -> None:
     assert s.stat().st_mtime > 1000 and s.read_text().split()[0] == hashlib.sha256(b"two").hexdigest()
     r = CliRunner().invoke(app, ["stamp", str(s), str(tmp_path / "missing")])
     assert r.exit_code == 2 and "missing" in r.output
+
+
+def test_site_lost_with_its_workers_keeps_no_plan_of_other_inputs(tmp_path: Path) -> None:
+    from pipelines.batch import prune_failed
+    from sitemap.provenance import record
+
+    src = tmp_path / "listed"
+    src.mkdir()
+    (src / "site.tif").write_bytes(b"the new site")
+    dest = tmp_path / "out" / "x"
+    (dest / "plan").mkdir(parents=True)
+    (dest / "site.tif").write_bytes(b"an older site")  # from an earlier batch
+    (dest / "plan" / "plan.json").write_text(json.dumps({"provenance": record("plan", {"site": dest / "site.tif"}, None, {})}))
+    keep = tmp_path / "out" / "y"
+    (keep / "plan").mkdir(parents=True)
+    (keep / "site.tif").write_bytes(b"the new site")
+    (keep / "plan" / "plan.json").write_text(json.dumps({"provenance": record("plan", {"site": keep / "site.tif"}, None, {})}))
+    prune_failed(SiteEntry("x", site=src), dest)
+    prune_failed(SiteEntry("y", site=src), keep)
+    assert not (dest / "site.tif").exists() and not (dest / "plan" / "plan.json").exists()
+    assert (keep / "plan" / "plan.json").exists()  # made from the very site.tif listed: still its plan
