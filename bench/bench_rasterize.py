@@ -42,7 +42,10 @@ def _measure(cmd: list[str], env: dict | None = None) -> dict:
     """Wall time, CPU time and peak RSS (MiB) of a command and its children."""
     import resource
 
-    import psutil
+    try:
+        import psutil
+    except ImportError:  # the bench extra, not a runtime dependency
+        raise SystemExit("bench: psutil is missing; pip install -e '.[bench]'") from None
 
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
@@ -81,8 +84,8 @@ def gdal_inputs(laz: Path, work: Path, res: float) -> tuple[Path, list[str]]:
     from sitemap.raster.source import Reprojector, choose_grid_crs, open_cloud
 
     src = open_cloud(laz)
-    s, g, _ = choose_grid_crs(src, None)
-    rp = Reprojector(s, g)
+    s, g, _, heights = choose_grid_crs(src, None)
+    rp = Reprojector(s, g, z_to_m=heights.z_to_m)
     csv = work / "points.csv"
     xmin = ymin = np.inf
     xmax = ymax = -np.inf

@@ -3,7 +3,9 @@
 Reads DIR/site.tif (bands excavation_mask, occupancy, elevation, traversable) and the
 machine profile; writes DIR/plan/plan.json (versioned schema, for the execution
 stack), DIR/plan/plan.geojson (QGIS), DIR/plan/plan.kml (Google Earth) and
-DIR/plan/plan.png (top view). When no lane pattern, start corner or orientation of
+DIR/plan/plan.png (top view), and DIR/plan/paths.json: the drivable path of every leg
+between consecutive base poses (docs/navigation.md; ``--no-paths`` skips it; a leg
+without a path is an error naming the pose pair unless ``--allow-partial``). When no lane pattern, start corner or orientation of
 some area satisfies its constraints (collision, dug ground, dumping), nothing is
 written and the message names the area, lane and constraint.
 
@@ -30,11 +32,13 @@ def _prune(kwargs: dict) -> None:
 
 @user_errors("plan", on_error=_prune)
 def command(
-    site: SiteOpt = Path("site"),
+    site: SiteOpt,
     machine_file: Annotated[Optional[Path], typer.Option("--machine", help="Machine profile YAML (default: the config's machine: section, else the M545-like defaults).", show_default=False)] = None,
     preset: Annotated[Optional[str], typer.Option("--preset", help="Cost weights of eq. 3: bulk (pits) or trench.", show_default=False)] = None,
     no_orientation_opt: Annotated[bool, typer.Option("--no-orientation-opt", help="Lanes along each area's main axis (no search over θ).")] = False,
     no_zones: Annotated[bool, typer.Option("--no-zones", help="Leave the per-pose workspace zones out of plan.geojson and plan.kml (smaller files).")] = False,
+    no_paths: Annotated[bool, typer.Option("--no-paths", help="Skip the navigation paths between base poses (plan/paths.json).")] = False,
+    allow_partial: Annotated[bool, typer.Option("--allow-partial", help="Write the plan even if some legs have no path (they are listed as unsolved in paths.json).")] = False,
     config: ConfigOpt = None,
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
@@ -51,7 +55,7 @@ def command(
     from planning.coverage import PlanningInfeasible
     from planning.coverage.planner import plan_site
     from planning.io.plan_geojson import plan_to_geojson
-    from planning.io.plan_json import json_safe, sample_heights, to_json
+    from planning.io.plan_json import json_safe, to_json
     from planning.io.plan_kml import plan_to_kml
     from planning.io.plan_png import render_plan
     from sitemap.config import load_model
@@ -81,13 +85,12 @@ def command(
         try:
             plan = plan_site(grid, machine, cfg)
         except PlanningInfeasible as exc:
-            raise SitemapError(f"no feasible plan: {exc}", site_tif) from None
+            raise SitemapError(f"no feasible plan: {infeasible_text(exc, grid)}", site_tif) from None
         prog.update(task, total=1, completed=1)
     plan_time = time.perf_counter() - t0
     if not plan.base_poses:
         raise SitemapError("the planner returned no base poses", site_tif)
-    if "elevation" in grid:
-        sample_heights(plan, grid["elevation"], grid.transform)
+    if "elevation" in grid:  # plan_site set each pose's height from the elevation band
         missing = sum(p.height is None for p in plan.base_poses)
         if missing:
             plan.warnings.append(f"{missing} base pose(s) without a ground height (no valid elevation in site.tif)")
@@ -108,13 +111,20 @@ def command(
         }
     )
 
+    plan.warnings[:] = name_areas_in_warnings(plan, grid)  # "area 0" -> 'area 0 ("Graben Leitung")'
+    paths_text = None
+    if not no_paths:
+        from pipelines.navigate import plan_paths
+
+        paths_text = plan_paths(plan, grid, cfg, config, site_tif, allow_partial, ui)
+
     # Everything is rendered before anything is written: no partial plan directory.
     from pipelines.provenance import plan_options
     from planning.io.plan_json import validate
     from sitemap.provenance import record
 
     doc = json.loads(to_json(plan, validate_output=False))
-    doc["provenance"] = record("plan", {"site": site_tif}, config, {"plan": cfg, "machine": machine, "options": plan_options(no_zones)})
+    doc["provenance"] = record("plan", {"site": site_tif}, config, {"plan": cfg, "machine": machine, "options": plan_options(no_zones, no_paths)})
     validate(doc)
     texts = {
         sd.plan_json: json.dumps(doc, indent=1, allow_nan=False) + "\n",
@@ -123,9 +133,13 @@ def command(
     }
     png = io.BytesIO()
     render_plan(plan, grid, title=f"{site_tif.parent.name}: {n} base poses, {len(plan.lanes)} lanes, {len(plan.cells)} cells").savefig(png, format="png")
+    if paths_text is not None:
+        texts = {sd.plan_paths: paths_text, **texts}
     for path, text in texts.items():
         write_text_atomic(path, text)
     write_bytes_atomic(sd.plan_png, png.getvalue())
+    if paths_text is None:
+        sd.plan_paths.unlink(missing_ok=True)  # never leave the legs of an earlier plan beside this one
 
     for w in plan.warnings:
         ui.info(f"[yellow]warning:[/yellow] {w}")
@@ -137,3 +151,27 @@ def command(
         + (f"; coverage {cov:.3f} (strict {strict:.3f})" if cov is not None and strict is not None else "")
         + f"; S_p {m['S_p']:.2f}, S_w {m['S_w']:.2f}; {plan_time:.1f} s"
     )
+
+
+def infeasible_text(exc, grid) -> str:  # noqa: ANN001 - PlanningInfeasible, SiteGrid
+    """The planner's message with its area named by the drawn placemark(s) under it."""
+    from sitemap.layers.names import area_text
+
+    lane = f", lane {exc.lane_id}" if exc.lane_id is not None else ""
+    return f"{area_text(grid, exc.area_id, getattr(exc, 'polygon', None))}{lane}: {exc.constraint} constraint: {exc.message}"
+
+
+def name_areas_in_warnings(plan, grid) -> list[str]:  # noqa: ANN001 - Plan, SiteGrid
+    """Warnings that start with the planner's ``area N`` also get the placemark name(s): ``area 0 ("Graben Leitung")``."""
+    import re
+
+    from sitemap.layers.names import names_under
+
+    polygons = {a.id: a.polygon for a in plan.areas}
+    out = []
+    for w in plan.warnings:
+        m = re.match(r"area (\d+)\b", w)
+        names = names_under(grid, polygons.get(int(m.group(1)))) if m else []
+        quoted = ", ".join(f'"{n}"' for n in names)
+        out.append(f"area {m.group(1)} ({quoted}){w[m.end():]}" if names else w)
+    return out

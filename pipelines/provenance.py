@@ -14,9 +14,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pipelines.stages import PIPELINE
 from sitemap import provenance
 
-ORDER = ("register", "rasterize", "layers", "plan")
+ORDER = tuple(s.name for s in PIPELINE)
 
 
 @dataclass(frozen=True)
@@ -30,17 +31,13 @@ class StageFiles:
 
 
 def stage_files(sd: Any, name: str, survey: Path | None = None, design: Path | None = None) -> StageFiles:
-    if name == "register":
-        return StageFiles(name, (sd.map_laz, sd.trajectory_csv, sd.register_report), sd.register_report, {"survey": survey})
-    if name == "rasterize":
-        return StageFiles(name, (sd.terrain_tif, sd.terrain_png, sd.rasterize_report), sd.rasterize_report, {"map": sd.map_laz})
-    if name == "layers":
-        return StageFiles(
-            name, (sd.site_tif, sd.site_png, sd.site_layers_kml, sd.layers_report), sd.layers_report, {"design": design, "terrain": sd.terrain_tif}
-        )
-    if name == "plan":
-        return StageFiles(name, (sd.plan_json, sd.plan_geojson, sd.plan_kml, sd.plan_png), sd.plan_json, {"site": sd.site_tif})
-    raise ValueError(f"unknown stage {name!r}")
+    """The files of stage ``name`` (pipelines.stages) in the site directory ``sd``."""
+    stage = next((s for s in PIPELINE if s.name == name), None)
+    if stage is None:
+        raise ValueError(f"unknown stage {name!r}")
+    given = {"survey": survey, "design": design}
+    inputs = {key: given[attr] if attr in given else sd.file(attr) for key, attr in stage.record_inputs}
+    return StageFiles(name, tuple(sd.file(k) for k in stage.outputs), sd.file(stage.record), inputs)
 
 
 def default_settings(name: str, config: Path | None) -> dict[str, Any]:
@@ -77,8 +74,8 @@ def rasterize_options(bounds: Any = None, cog: bool = False) -> dict[str, Any]:
     return {"bounds": bounds, "cog": bool(cog)}
 
 
-def plan_options(no_zones: bool = False) -> dict[str, Any]:
-    return {"no_zones": bool(no_zones)}
+def plan_options(no_zones: bool = False, no_paths: bool = False) -> dict[str, Any]:
+    return {"no_zones": bool(no_zones), "no_paths": bool(no_paths)}
 
 
 def read_record(sf: StageFiles) -> dict[str, Any] | None:

@@ -20,15 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from sitemap.errors import SitemapError
-from sitemap.io.survey import (
-    RawCloud,
-    Survey,
-    SurveyConfig,
-    check_strictly_increasing,
-    load_survey_config,
-    make_sweep,
-    pick_time_field,
-)
+from sitemap.io.survey import Survey, SurveyConfig, load_survey_config
+from sitemap.io.sweeps import RawCloud, check_strictly_increasing, make_sweep, pick_intensity_field, pick_time_field
 from sitemap.types import GpsFixes, Sweep
 
 CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
@@ -56,7 +49,8 @@ def decode_pointcloud2(msg: object) -> RawCloud:
     if not {"x", "y", "z"} <= fields.keys():
         raise ValueError(f"PointCloud2 has no x, y, z fields (fields: {', '.join(fields)})")
     tf = pick_time_field(list(fields))
-    wanted = ["x", "y", "z"] + ([tf] if tf else [])
+    inf = pick_intensity_field(list(fields))
+    wanted = ["x", "y", "z"] + ([tf] if tf else []) + ([inf] if inf else [])
     order = ">" if msg.is_bigendian else "<"  # type: ignore[attr-defined]
     formats = []
     for name in wanted:
@@ -77,7 +71,7 @@ def decode_pointcloud2(msg: object) -> RawCloud:
     rows = data[: height * row_step].reshape(height, row_step)[:, : width * step]
     rec = np.frombuffer(np.ascontiguousarray(rows).tobytes(), dtype=dtype)
     xyz = np.column_stack([rec["x"], rec["y"], rec["z"]]).astype(np.float64)
-    return RawCloud(xyz, np.array(rec[tf]) if tf else None, tf)
+    return RawCloud(xyz, np.array(rec[tf]) if tf else None, tf, np.array(rec[inf]) if inf else None)
 
 
 def navsatfix_columns(msgs: list[object]) -> dict[str, np.ndarray]:
@@ -109,7 +103,7 @@ def _topic_list(reader: object) -> str:
     return ", ".join(f"{t} [{ty}]" for t, ty in topics) or "none"
 
 
-def _pick_topic(reader: object, msgtype: str, wanted: str | None, option: str, path: Path) -> str:
+def _pick_topic(reader: object, msgtype: str, wanted: str | None, param: str, path: Path) -> str:
     conns = reader.connections  # type: ignore[attr-defined]
     kind = msgtype.rsplit("/", 1)[-1]
     if wanted is not None:
@@ -123,7 +117,7 @@ def _pick_topic(reader: object, msgtype: str, wanted: str | None, option: str, p
     if not found:
         raise SitemapError(f"no {kind} topic in the bag (topics: {_topic_list(reader)})", path)
     if len(found) > 1:
-        raise SitemapError(f"several {kind} topics ({', '.join(found)}): choose one with {option}", path)
+        raise SitemapError(f"several {kind} topics ({', '.join(found)}): choose one with {param}", path, param=param)
     return found[0]
 
 
@@ -149,8 +143,8 @@ class RosBagSurvey(Survey):
         self.config = config if config is not None else load_survey_config(_config_path(self.source))
         reader = self._open()
         try:
-            self.cloud_topic = _pick_topic(reader, CLOUD_TYPE, cloud_topic, "--cloud-topic", self.source)
-            self.gps_topic = _pick_topic(reader, FIX_TYPE, gps_topic, "--gps-topic", self.source)
+            self.cloud_topic = _pick_topic(reader, CLOUD_TYPE, cloud_topic, "cloud_topic", self.source)
+            self.gps_topic = _pick_topic(reader, FIX_TYPE, gps_topic, "gps_topic", self.source)
             self._times, self._bad = self._scan_times(reader)
             self.gps = self._read_gps(reader)
         finally:

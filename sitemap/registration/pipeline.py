@@ -22,15 +22,16 @@ import numpy as np
 
 from sitemap.errors import SitemapError
 from sitemap.georef import LocalFrame
+from sitemap.io.survey import Survey, check_time_overlap
 from sitemap.registration import se3
 from sitemap.registration.config import RegisterConfig
 from sitemap.registration.gps import GpsMeasurements, align, anchor_frame, fix_residuals, interpolate, measurements, outages, spikes, to_keyframes
 from sitemap.registration.graph import KeyframeGraph, odometry_breaks, solve
 from sitemap.registration.loops import Submap, close_loops
 from sitemap.registration.mapping import VoxelMap, remove_outliers
-from sitemap.registration.odometry import Odometry, deskew, reference_offset, to_sweep_times
+from sitemap.registration.odometry import Odometry, RangeKeeper, reference_offset, to_sweep_times
 from sitemap.registration.sweepcache import SweepCache
-from sitemap.types import Trajectory
+from sitemap.types import Sweep, Trajectory
 
 ProgressFn = Callable[[str, int, int], None]
 """``progress(task, done, total)``; tasks: "odometry", "graph", "loops", "mapping"."""
@@ -45,6 +46,10 @@ class RegistrationResult:
     map_ecef: np.ndarray
     """N x 3 float64 registered, downsampled, filtered cloud in ECEF."""
     report: dict[str, Any] = field(default_factory=dict)
+    map_intensity: np.ndarray | None = None
+    """N float64: mean return intensity (LAS scale 0..65535; NaN where no sweep had one) of each map point's voxel."""
+    map_gps_time: np.ndarray | None = None
+    """N float64: mean time of each map point's returns on the GPS clock (t_lidar - time_offset_s), s."""
 
 
 @dataclass
@@ -88,9 +93,8 @@ def _no_progress(task: str, done: int, total: int) -> None:
     pass
 
 
-def register(survey, config: RegisterConfig | None = None, progress: ProgressFn | None = None) -> RegistrationResult:  # noqa: ANN001 - Survey
-    """Register ``survey`` (a :class:`sitemap.io.survey.Survey`); SitemapError for bad input."""
-    from sitemap.io.survey import check_time_overlap
+def register(survey: Survey, config: RegisterConfig | None = None, progress: ProgressFn | None = None) -> RegistrationResult:
+    """Register ``survey``; SitemapError for bad input."""
 
     cfg = config or RegisterConfig()
     progress = progress or _no_progress
@@ -119,6 +123,7 @@ def register(survey, config: RegisterConfig | None = None, progress: ProgressFn 
     cells = vm.cells(m.outlier_grid_m) if m.outlier_grid_m is not None else None
     cent = vm.centroids()
     keep = remove_outliers(cent, m.outlier_neighbors, m.outlier_std_ratio, weights=vm.counts, cells=cells)
+    intensity, gps_time = vm.means()[:, keep]
     del cells, vm
     # cent is the N x 3 view of 3 x N rows: gather whole rows (a strided row gather is slow)
     map_ecef = frame.enu_to_ecef(cent.T[:, keep].T)
@@ -127,11 +132,11 @@ def register(survey, config: RegisterConfig | None = None, progress: ProgressFn 
     timings["total"] = time.perf_counter() - t0
 
     report = _report(survey, cfg, geo, run, n_voxels, len(map_ecef), timings)
-    return RegistrationResult(traj, traj_enu, frame, map_ecef, report)
+    return RegistrationResult(traj, traj_enu, frame, map_ecef, report, intensity, gps_time)
 
 
 def georeference(
-    survey,  # noqa: ANN001 - Survey
+    survey: Survey,
     run: OdometryRun,
     frame: LocalFrame,
     meas: GpsMeasurements,
@@ -191,7 +196,7 @@ def georeference(
 
 
 def odometry_pass(
-    survey,  # noqa: ANN001 - Survey
+    survey: Survey,
     odo: Odometry,
     cfg: RegisterConfig,
     progress: ProgressFn = _no_progress,
@@ -310,7 +315,7 @@ class _PendingSubmap:
         return Submap(self.keyframe, self.time, self.path, pts)
 
 
-def _too_many_bad(survey, dropped: list[dict[str, str]], n: int, frac: float) -> None:  # noqa: ANN001
+def _too_many_bad(survey: Survey, dropped: list[dict[str, str]], n: int, frac: float) -> None:
     bad = [(s, r) for s, r in survey.skipped] + [(d["source"], d["reason"]) for d in dropped]
     src, reason = bad[0]
     raise SitemapError(
@@ -320,7 +325,7 @@ def _too_many_bad(survey, dropped: list[dict[str, str]], n: int, frac: float) ->
 
 
 def map_pass(
-    survey,  # noqa: ANN001 - Survey
+    survey: Survey,
     odo: Odometry,
     run: OdometryRun,
     enu_poses: np.ndarray,
@@ -335,7 +340,10 @@ def map_pass(
     voxel map (ENU).
     """
     row_of = {int(idx): r for r, idx in enumerate(run.indices)}
-    vm = VoxelMap(cfg.mapping.voxel_m, cfg.mapping.chunk_points)
+    # Intensity and GPS time of every return ride along (their voxel means go into map.laz).
+    vm = VoxelMap(cfg.mapping.voxel_m, cfg.mapping.chunk_points, attributes=2)
+    keeper = RangeKeeper(odo.kiss.config)
+    offset = survey.config.time_offset_s
     n = len(survey)
     m = len(run.times)
     sweeps = cache.sweeps() if cache is not None else survey.sweeps(step=cfg.mapping.sweep_step)
@@ -344,12 +352,21 @@ def map_pass(
         if r is not None:
             a, b = (r, r + 1) if r + 1 < m else (r - 1, r)
             motion = se3.inv(enu_poses[a]) @ enu_poses[b]
-            pts = deskew(odo.kiss.preprocessor, sweep, motion, float(run.sweep_times[b] - run.sweep_times[a]), cfg.odometry.deskew)
-            vm.add(se3.apply(enu_poses[r], pts))
+            pts, kept = keeper.deskew(sweep, motion, float(run.sweep_times[b] - run.sweep_times[a]), cfg.odometry.deskew)
+            vm.add(se3.apply(enu_poses[r], pts), _point_values(sweep, kept, offset))
         progress("mapping", sweep.index + 1, n)
     progress("mapping", n, n)
     vm.flush()
     return vm
+
+
+def _point_values(sweep: Sweep, kept: np.ndarray, time_offset_s: float) -> np.ndarray:
+    """N x 2 (intensity, GPS-clock time) of the sweep's kept points; NaN intensity when it has none."""
+    n = int(kept.sum())
+    inten = sweep.intensity[kept] if sweep.intensity is not None and sweep.intensity.shape[0] == kept.shape[0] else np.full(n, np.nan)
+    timed = sweep.times is not None and sweep.times.shape[0] == kept.shape[0]
+    t = sweep.time + (sweep.times[kept] if timed else np.zeros(n))
+    return np.column_stack([inten, t - time_offset_s])
 
 
 def _stats(res: np.ndarray) -> dict[str, Any]:
@@ -363,7 +380,7 @@ def _stats(res: np.ndarray) -> dict[str, Any]:
     }
 
 
-def _report(survey, cfg: RegisterConfig, geo: Georeferenced, run: OdometryRun, n_voxels: int, n_points: int, timings: dict[str, float]) -> dict[str, Any]:  # noqa: ANN001
+def _report(survey: Survey, cfg: RegisterConfig, geo: Georeferenced, run: OdometryRun, n_voxels: int, n_points: int, timings: dict[str, float]) -> dict[str, Any]:
     frame, meas, active, graph, attempts, breaks, rounds = geo.frame, geo.meas, geo.active, geo.graph, geo.attempts, geo.breaks, geo.rounds
     enu_poses = geo.poses
     span = (float(run.times[0]), float(run.times[-1]))  # reference times (GPS is matched to these)
