@@ -388,8 +388,7 @@ def command(
                     msg = f"{name}: {r['poses']} base poses, coverage {r['coverage']:.3f}, S_p {r['S_p']:.2f}, S_w {r['S_w']:.2f} ({r['time_s']:.1f} s)"
                 else:
                     msg = f"[red]{name}: failed[/red]: {r.get('error')}"
-                if not quiet:
-                    prog.console.print(msg)
+                ui.info(msg)  # one line a site, above a terminal's bar or between plain progress lines
 
             if client is None:
                 results = {}
