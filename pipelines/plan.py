@@ -89,18 +89,16 @@ def command(
         plan.warnings.append("site.tif has no elevation band: poses carry no ellipsoidal height or ECEF")
 
     # The benchmark's scores for this plan (eqs. 10-11), next to the planner's own numbers.
-    dig_area = float(plan.metrics.get("dig_area_m2") or sum(a.polygon.area for a in plan.areas))
+    m = plan.metrics
+    dig_area = float(m.dig_area_m2 or sum(a.polygon.area for a in plan.areas))
     xy = np.array([[p.x, p.y] for p in plan.base_poses])
     n = len(plan.base_poses)
-    plan.metrics.setdefault("plan_time_s", plan_time)
-    plan.metrics.update(
-        {
-            "pose_path_length_m": path_length(xy),
-            "S_p": path_score(path_length(xy), dig_area),
-            "S_w": workspace_score(n, dig_area, machine.r_max),
-            "S_w_digbench": workspace_score_digbench(n, dig_area, machine.r_max),
-        }
-    )
+    if m.plan_time_s is None:
+        m.plan_time_s = plan_time
+    m.pose_path_length_m = path_length(xy)
+    m.S_p = path_score(m.pose_path_length_m, dig_area)
+    m.S_w = workspace_score(n, dig_area, machine.r_max)
+    m.S_w_digbench = workspace_score_digbench(n, dig_area, machine.r_max)
 
     # Everything is rendered before anything is written: no partial plan directory.
     texts = {
@@ -116,11 +114,9 @@ def command(
 
     for w in plan.warnings:
         ui.info(f"[yellow]warning:[/yellow] {w}")
-    m = plan.metrics
-    cov = m.get("coverage")
-    strict = m.get("coverage_strict")
+    cov, strict = m.coverage, m.coverage_strict
     ui.info(
         f"wrote {sd.plan_dir}/: {len(plan.areas)} area(s), {len(plan.cells)} cell(s), {len(plan.lanes)} lane(s), {n} base pose(s)"
         + (f"; coverage {cov:.3f} (strict {strict:.3f})" if cov is not None and strict is not None else "")
-        + f"; S_p {m['S_p']:.2f}, S_w {m['S_w']:.2f}; {plan_time:.1f} s"
+        + f"; S_p {m.S_p:.2f}, S_w {m.S_w:.2f}; {plan_time:.1f} s"
     )

@@ -5,20 +5,37 @@ machine's heading in radians, counter-clockwise from the CRS x axis (east). The
 serialised form (``plan.json``) adds lat/lon/ellipsoidal height and ECEF for each
 base pose and the workspace zones as polygons; its JSON Schema ships in
 ``planning/schema/``.
+
+Each base pose carries its **dig patch**: the dig ground it is the last stand to
+reach (polygon, and the site grid's cells whose centres lie in it) - the ground the
+local planner digs from it. The ground dug before a pose is the union of the
+earlier poses' patches (:func:`planning.dig_order.plan.dug_before`); the definition
+is in :mod:`planning.dig_order`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from enum import StrEnum
 from typing import Any
 
+import numpy as np
 from affine import Affine
 from pyproj import CRS
 from shapely.geometry import Polygon
+from shapely.geometry.base import BaseGeometry
 
+from planning.config import PlannerConfig
 from sitemap.machine import MachineProfile
 
-PLAN_SCHEMA_VERSION = "1.0.0"
+PLAN_SCHEMA_VERSION = "1.1.0"
+
+
+class DriveDirection(StrEnum):
+    """How the machine moves from a base pose to the next one along its lane."""
+
+    BACKWARD = "backward"  # the machine digs while backing along the lane
+    FORWARD = "forward"  # the lane's last pose: on to the next lane or area
 
 
 @dataclass
@@ -32,8 +49,16 @@ class BasePose:
     area_id: int
     cell_id: int
     lane_id: int
-    drive_direction: str = "backward"  # how the machine moves to the next pose along the lane
+    drive_direction: DriveDirection = DriveDirection.BACKWARD  # how the machine moves to the next pose along the lane
     height: float | None = None  # m, WGS84 ellipsoidal ground height at the pose (site elevation), None if unknown
+    # The dig ground this pose is the last stand to reach (site CRS; None: not assigned,
+    # e.g. a plan.json of schema 1.0.0), and the site grid cells (row, col; K x 2) whose
+    # centres lie in it (None without a site grid).
+    dig_patch: BaseGeometry | None = None
+    dig_cells: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.drive_direction = DriveDirection(self.drive_direction)
 
 
 @dataclass
@@ -77,6 +102,46 @@ class Area:
 
 
 @dataclass
+class PlanMetrics:
+    """Summary numbers of a plan (keys carry their unit: _m, _m2, _s; else counts or
+    fractions). None: not computed by the planner that made the plan; ``extra`` holds
+    any planner-specific numbers."""
+
+    n_areas: int | None = None
+    n_cells: int | None = None
+    n_lanes: int | None = None
+    n_workspaces: int | None = None  # N_w, the number of base poses
+    path_length_m: float | None = None  # L_p: lanes, turns and transitions
+    turns: int | None = None
+    dig_area_m2: float | None = None  # A_d
+    covered_area_estimate_m2: float | None = None  # A_c of eq. 3 summed over the areas
+    coverage_strict: float | None = None  # dig ground inside some pose's dig zones
+    coverage: float | None = None  # dig ground within R_max of some pose (the paper's)
+    lane_spacing_m: float | None = None
+    pose_spacing_m: float | None = None
+    lanes_extended: int | None = None  # lanes extended to reach a dump spot
+    n_on_dug_ground: int | None = None  # poses the final audit left on dug ground
+    n_gap_stands: int | None = None
+    n_dropped_stands: int | None = None
+    plan_time_s: float | None = None
+    pose_path_length_m: float | None = None  # polyline through the base poses
+    S_p: float | None = None  # eq. 10
+    S_w: float | None = None  # eq. 11
+    S_w_digbench: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The numbers set, flat (``extra`` merged in)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra" and getattr(self, f.name) is not None}
+        return out | dict(self.extra)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PlanMetrics:
+        known = {f.name for f in fields(cls)} - {"extra"}
+        return cls(**{k: v for k, v in d.items() if k in known}, extra={k: v for k, v in d.items() if k not in known})
+
+
+@dataclass
 class Plan:
     crs: CRS
     grid_transform: Affine
@@ -86,6 +151,6 @@ class Plan:
     cells: list[Cell] = field(default_factory=list)
     lanes: list[Lane] = field(default_factory=list)
     base_poses: list[BasePose] = field(default_factory=list)
-    metrics: dict[str, Any] = field(default_factory=dict)
+    metrics: PlanMetrics = field(default_factory=PlanMetrics)
     warnings: list[str] = field(default_factory=list)
-    config: dict[str, Any] = field(default_factory=dict)
+    config: PlannerConfig | None = None  # the global planner's configuration; None for other planners

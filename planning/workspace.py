@@ -28,6 +28,8 @@ from shapely import affinity
 from shapely.geometry import LineString, Polygon, box
 from shapely.ops import unary_union
 
+from planning.geometry.footprint import FootprintBox
+from planning.geometry.zones import sector_mask
 from sitemap.machine import MachineProfile, Zone
 
 __all__ = [
@@ -87,9 +89,8 @@ def dig_zone_polygon(machine: MachineProfile, x: float, y: float, yaw: float, re
 
 def footprint_half_extents(machine: MachineProfile, margin: bool = True) -> tuple[float, float]:
     """Half length (along the forward axis) and half width of the footprint rectangle."""
-    fp = machine.footprint
-    m = fp.margin if margin else 0.0
-    return fp.length / 2 + m, fp.width / 2 + m
+    box = FootprintBox.of(machine, margin)
+    return box.half_length, box.half_width
 
 
 def footprint_polygon(machine: MachineProfile, x: float, y: float, yaw: float, margin: bool = True) -> Polygon:
@@ -207,12 +208,7 @@ def points_in_zone(zone: Zone, x: float, y: float, yaw: float, px: np.ndarray, p
     """Which points ``(px, py)`` lie in ``zone`` of the pose ``(x, y, yaw)`` (exact sector test)."""
     dx = np.asarray(px, dtype=np.float64) - x
     dy = np.asarray(py, dtype=np.float64) - y
-    r = np.hypot(dx, dy)
-    # Angle relative to the heading, wrapped into the zone's own interval.
-    a = np.arctan2(dy, dx) - yaw
-    a = (a - zone.angle_min) % (2 * math.pi) + zone.angle_min
-    eps = 1e-9
-    return (r >= zone.r_min - eps) & (r <= zone.r_max + eps) & (a <= zone.angle_max + eps)
+    return sector_mask(zone, np.hypot(dx, dy), np.arctan2(dy, dx) - yaw)
 
 
 def points_in_dig_zones(machine: MachineProfile, x: float, y: float, yaw: float, px: np.ndarray, py: np.ndarray) -> np.ndarray:

@@ -17,8 +17,9 @@ import shapely
 from shapely.geometry import box
 
 from planning.config import PlannerConfig
-from planning.coverage.collision import Blocker, DigOrderCheck
+from planning.coverage.collision import Blocker
 from planning.coverage.planner import plan_areas
+from planning.dig_order.grid import DigOrderCheck
 from planning.workspace import footprint_polygon, points_in_dig_zones
 from sitemap.machine import MachineProfile
 
@@ -299,7 +300,8 @@ def test_prefix_reach_and_appended_verdicts_equal_marking_the_stands_in_turn(mar
     """A prefix swept once and continued, ``appended_violations`` (scratch arrays, no
     copy) and ``stands_on_dug`` must give what marking the stands in turn gives - also
     with maybe-reached points (``margin``) and stands of an earlier area (``PRIOR``)."""
-    from planning.coverage.collision import _AFTER, UNREACHED
+    from planning.dig_order.grid import AFTER as _AFTER
+    from planning.dig_order.grid import UNREACHED
 
     area = box(0, 0, 24, 16)
     rng = np.random.default_rng(11)

@@ -255,7 +255,7 @@ def test_trench_preset_follows_the_trench_axis():
 
 
 def test_dig_order_check_knows_who_digs_last():
-    from planning.coverage.collision import DigOrderCheck
+    from planning.dig_order.grid import DigOrderCheck
 
     area = box(0, 0, 30, 10)
     check = DigOrderCheck(M, area, sample=0.25)

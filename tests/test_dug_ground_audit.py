@@ -15,13 +15,14 @@ import numpy as np
 import pytest
 import shapely
 from shapely.geometry import Polygon, box
+from test_coverage_dig_order import on_dug_reference
 
 from planning.config import PlannerConfig
-from planning.coverage.dug_ground import DugGroundAudit, _sector
 from planning.coverage.planner import plan_areas
+from planning.dig_order.exact import DugGroundAudit
+from planning.geometry.zones import sector_ring as _sector
 from planning.workspace import points_in_zone
 from sitemap.machine import MachineProfile
-from test_coverage_dig_order import on_dug_reference
 
 M = MachineProfile()
 DATA = Path(__file__).resolve().parents[1] / "data" / "benchmarks"

@@ -15,14 +15,14 @@ import numpy as np
 import shapely
 from shapely import affinity
 from shapely.geometry import Polygon, box
+from test_coverage_dig_order import on_dug_reference
 
 from planning.config import PlannerConfig
-from planning.coverage.dug_ground import DugGroundAudit
 from planning.coverage.gap_stands import GapConfig, add_gap_stands
 from planning.coverage.planner import plan_areas
+from planning.dig_order.exact import DugGroundAudit
 from planning.workspace import footprint_polygon, points_in_dig_zones
 from sitemap.machine import MachineProfile
-from test_coverage_dig_order import on_dug_reference
 
 M = MachineProfile()
 

@@ -14,11 +14,12 @@ from defusedxml import ElementTree
 from pyproj import CRS
 from shapely.geometry import box, shape
 
+from planning.config import PlannerConfig
 from planning.io.plan_geojson import plan_to_geojson, write_plan_geojson
 from planning.io.plan_json import from_json, plan_to_dict, sample_heights, to_json, validate, write_plan_json
 from planning.io.plan_kml import write_plan_kml
 from planning.io.plan_png import write_plan_png
-from planning.plan import Area, BasePose, Cell, Lane, Plan
+from planning.plan import Area, BasePose, Cell, Lane, Plan, PlanMetrics
 from planning.schema import plan_schema
 from sitemap.errors import SitemapError
 from sitemap.georef import ecef_to_lla
@@ -48,9 +49,9 @@ def hand_plan() -> Plan:
         BasePose(2, E0 + 25, N0 + 15, 0.0, 0, 1, 1),  # facing east
         BasePose(3, E0 + 22.5, N0 + 15, -math.pi / 2, 0, 1, 1, "forward"),  # facing south
     ]
-    p.metrics = {"S_p": 1.5, "coverage": 0.99, "nan_metric": float("nan")}
+    p.metrics = PlanMetrics(S_p=1.5, coverage=0.99, extra={"nan_metric": float("nan")})
     p.warnings = ["hand-made"]
-    p.config = {"preset": "bulk"}
+    p.config = PlannerConfig(preset="bulk")
     return p
 
 

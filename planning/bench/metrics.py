@@ -37,6 +37,7 @@ from pydantic import BaseModel, Field
 from shapely.geometry.base import BaseGeometry
 
 from planning.bench.datasets import BenchSite
+from planning.geometry.footprint import FootprintBox
 from sitemap.machine import MachineProfile
 
 
@@ -124,22 +125,12 @@ class DigRaster:
 
 def footprints(machine: MachineProfile, poses: np.ndarray, shrink: float = 0.0) -> np.ndarray:
     """Chassis rectangles (no safety margin) of ``poses`` (N x 3: x, y, yaw), shrunk by ``shrink``."""
-    hl = max(1e-3, machine.footprint.length / 2 - shrink)
-    hw = max(1e-3, machine.footprint.width / 2 - shrink)
-    local = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw], [hl, hw]])
-    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    x = poses[:, None, 0] + c[:, None] * local[None, :, 0] - s[:, None] * local[None, :, 1]
-    y = poses[:, None, 1] + s[:, None] * local[None, :, 0] + c[:, None] * local[None, :, 1]
-    return shapely.polygons(np.stack([x, y], axis=-1))
+    return FootprintBox.of(machine, margin=False, grow=-shrink, floor=1e-3).polygons(poses)
 
 
 def in_footprint(machine: MachineProfile, x: float, y: float, yaw: float, px: np.ndarray, py: np.ndarray, shrink: float) -> np.ndarray:
-    hl = machine.footprint.length / 2 - shrink
-    hw = machine.footprint.width / 2 - shrink
-    dx, dy = px - x, py - y
-    u = dx * math.cos(yaw) + dy * math.sin(yaw)
-    v = -dx * math.sin(yaw) + dy * math.cos(yaw)
-    return (np.abs(u) <= hl) & (np.abs(v) <= hw)
+    """Which points lie under the chassis (no safety margin) shrunk by ``shrink``."""
+    return FootprintBox.of(machine, margin=False, grow=-shrink).contains(x, y, yaw, px, py)
 
 
 @dataclass
@@ -288,10 +279,9 @@ def coverage_ceiling(site: BenchSite, machine: MachineProfile, resolution: float
     k = int(math.ceil((math.hypot(hl, hw) + res) / res))
     ky, kx = np.mgrid[-k : k + 1, -k : k + 1] * res
     free = np.zeros((rows, cols), dtype=bool)
+    inner = FootprintBox.of(machine, margin, grow=-res / 2)  # shrunk by half a cell: the generous side
     for yaw in np.arange(headings) * math.pi / headings:  # a rectangle: [0, π) covers every heading
-        c, s = math.cos(yaw), math.sin(yaw)
-        u, v = kx * c + ky * s, -kx * s + ky * c
-        kernel = ((np.abs(u) <= hl - res / 2) & (np.abs(v) <= hw - res / 2)).astype(np.float32)
+        kernel = inner.contains(0.0, 0.0, float(yaw), kx, ky).astype(np.float32)
         hits = fftconvolve(blocked_f, kernel, mode="same")
         free |= hits < 0.5
     if not free.any():

@@ -23,7 +23,7 @@ from affine import Affine
 from shapely.geometry import Polygon
 
 from planning.bench.datasets import BenchSite, iter_parts
-from planning.plan import Area, BasePose, Cell, Lane, Plan
+from planning.plan import Area, BasePose, Cell, Lane, Plan, PlanMetrics
 from planning.workspace import footprint_polygon, front_zone, lane_spacing, pose_spacing
 from sitemap.machine import MachineProfile
 
@@ -149,5 +149,5 @@ def zigzag_plan(site: BenchSite, machine: MachineProfile, resolution: float = 0.
                 lane.pose_ids.append(idx)
                 last = (x, y)
             plan.lanes.append(lane)
-    plan.metrics = {"planner": "zigzag", "n_dropped_collision": dropped_hit, "n_dropped_off_map": dropped_off}
+    plan.metrics = PlanMetrics(extra={"planner": "zigzag", "n_dropped_collision": dropped_hit, "n_dropped_off_map": dropped_off})
     return ZigzagResult(plan, dropped_hit, dropped_off)

@@ -19,9 +19,10 @@ import math
 
 import numpy as np
 
-from planning.coverage.collision import UNREACHED, DigOrderCheck
 from planning.coverage.corner_dp import Pattern, RunEval, _assemble, pattern_poses
 from planning.coverage.lanes import LaneRun
+from planning.dig_order.grid import UNREACHED, DigOrderCheck
+from planning.geometry.footprint import FootprintBox
 from planning.workspace import footprint_polygon, front_zone
 
 
@@ -111,14 +112,11 @@ def _clear_around(check: DigOrderCheck, m, last: np.ndarray, x: float, y: float,
     """No ground reached before stand ``index`` under its chassis grown by ``pad``: an
     added stand keeps clear of dug ground by more than the grid's resolution (the
     benchmark rasterises on its own grid)."""
-    hl, hw = m.footprint.length / 2 + pad, m.footprint.width / 2 + pad
-    idx = np.asarray(check.tree.query_ball_point((x, y), math.hypot(hl, hw)), dtype=np.int64)
+    box = FootprintBox.of(m, margin=False, grow=pad)
+    idx = np.asarray(check.tree.query_ball_point((x, y), box.half_diagonal), dtype=np.int64)
     if not len(idx):
         return True
-    dx, dy = check.px[idx] - x, check.py[idx] - y
-    u = dx * math.cos(yaw) + dy * math.sin(yaw)
-    v = -dx * math.sin(yaw) + dy * math.cos(yaw)
-    li = last[idx[(np.abs(u) <= hl) & (np.abs(v) <= hw)]]
+    li = last[idx[box.contains(x, y, yaw, check.px[idx], check.py[idx])]]
     return not ((li != UNREACHED) & (li < index)).any()
 
 

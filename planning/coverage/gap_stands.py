@@ -33,8 +33,9 @@ from scipy import ndimage
 from scipy.signal import correlate
 from shapely.geometry.base import BaseGeometry
 
-from planning.coverage.dug_ground import DugGroundAudit
-from planning.workspace import footprint_half_extents, points_in_dig_zones
+from planning.dig_order.exact import DugGroundAudit
+from planning.geometry.footprint import FootprintBox
+from planning.workspace import points_in_dig_zones
 from sitemap.machine import MachineProfile
 
 Stand = tuple[float, float, float]
@@ -99,15 +100,13 @@ def _kernels(machine: MachineProfile, sample: float, yaws: np.ndarray, shrink: f
     n = int(math.ceil(machine.r_max / sample)) + 1
     c = (np.arange(-n, n + 1)) * sample
     gx, gy = np.meshgrid(c, c)
-    hl, hw = footprint_half_extents(machine, margin=True)
-    bl, bw = footprint_half_extents(machine, margin=False)
+    body = FootprintBox.of(machine, margin=True)
+    ground = FootprintBox.of(machine, margin=False, grow=-shrink)
     zones, fps, under = [], [], []
     for a in yaws:
         zones.append(points_in_dig_zones(machine, 0.0, 0.0, float(a), gx, gy).astype(np.float32))
-        u = gx * math.cos(a) + gy * math.sin(a)
-        v = -gx * math.sin(a) + gy * math.cos(a)
-        fps.append(((np.abs(u) <= hl) & (np.abs(v) <= hw)).astype(np.float32))
-        under.append(((np.abs(u) <= bl - shrink) & (np.abs(v) <= bw - shrink)).astype(np.float32))
+        fps.append(body.contains(0.0, 0.0, float(a), gx, gy).astype(np.float32))
+        under.append(ground.contains(0.0, 0.0, float(a), gx, gy).astype(np.float32))
     return zones, fps, under
 
 

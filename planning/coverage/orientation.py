@@ -28,7 +28,7 @@ from shapely.geometry import Polygon
 from planning.config import PlannerConfig
 from planning.coverage import PlanningInfeasible
 from planning.coverage.closing import add_closing_stands, add_coverage_stands, close_pattern
-from planning.coverage.collision import DUG_TOL, Blocker, DigOrderCheck, Footprints
+from planning.coverage.collision import DUG_TOL, Blocker, Footprints
 from planning.coverage.corner_dp import DPResult, Pattern, RunEval, Weights, _assemble, build_patterns, corner_dp, evaluate_runs, pattern_poses
 from planning.coverage.decomposition import boustrophedon_cells, cell_corners, merge_small_cells
 from planning.coverage.dumping import DumpReach
@@ -36,6 +36,7 @@ from planning.coverage.geometry import robust
 from planning.coverage.lanes import CellLanes, cell_lanes
 from planning.coverage.quotient_graph import quotient_graph
 from planning.coverage.spanning_tree import branch_vertices, min_branch_spanning_tree, post_order
+from planning.dig_order.grid import DigOrderCheck
 from planning.workspace import DigProfile, dig_profile, lane_spacing, pose_spacing
 from sitemap.machine import MachineProfile
 

@@ -28,15 +28,18 @@ from shapely.ops import unary_union
 from planning.config import PlannerConfig
 from planning.coverage import PlanningInfeasible
 from planning.coverage.areas import dig_areas, regions_from_grid
-from planning.coverage.collision import DUG_TOL, Blocker, DigOrderCheck, footprint_overlaps
 from planning.coverage.closing import closing_pattern
+from planning.coverage.collision import DUG_TOL, Blocker, footprint_overlaps
 from planning.coverage.corner_dp import pattern_poses, with_runs
-from planning.coverage.dug_ground import DugGroundAudit, closing_stand, shifted_stand
-from planning.coverage.gap_stands import GapConfig, add_gap_stands
+from planning.coverage.dug_ground import closing_stand, shifted_stand
 from planning.coverage.dumping import DumpReach
+from planning.coverage.gap_stands import GapConfig, add_gap_stands
 from planning.coverage.lanes import lane_to_world
 from planning.coverage.orientation import AreaContext, ThetaPlan, main_axis, optimise_orientation, order_areas, weights_of
-from planning.plan import Area, BasePose, Cell, Lane, Plan
+from planning.dig_order.exact import DugGroundAudit
+from planning.dig_order.grid import DigOrderCheck
+from planning.dig_order.plan import grid_cells
+from planning.plan import Area, BasePose, Cell, DriveDirection, Lane, Plan, PlanMetrics
 from planning.workspace import footprint_half_extents, footprint_polygon, lane_spacing, points_in_dig_zones, pose_spacing
 from sitemap.grid import SiteGrid
 from sitemap.machine import MachineProfile
@@ -173,7 +176,7 @@ def plan_areas(
         grid_transform=grid_transform if grid_transform is not None else Affine.identity(),
         grid_shape=tuple(grid_shape) if grid_shape is not None else (0, 0),
         machine=machine,
-        config=config.model_dump(mode="json"),
+        config=config,
     )
     _assemble(plan, areas, plans, stands, order, ox, oy, machine)
     for i in order:
@@ -181,12 +184,23 @@ def plan_areas(
     plan.warnings.extend(_narrow_cell_warnings(plan, ox, oy, machine, config))
     plan.warnings.extend(_unplanned_area_warnings(plan, areas, [i for i, tp in enumerate(plans) if tp is None], ox, oy, machine, config))
     plan.warnings.extend(audit_warnings)
+    _assign_patches(plan, areas, ox, oy, machine, config)
     _metrics(plan, areas, ox, oy, machine, config, plans, order)
-    plan.metrics["n_on_dug_ground"] = n_on_dug
-    plan.metrics["n_gap_stands"] = n_gap
-    plan.metrics["n_dropped_stands"] = n_drop0 + n_drop1
-    plan.metrics["plan_time_s"] = time.perf_counter() - t0
+    plan.metrics.n_on_dug_ground = n_on_dug
+    plan.metrics.n_gap_stands = n_gap
+    plan.metrics.n_dropped_stands = n_drop0 + n_drop1
+    plan.metrics.plan_time_s = time.perf_counter() - t0
     return plan
+
+
+def _assign_patches(plan: Plan, areas, ox: float, oy: float, machine: MachineProfile, config: PlannerConfig) -> None:
+    """Every base pose's dig patch (:mod:`planning.dig_order`), computed in the local
+    frame over the plan's areas, and the site grid cells in it."""
+    poses = np.array([[p.x - ox, p.y - oy, p.yaw] for p in plan.base_poses], dtype=np.float64).reshape(-1, 3)
+    audit = DugGroundAudit(machine, unary_union(areas), tolerance=config.dug_audit_tolerance_m)
+    for p, g in zip(plan.base_poses, audit.patches(poses)):
+        p.dig_patch = affinity.translate(g, ox, oy) if not g.is_empty else g
+        p.dig_cells = grid_cells(p.dig_patch, plan.grid_transform, plan.grid_shape) if plan.grid_shape[0] > 0 else None
 
 
 def _repair_cross_area(machine, config, areas, plans, stands, order, static_parts, dumpr) -> None:
@@ -537,7 +551,7 @@ def _assemble(plan: Plan, areas, plans: list[ThetaPlan], stands, order, ox, oy, 
                             area_id=aid,
                             cell_id=cell_id[p.cell],
                             lane_id=lid,
-                            drive_direction="backward" if k + 1 < len(run_stands) else "forward",
+                            drive_direction=DriveDirection.BACKWARD if k + 1 < len(run_stands) else DriveDirection.FORWARD,
                         )
                     )
                     lane.pose_ids.append(idx)
@@ -585,22 +599,20 @@ def _metrics(plan: Plan, areas, ox, oy, machine, config: PlannerConfig, plans: l
         first = [p for p in plan.base_poses if p.area_id == order.index(b)][0]
         inter += math.hypot(first.x - last.x, first.y - last.y)
     path = sum(plans[i].terms["path_length_m"] for i in order) + inter
-    plan.metrics.update(
-        {
-            "n_areas": len(areas),
-            "n_cells": len(plan.cells),
-            "n_lanes": len(plan.lanes),
-            "n_workspaces": len(plan.base_poses),
-            "path_length_m": path,
-            "turns": int(sum(plans[i].terms["turns"] for i in order)),
-            "dig_area_m2": float(sum(a.area for a in areas)),
-            "covered_area_estimate_m2": float(sum(plans[i].terms["covered_area_m2"] for i in order)),
-            "coverage_strict": strict,
-            "coverage": paper,
-            "lane_spacing_m": lane_spacing(machine),
-            "pose_spacing_m": pose_spacing(machine),
-            "lanes_extended": int(sum(1 for ln in plan.lanes if ln.extended_m > 0)),
-        }
+    plan.metrics = PlanMetrics(
+        n_areas=len(areas),
+        n_cells=len(plan.cells),
+        n_lanes=len(plan.lanes),
+        n_workspaces=len(plan.base_poses),
+        path_length_m=path,
+        turns=int(sum(plans[i].terms["turns"] for i in order)),
+        dig_area_m2=float(sum(a.area for a in areas)),
+        covered_area_estimate_m2=float(sum(plans[i].terms["covered_area_m2"] for i in order)),
+        coverage_strict=strict,
+        coverage=paper,
+        lane_spacing_m=lane_spacing(machine),
+        pose_spacing_m=pose_spacing(machine),
+        lanes_extended=int(sum(1 for ln in plan.lanes if ln.extended_m > 0)),
     )
 
 

@@ -98,7 +98,7 @@ def plan_to_geojson(plan: Plan, zones: bool = True) -> dict[str, Any]:
                         "area_id": p.area_id,
                         "cell_id": p.cell_id,
                         "lane_id": p.lane_id,
-                        "drive_direction": p.drive_direction,
+                        "drive_direction": str(p.drive_direction),
                     },
                 )
             )

@@ -3,7 +3,8 @@
 :func:`to_json` serialises a :class:`~planning.plan.Plan` and adds what the
 execution stack needs besides the planar poses: latitude/longitude, the geodetic
 heading, the ellipsoidal ground height and ECEF of every base pose, and the
-pose's workspace zones as polygons. :func:`from_json` validates a document against
+pose's workspace zones as polygons; from schema 1.1.0 also each pose's dig patch
+(polygon and grid cells, :mod:`planning.dig_order`). :func:`from_json` validates a document against
 the schema and rebuilds the Plan (derived fields are recomputed on the next write,
 so ``to_json(from_json(s)) == s`` apart from the creation time).
 """
@@ -17,11 +18,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
 from affine import Affine
 from pyproj import CRS, Geod
 from shapely.geometry import mapping, shape
 
-from planning.plan import PLAN_SCHEMA_VERSION, Area, BasePose, Cell, Lane, Plan
+from planning.config import PlannerConfig
+from planning.plan import PLAN_SCHEMA_VERSION, Area, BasePose, Cell, DriveDirection, Lane, Plan, PlanMetrics
 from planning.schema import plan_schema
 from sitemap.errors import SitemapError
 from sitemap.georef import lla_to_ecef, transformer
@@ -172,14 +175,43 @@ def _poses(plan: Plan) -> list[dict[str, Any]]:
                 "area_id": int(p.area_id),
                 "cell_id": int(p.cell_id),
                 "lane_id": int(p.lane_id),
-                "drive_direction": p.drive_direction,
+                "drive_direction": DriveDirection(p.drive_direction).value,
                 "zones": [
                     {"name": name, "dig": bool(flags[name][0]), "dump": bool(flags[name][1]), "polygon": _geom(poly, 3)}
                     for name, poly in zones.items()
                 ],
+                **_patch(p),
             }
         )
     return out
+
+
+def _patch(p: BasePose) -> dict[str, Any]:
+    """The pose's dig patch (schema 1.1.0; absent when the plan has none)."""
+    out: dict[str, Any] = {}
+    if p.dig_patch is not None:
+        out["dig_patch"] = None if p.dig_patch.is_empty else _geom(p.dig_patch)  # full precision: read back, it is the planner's own
+    if p.dig_cells is not None:
+        out["dig_patch_cells"] = cell_runs(p.dig_cells)
+    return out
+
+
+def cell_runs(cells: np.ndarray) -> list[list[int]]:
+    """Grid cells (row, col; K × 2) as row runs [row, first col, last col + 1], row-major."""
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    if not len(cells):
+        return []
+    cells = cells[np.lexsort((cells[:, 1], cells[:, 0]))]
+    r, c = cells[:, 0], cells[:, 1]
+    brk = np.flatnonzero((np.diff(r) != 0) | (np.diff(c) != 1)) + 1
+    starts, stops = np.r_[0, brk], np.r_[brk, len(cells)]
+    return [[int(r[a]), int(c[a]), int(c[b - 1]) + 1] for a, b in zip(starts, stops)]
+
+
+def cells_of_runs(runs: list[list[int]]) -> np.ndarray:
+    """The inverse of :func:`cell_runs`."""
+    rows = [np.column_stack([np.full(c1 - c0, r), np.arange(c0, c1)]) for r, c0, c1 in runs]
+    return np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 2), dtype=np.int64)
 
 
 def plan_to_dict(plan: Plan) -> dict[str, Any]:
@@ -199,7 +231,7 @@ def plan_to_dict(plan: Plan) -> dict[str, Any]:
             },
         },
         "machine": plan.machine.model_dump(mode="json"),
-        "config": json_safe(plan.config),
+        **({"config": json_safe(plan.config.model_dump(mode="json"))} if plan.config is not None else {}),
         "areas": [
             {
                 "id": int(a.id),
@@ -240,7 +272,7 @@ def plan_to_dict(plan: Plan) -> dict[str, Any]:
             for ln in plan.lanes
         ],
         "base_poses": _poses(plan),
-        "metrics": json_safe(plan.metrics),
+        "metrics": json_safe(plan.metrics.as_dict()),
         "warnings": [str(w) for w in plan.warnings],
     }
     return doc
@@ -329,15 +361,26 @@ def plan_from_dict(doc: dict[str, Any]) -> Plan:
                 area_id=p["area_id"],
                 cell_id=p["cell_id"],
                 lane_id=p["lane_id"],
-                drive_direction=p["drive_direction"],
+                drive_direction=DriveDirection(p["drive_direction"]),
                 height=p["height_ellipsoidal_m"],
+                **_patch_of(p),
             )
             for p in doc["base_poses"]
         ],
-        metrics=dict(doc["metrics"]),
+        metrics=PlanMetrics.from_dict(doc["metrics"]),
         warnings=list(doc["warnings"]),
-        config=dict(doc.get("config", {})),
+        config=PlannerConfig.model_validate(doc["config"]) if doc.get("config") else None,
     )
+
+
+def _patch_of(p: dict[str, Any]) -> dict[str, Any]:
+    """BasePose fields of a pose's dig patch (files of schema 1.0.0 have none)."""
+    out: dict[str, Any] = {}
+    if "dig_patch" in p:
+        out["dig_patch"] = shapely.Polygon() if p["dig_patch"] is None else shape(p["dig_patch"])
+    if "dig_patch_cells" in p:
+        out["dig_cells"] = cells_of_runs(p["dig_patch_cells"])
+    return out
 
 
 def from_json(source: str | Path) -> Plan:
