@@ -68,7 +68,7 @@ def test_closing_stand_digs_the_ground_under_a_lane_end_after_it():
     """A stand on ground an earlier stand reached (a lane end against a wall) gets a
     closing stand after it, on free ground, so that ground is dug once it has left."""
     from planning.coverage.closing import add_closing_stands, closing_pattern
-    from planning.coverage.orientation import AreaContext
+    from planning.coverage.theta_plan import AreaContext
 
     area = box(0, 3, 30, 9)  # a 6 m street
     wall = box(18, -5, 24, 17)  # beyond the lane end: no stand there
@@ -120,7 +120,7 @@ def test_exterior_crops_window_63_never_stands_on_dug_ground():
     forward repair and closing stands clear them all."""
     site = _crop_site("exterior-crops", "63")
     plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
-    assert plan.metrics["n_on_dug_ground"] == 0
+    assert plan.metrics.n_on_dug_ground == 0
     m = _bench_check(site, plan)
     assert m.coverage >= 0.985
 
@@ -191,7 +191,7 @@ def test_street_network_of_narrow_strips_never_stands_on_dug_ground():
     cut = box(465660, 5246420, 465820, 5246580)
     site = BenchSite(id="46-east", dataset=full.dataset, crs=full.crs, dig=full.dig.intersection(cut), obstacles=full.obstacles, map_extent=full.map_extent)
     plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
-    assert plan.metrics["n_on_dug_ground"] == 0
+    assert plan.metrics.n_on_dug_ground == 0
     m = _bench_check(site, plan)  # the benchmark's own raster: no collision, on the map, never on dug ground
     assert m.coverage >= 0.96, m.coverage  # 0.898 before (the fallback plan with closing stands only at the end)
     assert m.coverage_strict >= 0.8, m.coverage_strict  # 0.791 before
@@ -209,7 +209,7 @@ def test_slivers_at_a_dig_zone_edge_are_not_stood_on(fid):
     fp = read_footprints(DATA / "zurich_foundations_dev.geojson")
     site = building_site("exterior", fid, fp.polygons[fp.ids.index(fid)])
     plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
-    assert plan.metrics["n_on_dug_ground"] == 0
+    assert plan.metrics.n_on_dug_ground == 0
     m = _bench_check(site, plan)
     assert m.coverage >= 0.99 and m.coverage_strict >= 0.9
     poses = np.array([[p.x, p.y, p.yaw] for p in plan.base_poses])
@@ -236,7 +236,7 @@ def test_a_strip_is_visited_before_the_one_reaching_under_its_lane_ends():
     ground). The closing repair visits that strip's cell first."""
     site = _exterior_crop("95")
     plan = plan_areas(site.dig, M, PlannerConfig(optimize_orientation=False), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
-    assert plan.metrics["n_on_dug_ground"] == 0
+    assert plan.metrics.n_on_dug_ground == 0
     m = _bench_check(site, plan)
     assert m.coverage >= 0.9, m.coverage  # 0.91 measured; the θ = φ ablation leaves some streets to neighbours
 
@@ -248,7 +248,7 @@ def test_a_cell_no_lane_fits_without_dug_ground_is_left_to_its_neighbours():
     In the lenient retry the cell is left to its neighbours and the gap stands."""
     site = _exterior_crop("73")
     plan = plan_areas(site.dig, M, PlannerConfig(optimize_orientation=False), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
-    assert plan.metrics["n_on_dug_ground"] == 0
+    assert plan.metrics.n_on_dug_ground == 0
     assert any("left to their neighbours' stands and the gap stands" in w for w in plan.warnings)
     m = _bench_check(site, plan)
     assert m.coverage >= 0.98, m.coverage  # 0.992 measured
@@ -268,20 +268,20 @@ def test_lane_end_among_other_areas_reach_is_not_stood_on(window, repair, monkey
     dropping them exposes more stands than it clears; the pair clears them."""
     import functools
 
-    import planning.coverage.planner as planner_mod
+    import planning.coverage.final_audit as final_audit
     from planning.coverage.dug_ground import closing_stand
 
     if repair == "drop":
-        monkeypatch.setattr(planner_mod, "closing_stand", functools.partial(closing_stand, chain=0))
+        monkeypatch.setattr(final_audit, "closing_stand", functools.partial(closing_stand, chain=0))
     site = _crop_site("crops", window)
     plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
-    assert plan.metrics["n_on_dug_ground"] == 0
+    assert plan.metrics.n_on_dug_ground == 0
     m = _bench_check(site, plan)
     if repair == "drop":
-        assert plan.metrics["n_dropped_stands"] >= 1 and any("dropped" in w for w in plan.warnings)
+        assert plan.metrics.n_dropped_stands >= 1 and any("dropped" in w for w in plan.warnings)
         assert m.coverage >= 0.995 and m.coverage_strict >= 0.99, (m.coverage, m.coverage_strict)
     else:
-        assert plan.metrics["n_dropped_stands"] == 0
+        assert plan.metrics.n_dropped_stands == 0
         assert m.coverage >= 0.999 and m.coverage_strict >= 0.999, (m.coverage, m.coverage_strict)
     poses = np.array([[p.x, p.y, p.yaw] for p in plan.base_poses])
     assert not on_dug_reference(site.dig, poses, sample=0.2, shrink=0.2).any()

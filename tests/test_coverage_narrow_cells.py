@@ -95,4 +95,4 @@ def test_an_area_where_nothing_fits_beside_a_plannable_one_is_reported_not_fatal
     for p in plan.base_poses:
         assert not footprint_polygon(M, p.x, p.y, p.yaw, margin=True).intersects(walls)
     # Honest coverage: the gap's 75 m² of the 375 m² are not covered.
-    assert plan.metrics["coverage"] == pytest.approx(300 / 375, abs=0.01)
+    assert plan.metrics.coverage == pytest.approx(300 / 375, abs=0.01)

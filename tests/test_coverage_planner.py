@@ -87,7 +87,7 @@ def test_rectangle_one_cell_straight_zigzag():
     assert np.diff(ys) == pytest.approx([S_LANE])  # evenly spaced at lane_spacing
     assert ys[0] - Y0 == pytest.approx(S_LANE / 2)  # each lane owns a band of one spacing
     assert strict_coverage(plan, area) >= 0.999
-    assert plan.metrics["coverage_strict"] >= 0.999
+    assert plan.metrics.coverage_strict >= 0.999
 
 
 def test_default_config_rectangle_is_evenly_spaced_parallel_lanes():
@@ -114,7 +114,7 @@ def test_footprints_clear_of_obstacles():
     assert plan.base_poses
     assert_footprints_clear(plan, obstacles)
     assert_never_on_dug_cells(plan)
-    assert plan.metrics["coverage"] >= 0.99
+    assert plan.metrics.coverage >= 0.99
 
 
 def test_no_pose_on_dug_cells_around_a_concave_obstacle():
@@ -141,7 +141,7 @@ def test_strict_coverage_of_simple_shapes(shape):
     holes = unary_union([Polygon(r) for r in area.interiors]) if area.interiors else None
     plan = plan_areas(area, M, PlannerConfig(), obstacles=holes, crs=UTM)
     assert strict_coverage(plan, area) >= 0.99
-    assert plan.metrics["coverage_strict"] >= 0.99
+    assert plan.metrics.coverage_strict >= 0.99
     if holes is not None:
         assert_footprints_clear(plan, holes)
     assert_never_on_dug_cells(plan)
@@ -283,7 +283,7 @@ def test_footprints_that_tripped_geos_plan_at_every_orientation():
     from planning.bench.datasets import building_site, read_footprints
     from planning.coverage.areas import dig_areas
     from planning.coverage.collision import Blocker
-    from planning.coverage.orientation import AreaContext, evaluate_theta
+    from planning.coverage.theta_plan import AreaContext, evaluate_theta
 
     path = Path(__file__).resolve().parents[1] / "data" / "benchmarks" / "zurich_foundations_dev.geojson"
     fp = read_footprints(path)
@@ -291,8 +291,8 @@ def test_footprints_that_tripped_geos_plan_at_every_orientation():
     for fid in TOPOLOGY_CASES:
         site = building_site("foundations", fid, fp.polygons[fp.ids.index(fid)])
         plan = plan_areas(site.dig, M, cfg, obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
-        assert plan.metrics["coverage_strict"] >= 0.99, fid
-        assert plan.metrics["n_on_dug_ground"] == 0, fid
+        assert plan.metrics.coverage_strict >= 0.99, fid
+        assert plan.metrics.n_on_dug_ground == 0, fid
         # every orientation on a 4° grid decomposes and evaluates without a GEOS error
         b = site.dig.bounds
         local = affinity.translate(site.dig, -round((b[0] + b[2]) / 2), -round((b[1] + b[3]) / 2))

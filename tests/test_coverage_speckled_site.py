@@ -61,7 +61,7 @@ def test_speckled_site_plans_and_keeps_clear_of_one_cell_posts(tmp_path):
     for p in plan.base_poses:
         fp = footprint_polygon(M, p.x, p.y, p.yaw, margin=True)
         assert not any(fp.intersects(post) for post in posts), (p.x - X0, p.y - Y0)
-    assert plan.metrics["coverage"] >= 0.95
+    assert plan.metrics.coverage >= 0.95
 
 
 def test_unknown_ground_strict_is_infeasible_with_the_reason(tmp_path):

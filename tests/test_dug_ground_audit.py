@@ -75,7 +75,7 @@ def test_sliver_between_grid_points_is_found_and_closed():
     site = building_site("exterior-traversable", fid, fp.polygons[fp.ids.index(fid)])
     plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
     poses = np.array([[p.x, p.y, p.yaw] for p in plan.base_poses])
-    assert plan.metrics["n_on_dug_ground"] == 0
+    assert plan.metrics.n_on_dug_ground == 0
     assert DugGroundAudit(M, site.dig, shrink=0.1).residues(poses) == []
     m = evaluate(site, poses, M)
     assert m.success, m.reasons

@@ -89,7 +89,7 @@ def test_oblique_blind_passage_is_dug_and_never_stood_on_when_dug():
     poses = np.array([[p.x, p.y, p.yaw] for p in plan.base_poses])
     fps = [footprint_polygon(M, x, y, yaw, True) for x, y, yaw in poses]
     assert not np.asarray(shapely.intersects(obstacles, fps)).any()
-    assert plan.metrics["n_on_dug_ground"] == 0
+    assert plan.metrics.n_on_dug_ground == 0
     for sample in (0.2, 0.07):
         assert not on_dug_reference(dig, poses, sample=sample, shrink=0.1).any()
     assert _reached(passage, poses) >= 0.85  # the blind end's last metres lie under the last stand
@@ -104,7 +104,7 @@ def test_gap_stands_only_add_reach():
     p_on = np.array([[p.x, p.y, p.yaw] for p in on.base_poses])
     p_off = np.array([[p.x, p.y, p.yaw] for p in off.base_poses])
     assert _reached(passage, p_on) >= _reached(passage, p_off) + 0.2
-    assert on.metrics["n_on_dug_ground"] == 0 and off.metrics["n_on_dug_ground"] == 0
+    assert on.metrics.n_on_dug_ground == 0 and off.metrics.n_on_dug_ground == 0
 
 
 def test_passage_narrower_than_the_footprint_gets_no_stand_inside():

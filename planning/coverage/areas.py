@@ -34,10 +34,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 from rasterio import features
-from scipy import ndimage
 from rasterio.transform import array_bounds
 from rasterio.windows import Window
 from rasterio.windows import transform as window_transform
+from scipy import ndimage
 from shapely.geometry import MultiPolygon, Polygon, box, shape
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union

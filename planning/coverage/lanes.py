@@ -29,7 +29,6 @@ from shapely.geometry import Polygon
 
 from planning.workspace import DigProfile
 
-
 MIN_SHIFT = 0.5  # m: smaller sideways shifts are not worth another candidate
 SHIFT_SAFETY = 0.05  # m kept inside the guaranteed dig width when shifting
 

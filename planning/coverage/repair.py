@@ -1,0 +1,376 @@
+"""The dig-order repair of one area's θ plan against the grid check (:mod:`planning.dig_order`).
+
+The corner DP keeps stands off whole cells visited before; the grid check also sees
+ground an earlier stand reaches beyond its own cell. :func:`verify_dig_order` makes
+a θ plan pass it - other patterns, shortened lane ends, a changed cell order,
+closing stands - or says it cannot. What the search carries from one θ to the next
+(the plan with the fewest offending stands, whether cells may be left to their
+neighbours) is the explicit :class:`SearchState`, not a hidden mode of the area.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from planning.coverage.closing import close_pattern
+from planning.coverage.collision import Blocker
+from planning.coverage.corner_dp import Pattern, RunEval, _assemble, corner_dp, pattern_poses
+from planning.coverage.theta_plan import AreaContext, LeftCells, ThetaPlan, evaluate_theta, score
+
+
+@dataclass
+class SearchState:
+    """What the θ search of one area carries across orientations.
+
+    ``left``: the cells :func:`evaluate_theta` may leave to their neighbours (the search
+    widens it once when no θ lays lanes in every cell); ``fewest_on_dug``: the θ plan
+    with the fewest stands on dug ground the repair has seen (count, plan) - returned,
+    with a warning, when no plan passes the grid check.
+    """
+
+    left: LeftCells = LeftCells.COLLIDING
+    fewest_on_dug: tuple[int, ThetaPlan] | None = None
+
+
+def verify_dig_order(ctx: AreaContext, tp: ThetaPlan, rounds: int, state: SearchState, max_reorders: int = 12) -> ThetaPlan | None:
+    """The θ plan made to pass the exact dug-ground test (:class:`DigOrderCheck`), or None.
+
+    The DP checks stands against whole cells dug before; the exact test also sees
+    ground an earlier stand reaches beyond its own cell - typically into a cell
+    visited later, under the end of one of its lanes (streets between buildings:
+    many cells, each reaching into its neighbours). In turn:
+
+    1. forward repair (:func:`repair_dig_order`): other patterns or shortened lane
+       ends for the first offending cell, given the patterns before it;
+    2. if a cell has no such pattern, it is visited just before the cell whose stands
+       reach under it (that cell's stands then see it as dug and keep off it), and
+       the θ plan is rebuilt in that order - up to ``max_reorders`` times;
+    3. the pattern with a stand on such ground is ruled out and the DP re-run, up to
+       ``rounds`` times.
+    """
+    if not tp.feasible:
+        return None
+    seen = {tuple(tp.order)}
+    best = tp
+    for _ in range(max_reorders + 1):
+        fail = repair_dig_order(ctx, tp, state)
+        if fail is None:
+            return tp
+        k, j = fail
+        if j >= k:
+            break
+        nxt = None
+        for order in _reorders(tp.order, k, j):
+            if tuple(order) in seen:
+                continue
+            seen.add(tuple(order))
+            cand = evaluate_theta(ctx, tp.theta, order, state.left)
+            if cand.feasible:
+                nxt = cand
+                break
+        if nxt is None:
+            break
+        tp = nxt
+    tp = best
+    # A cell no other pattern or order clears keeps its best pattern with closing
+    # stands right after it; the cells after it are repaired knowing what those dig.
+    if repair_dig_order(ctx, tp, state, close=True) is None:
+        return tp
+    for r in range(rounds + 1):
+        if not tp.feasible:
+            return None
+        poses, owner = pattern_poses(tp.patterns)
+        bad, who = ctx.dig_check.conflicts(poses)
+        if not bad.any():
+            return tp
+        # Rule out the pattern that stands on the ground and, every other round, the one
+        # that reaches it first: either change can resolve the conflict.
+        blame = set(owner[bad].tolist())
+        if r % 2 == 1:
+            blame |= {int(owner[j]) for js in who.values() for j in js if j >= 0}
+        for k in sorted(blame):
+            p = tp.patterns[k]
+            p.feasible, p.cost = False, math.inf
+            p.reason = ("dug ground", p.runs[0].run.lane if p.runs else 0)
+        tp.dp = corner_dp(tp.candidates, tp.blockers_after, ctx.weights)
+        score(ctx, tp)
+    return None
+
+
+def _reorders(order: list[int], k: int, j: int) -> list[list[int]]:
+    """Visiting orders that put the cell at position ``k`` before the one at ``j`` (< k):
+    ``k`` moved just before ``j``, or ``j`` moved just after ``k``."""
+    a = list(order)
+    a.insert(j, a.pop(k))
+    b = list(order)
+    b.insert(k, b.pop(j))
+    return [a, b]
+
+
+def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, state: SearchState, max_backtrack: int = 64, close: bool = False) -> tuple[int, int] | None:
+    """Forward repair of the DP's plan against the exact dug-ground test.
+
+    The earliest cell with a stand on ground reached only by earlier stands keeps the
+    patterns chosen before it and may only use patterns that, appended to that
+    prefix, stand on no such ground (another subroutine, start corner, flipped or
+    shifted lanes, lane ends shortened); the DP re-runs for that cell and the rest.
+    If it has none, the patterns of the cells whose stands reach under it are varied
+    (one cell at a time, up to ``max_backtrack`` patterns each): two neighbouring
+    strips whose lanes both end against a wall usually need the first one's lane
+    shifted away from the second. Repeats for the next offending cell. The DP's value
+    of a pattern cannot include this test: which ground is reached depends on the
+    patterns chosen before.
+
+    With ``close``, a cell that still cannot be cleared keeps the pattern with the
+    fewest such stands followed by closing stands (:func:`planning.coverage.closing.close_pattern`)
+    that dig the ground under them after they have left; the closing stands become
+    stages of the sequence of their own, so the DP and the repair of the cells after
+    see what they reach.
+
+    Returns None when the plan passes, else (position of the cell that could not be
+    repaired, earliest position of the cells whose stands reach under it); on failure
+    ``tp`` keeps the DP's original plan.
+    """
+    check = ctx.dig_check
+    original = tp.dp
+    allowed = [list(c) for c in tp.candidates]
+    blockers = list(tp.blockers_after)  # grows with the closing stages
+    dropped: list[int] = []  # cells left to their neighbours' stands
+    full = {c[0].cell: c for c in tp.candidates if c}  # every candidate of a cell, for re-planned stages
+    blocker_of = {c[0].cell: blk for c, blk in zip(tp.candidates, tp.blockers_after) if c}
+    swapped: set[tuple[int, int]] = set()
+    m = len(allowed)
+    fail = (0, 0)
+    for _ in range(8 * m + 16):
+        if not tp.feasible:
+            break
+        poses, owner = pattern_poses(tp.patterns)
+        bad, who = check.conflicts(poses)
+        if not bad.any():
+            tp.dp.feasible_start_corners = original.feasible_start_corners
+            return None
+        n_bad = int(bad.sum())
+        if state.fewest_on_dug is None or n_bad < state.fewest_on_dug[0]:
+            state.fewest_on_dug = (n_bad, replace(tp, dp=tp.dp, warnings=list(tp.warnings)))
+        k = int(owner[int(np.argmax(bad))])
+        if tp.patterns[k].subroutine == "closing":
+            fail = (k, k)  # a closing stand's ground is not reached again: no remedy here
+            break
+        blamed = sorted({int(owner[j]) for i, js in who.items() if owner[i] == k for j in js if j >= 0} - {k})  # not PRIOR
+        prefix = list(tp.patterns[:k])
+        n0 = int((owner < k).sum())
+        ok = _passing(ctx, tp, check.reach(poses[:n0]), n0, allowed[k], k, blockers, close)
+        # Vary the reaching cells' patterns, latest first; a change that leaves the cell
+        # with fewer offending stands is kept even if it does not clear them all (two
+        # cells may reach under it).
+        score = _least_violations(ctx, check.reach(poses[:n0]), allowed[k]) if not ok else 0
+        for b in reversed(blamed):
+            if ok:
+                break
+            pre_poses, _ = pattern_poses(prefix[:b])
+            nb = len(pre_poses)
+            last_b = check.reach(pre_poses)
+            tried = 0
+            best_pb = None
+            for pb in _distinct(allowed[b]):
+                if pb is prefix[b]:
+                    continue
+                if tried >= max_backtrack:
+                    break
+                tried += 1
+                alt = prefix[:b] + [pb] + prefix[b + 1 :]
+                tail, _ = pattern_poses(alt[b:])
+                if check.appended_violations(last_b, tail).any():
+                    continue
+                last = check.reach(tail, last_b, nb)
+                sc = _least_violations(ctx, last, allowed[k])
+                if sc < score:
+                    score, best_pb = sc, pb
+                    if sc == 0:
+                        break
+            if best_pb is not None:
+                prefix = prefix[:b] + [best_pb] + prefix[b + 1 :]
+                allowed[b] = [best_pb]
+                pre_poses, _ = pattern_poses(prefix)
+                ok = _passing(ctx, tp, check.reach(pre_poses), len(pre_poses), allowed[k], k, blockers, close)
+        closing: list[Pattern] = []
+        if not ok and close and _visit_before(ctx, tp, allowed, blockers, prefix, k, blamed, full, blocker_of, swapped):
+            continue  # the cell now comes before the one whose stands reached under it
+        if not ok and close:
+            pre_poses, _ = pattern_poses(prefix)
+            closed = close_pattern(ctx, check.reach(pre_poses), len(pre_poses), _distinct(allowed[k]))
+            if closed is not None:
+                ok, closing = [closed[0]], closed[1]
+            elif _dug_before_everywhere(ctx, check.reach(pre_poses), allowed[k]):
+                # Every stand of every pattern would stand on ground the stands before
+                # reach: the cell is dug from its neighbours (what they leave is for the
+                # coverage stands); it gets no lanes of its own.
+                dropped.append(allowed[k][0].cell)
+                del allowed[k], blockers[k]
+                if not _rerun_dp(ctx, tp, prefix, allowed[k:], blockers):
+                    break
+                continue
+        if not ok:
+            fail = (k, blamed[0] if blamed else k)
+            break
+        allowed[k] = ok
+        if closing:
+            allowed[k + 1 : k + 1] = [[c] for c in closing]
+            blockers[k + 1 : k + 1] = [blockers[k]] * len(closing)
+        if not _rerun_dp(ctx, tp, prefix, allowed[k:], blockers):
+            break
+    tp.dp = original
+    score(ctx, tp)
+    return fail
+
+
+def _rerun_dp(ctx: AreaContext, tp: ThetaPlan, prefix: list[Pattern], rest: list[list[Pattern]], blockers) -> bool:
+    """The DP over the fixed ``prefix`` and the candidates ``rest``; into ``tp`` if feasible."""
+    dp = corner_dp([[q] for q in prefix] + rest, blockers, ctx.weights)
+    if not math.isfinite(dp.cost):
+        return False
+    tp.dp = dp
+    score(ctx, tp)
+    return True
+
+
+def _visit_before(ctx: AreaContext, tp: ThetaPlan, allowed, blockers, prefix, k: int, blamed: list[int], full, blocker_of, swapped) -> bool:
+    """Visit the cell of stage ``k`` just before a cell whose stands reach under it
+    (latest first, each pair once), if one of its patterns then passes; the stages
+    after it go back to all their candidates (the repair goes on from there). Closing
+    stages after it go: they were placed for the old order. Updates ``tp.dp``."""
+    check = ctx.dig_check
+    kc = allowed[k][0].cell
+    for b in reversed(blamed):
+        bc = prefix[b].cell
+        if prefix[b].subroutine == "closing" or (kc, bc) in swapped:
+            continue
+        swapped.update({(kc, bc), (bc, kc)})
+        pre, _ = pattern_poses(prefix[:b])
+        ok = _passing(ctx, tp, check.reach(pre), len(pre), full[kc], b, blockers, True)
+        if not ok:
+            continue
+        rest = [kc] + [st[0].cell for st in allowed[b:] if st[0].subroutine != "closing" and st[0].cell != kc]
+        stages = [ok] + [list(full[c]) for c in rest[1:]]
+        blks = [blocker_of[c] for c in rest]
+        dp = corner_dp([[q] for q in prefix[:b]] + stages, blockers[:b] + blks, ctx.weights)
+        if not math.isfinite(dp.cost):
+            continue
+        allowed[b:] = stages
+        blockers[b:] = blks
+        tp.dp = dp
+        score(ctx, tp)
+        return True
+    return False
+
+
+def _dug_before_everywhere(ctx: AreaContext, last: np.ndarray, cands: list[Pattern]) -> bool:
+    """Whether every stand of every feasible pattern, appended alone, stands on ground
+    that the stands before (reach ``last``) reach: no lane of the cell can end anywhere."""
+    check = ctx.dig_check
+    feasible = [p for p in cands if p.feasible]
+    if not feasible:
+        return False
+    poses = np.unique(np.concatenate([pattern_poses([p])[0] for p in feasible]), axis=0)
+    return all(check.appended_violations(last, q[None, :])[0] for q in poses)
+
+
+def _least_violations(ctx: AreaContext, last: np.ndarray, cands: list[Pattern]) -> int:
+    """The fewest stands on ground only earlier stands reach, over the feasible ``cands``."""
+    n = [int(ctx.dig_check.appended_violations(last, pattern_poses([p])[0]).sum()) for p in cands if p.feasible]
+    return min(n, default=1 << 30)
+
+
+def _distinct(patterns: list[Pattern]) -> list[Pattern]:
+    """Feasible patterns with distinct stands, cheapest first."""
+    seen: set[bytes] = set()
+    out = []
+    for p in sorted((p for p in patterns if p.feasible), key=lambda p: p.cost):
+        key = np.round(pattern_poses([p])[0], 3).tobytes()
+        if key not in seen:
+            seen.add(key)
+            out.append(p)
+    return out
+
+
+def _passing(
+    ctx: AreaContext, tp: ThetaPlan, last: np.ndarray, n0: int, cands: list[Pattern], k: int, blockers: list | None = None, drop_lanes: bool = False
+) -> list[Pattern]:
+    """The patterns of ``cands`` that stand on no ground only the ``n0`` stands before
+    reach (``last``: :meth:`DigOrderCheck.reach` of them), as they are or with their
+    lane ends shortened."""
+    check = ctx.dig_check
+    ok = []
+    for p in cands:
+        if not p.feasible:
+            continue
+        if not check.appended_violations(last, pattern_poses([p])[0]).any():
+            ok.append(p)
+    if not ok:
+        # Shorten lane ends that stand on such ground: the ground there is dug from
+        # the earlier stands that reach it, so the end stand is not needed to dig it.
+        before = (blockers or tp.blockers_after)[k - 1][0] if k > 0 else Blocker(None)
+        for p in cands:
+            if p.feasible:
+                q = _trim_ends(ctx, p, last, n0, before, max_drops=p.n_poses if drop_lanes else 12, drop_lanes=drop_lanes)
+                if q is not None:
+                    ok.append(q)
+    return ok
+
+
+def _trim_ends(ctx: AreaContext, p: Pattern, last: np.ndarray, offset: int, dug_before: Blocker, max_drops: int = 12, drop_lanes: bool = False) -> Pattern | None:
+    """``p`` with the end stands of its lanes that stand on ground only earlier stands
+    reach dropped (first or last stand of a lane, repeatedly), or None if a stand in
+    the middle of a lane does, a lane would lose every stand or dumping fails."""
+    us = [np.asarray(r.u) for r in p.runs]
+    check = ctx.dig_check
+    for _ in range(max_drops + 1):
+        # A lane whose every stand went is left out: earlier stands reach all under it.
+        kept = [(r, u) for r, u in zip(p.runs, us) if len(u)]
+        if not kept:
+            return None
+        runs = [_with_stands(ctx, r, u, dug_before) for r, u in kept]
+        if any(not r.feasible for r in runs):
+            return None
+        q = _assemble(p.cell, p.subroutine, p.alpha, runs, p.flipped, p.corner, ctx.weights)
+        bad = check.appended_violations(last, pattern_poses([q])[0])
+        if not bad.any():
+            return q if q is not p else None
+        start = 0
+        for j, u in enumerate(us):
+            if not len(u):
+                continue
+            b = bad[start : start + len(u)]
+            start += len(u)
+            if not b.any():
+                continue
+            if len(u) < 2 and drop_lanes:
+                us[j] = u[:0]
+            elif len(u) < 2:
+                return None
+            elif b[-1]:
+                us[j] = u[:-1]
+            elif b[0]:
+                us[j] = u[1:]
+            else:
+                return None
+    return None
+
+
+def _with_stands(ctx: AreaContext, ev: RunEval, u: np.ndarray, dug_before: Blocker) -> RunEval:
+    """The run ``ev`` with only the stands ``u`` (covered area and dumping recomputed)."""
+    if len(u) == len(ev.u):
+        return ev
+    out = RunEval(run=ev.run, alpha=ev.alpha, u=u)
+    out.covered = ev.run.covered(float(u[0]), float(u[-1]))
+    if ctx.dump is not None and ctx.dump.active:
+        out.dump = ctx.dump.check(ev.alpha, u, ev.run.v, ev.run.yaw, ev.run.direction, ctx.footprints, [ctx.static, dug_before])
+        if not out.dump.feasible:
+            out.feasible, out.reason = False, "dumping"
+    return out
+
+
+__all__ = ["SearchState", "repair_dig_order", "verify_dig_order"]
