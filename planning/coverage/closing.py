@@ -131,6 +131,8 @@ def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, dire
     other stand off dug ground; it is inserted where it lengthens the path least.
     Returns the patterns, the extra transition length and the number of stands added.
     """
+    # ~100 lines on purpose: the greedy loop scores, filters and places candidates
+    # against one reach array it updates in place; the steps share a dozen locals.
     from scipy import ndimage
 
     from planning.workspace import points_in_dig_zones

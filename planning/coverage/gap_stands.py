@@ -126,6 +126,8 @@ def add_gap_stands(
     ``ends`` are the indices after each pattern, where a stand may go; ``blocked``
     the polygons no footprint may touch (``free`` is the exact test). Returns the
     number of stands added."""
+    # ~100 lines on purpose: per patch, the FFT scores of every position and heading
+    # are computed once and the greedy placement loop works on those arrays in place.
     cfg = cfg or GapConfig()
     ras = _Raster(machine, dig, cfg.sample_m)
     for p in poses:

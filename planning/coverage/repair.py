@@ -134,6 +134,10 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, state: SearchState, max_ba
     repaired, earliest position of the cells whose stands reach under it); on failure
     ``tp`` keeps the DP's original plan.
     """
+    # One loop of ~110 lines on purpose: each remedy in turn (other patterns, varied
+    # reaching cells, a changed visit order, closing stands, a dropped cell) updates
+    # the prefix, the allowed patterns and the blockers together; split into
+    # functions, those five lists would be threaded through every call.
     check = ctx.dig_check
     original = tp.dp
     allowed = [list(c) for c in tp.candidates]

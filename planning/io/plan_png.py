@@ -93,6 +93,8 @@ def _extent(plan: Plan, obstacles: BaseGeometry | None, site: SiteGrid | None = 
 
 def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometry | None = None, title: str | None = None) -> Figure:
     """The figure (not yet saved). ``obstacles``: extra geometry drawn hatched (benchmark sites)."""
+    # ~100 lines on purpose: one matplotlib figure drawn layer by layer (site, areas,
+    # cells, lanes, poses, legend), each a few lines on the same axes.
     from planning.workspace import footprint_polygon, workspace_polygons, zone_polygon
 
     x0, y0, x1, y1 = _extent(plan, obstacles, site)
