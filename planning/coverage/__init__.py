@@ -1,7 +1,10 @@
-"""The global coverage planner (paper §III-B), one step a module.
+"""The global coverage planner (paper §III-B), one stage a module.
 
-areas (1) -> decomposition (2) -> quotient_graph (3) -> spanning_tree (4) ->
-lanes + collision + dumping + corner_dp (5, 7) -> orientation (6) -> planner.
+local_site (areas) -> per area: orientation (θ search, step 6) over theta_plan
+(decomposition, quotient_graph, spanning_tree, lanes + collision + dumping +
+corner_dp: steps 2-5, 7), scored by objective (eq. 3) and repaired by repair ->
+area_order -> cross_area -> final_audit (sequence, dug_ground, gap_stands) ->
+assembly. :func:`planning.coverage.planner.plan_areas` and ``plan_site`` run them.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Where a lane ends against a wall, its last stand stands inside the area; no later
 stand of the lane reaches the ground under it. If a stand of an earlier cell reaches
 that ground (streets between buildings: neighbouring strips reach into each other),
-the benchmark's exact reading (:class:`planning.coverage.collision.DigOrderCheck`:
+the benchmark's exact reading (:class:`planning.dig_order.grid.DigOrderCheck`:
 ground is dug by the last stand that reaches it) has the lane end standing on dug
 ground. When the forward repair finds no other patterns, one more stand after that
 cell, facing the ground from a free spot (obstacles, no-drive and dug ground
