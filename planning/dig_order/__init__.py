@@ -9,7 +9,8 @@ zones reach it. So, for a sequence of base poses (execution order):
 * the **dug-before region** at stand ``i`` is what the stands before it have dug:
   ``B_i = ∪_{j<i} P_j = D ∩ (∪_{j<i} Z_j) \\ ∪_{k≥i} Z_k``;
 * stand ``i`` is **on dug ground** iff its footprint ``F_i`` meets ``B_i``
-  (a footprint never meets its own dig zones, so this is ``F_i ∩ D ∩ ∪_{j<i} Z_j \\ ∪_{k>i} Z_k ≠ ∅``).
+  (where the dig zones start beyond the footprint, as the default machine's do, this
+  is ``F_i ∩ D ∩ ∪_{j<i} Z_j \\ ∪_{k>i} Z_k ≠ ∅``, what the evaluations test).
 
 Two evaluations of this one definition, sharing :mod:`planning.geometry` (footprint
 rectangle, dig-zone sectors):
