@@ -16,9 +16,9 @@ from shapely.geometry import Polygon, box
 from planning.config import PlannerConfig
 from planning.coverage.planner import plan_areas
 from planning.dig_order.exact import DugGroundAudit
-from planning.dig_order.plan import dig_patches, dug_before, grid_cells, patch_of
+from planning.dig_order.plan import cell_runs, cells_of_runs, dig_patches, dug_before, grid_cells, patch_of
 from planning.geometry.footprint import FootprintBox
-from planning.io.plan_json import cell_runs, cells_of_runs, from_json, to_json
+from planning.io.plan_json import from_json, to_json
 from planning.workspace import points_in_dig_zones
 from sitemap.machine import MachineProfile
 

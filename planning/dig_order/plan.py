@@ -11,7 +11,8 @@ The entry points of the stages that follow the global planner:
   for a plan without them (schema 1.0.0 files, other planners), computed from its
   areas, machine and poses by the exact evaluation
   (:meth:`planning.dig_order.exact.DugGroundAudit.patches`);
-* :func:`grid_cells` - the site grid cells (row, col) whose centres lie in a patch.
+* :func:`grid_cells` - the site grid cells (row, col) whose centres lie in a patch;
+  :func:`cell_runs` / :func:`cells_of_runs` - those cells as row runs (plan.json).
 
 Coordinates are the plan's CRS.
 """
@@ -30,7 +31,7 @@ from planning.dig_order.exact import DugGroundAudit
 if TYPE_CHECKING:
     from planning.plan import Plan
 
-__all__ = ["compute_patches", "dig_patches", "dug_before", "grid_cells", "patch_of"]
+__all__ = ["cell_runs", "cells_of_runs", "compute_patches", "dig_patches", "dug_before", "grid_cells", "patch_of"]
 
 
 def compute_patches(plan: Plan, tolerance: float = 1e-3) -> list[BaseGeometry]:
@@ -80,3 +81,21 @@ def grid_cells(patch: BaseGeometry, transform: Affine, shape: tuple[int, int]) -
     x, y = transform @ (c + 0.5, r + 0.5)
     inside = shapely.intersects_xy(patch, x, y)
     return np.column_stack([r[inside], c[inside]]).astype(np.int64)
+
+
+def cell_runs(cells: np.ndarray) -> list[list[int]]:
+    """Grid cells (row, col; K × 2) as row runs [row, first col, last col + 1], row-major."""
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    if not len(cells):
+        return []
+    cells = cells[np.lexsort((cells[:, 1], cells[:, 0]))]
+    r, c = cells[:, 0], cells[:, 1]
+    brk = np.flatnonzero((np.diff(r) != 0) | (np.diff(c) != 1)) + 1
+    starts, stops = np.r_[0, brk], np.r_[brk, len(cells)]
+    return [[int(r[a]), int(c[a]), int(c[b - 1]) + 1] for a, b in zip(starts, stops)]
+
+
+def cells_of_runs(runs: list[list[int]]) -> np.ndarray:
+    """The inverse of :func:`cell_runs`."""
+    rows = [np.column_stack([np.full(c1 - c0, r), np.arange(c0, c1)]) for r, c0, c1 in runs]
+    return np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 2), dtype=np.int64)

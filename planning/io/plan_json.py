@@ -24,6 +24,7 @@ from pyproj import CRS, Geod
 from shapely.geometry import mapping, shape
 
 from planning.config import PlannerConfig
+from planning.dig_order.plan import cell_runs, cells_of_runs
 from planning.plan import PLAN_SCHEMA_VERSION, Area, BasePose, Cell, DriveDirection, Lane, Plan, PlanMetrics
 from planning.schema import plan_schema
 from sitemap.errors import SitemapError
@@ -194,24 +195,6 @@ def _patch(p: BasePose) -> dict[str, Any]:
     if p.dig_cells is not None:
         out["dig_patch_cells"] = cell_runs(p.dig_cells)
     return out
-
-
-def cell_runs(cells: np.ndarray) -> list[list[int]]:
-    """Grid cells (row, col; K × 2) as row runs [row, first col, last col + 1], row-major."""
-    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
-    if not len(cells):
-        return []
-    cells = cells[np.lexsort((cells[:, 1], cells[:, 0]))]
-    r, c = cells[:, 0], cells[:, 1]
-    brk = np.flatnonzero((np.diff(r) != 0) | (np.diff(c) != 1)) + 1
-    starts, stops = np.r_[0, brk], np.r_[brk, len(cells)]
-    return [[int(r[a]), int(c[a]), int(c[b - 1]) + 1] for a, b in zip(starts, stops)]
-
-
-def cells_of_runs(runs: list[list[int]]) -> np.ndarray:
-    """The inverse of :func:`cell_runs`."""
-    rows = [np.column_stack([np.full(c1 - c0, r), np.arange(c0, c1)]) for r, c0, c1 in runs]
-    return np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 2), dtype=np.int64)
 
 
 def plan_to_dict(plan: Plan) -> dict[str, Any]:
