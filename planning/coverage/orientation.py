@@ -19,7 +19,7 @@ import numpy as np
 from planning.coverage import PlanningInfeasible
 from planning.coverage.closing import add_closing_stands, add_coverage_stands
 from planning.coverage.repair import SearchState, verify_dig_order
-from planning.coverage.theta_plan import AreaContext, LeftCells, ThetaPlan, evaluate_theta, score
+from planning.coverage.theta_plan import AreaContext, LeftCells, ThetaPlan, evaluate_theta, score_plan
 
 
 def candidate_thetas(ctx: AreaContext) -> list[float]:
@@ -46,7 +46,7 @@ def optimise_orientation(ctx: AreaContext, thetas: list[float] | None = None) ->
         pats, extra, added = add_coverage_stands(ctx, tp.patterns)
         if added:
             tp.dp = replace(tp.dp, patterns=pats, transitions_m=tp.dp.transitions_m + extra, transition_turns=tp.dp.transition_turns + added)
-            score(ctx, tp)
+            score_plan(ctx, tp)
     if state.left is LeftCells.COLLIDING_OR_DUG:
         tp.warnings.append(
             f"area {ctx.area_id}: at no orientation do lanes fit every cell without standing on ground dug "
@@ -111,7 +111,7 @@ def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = N
     for tp in tries:
         pats, n_bad, extra = add_closing_stands(ctx, tp.patterns)
         tp.dp = replace(tp.dp, patterns=pats, transitions_m=tp.dp.transitions_m + extra, transition_turns=tp.dp.transition_turns + len(pats) - len(tp.patterns))
-        score(ctx, tp)
+        score_plan(ctx, tp)
         tp.ranked_thetas = top
         if n_bad == 0:
             return tp

@@ -18,7 +18,7 @@ import numpy as np
 from planning.coverage.closing import close_pattern
 from planning.coverage.collision import Blocker
 from planning.coverage.corner_dp import Pattern, RunEval, _assemble, corner_dp, pattern_poses
-from planning.coverage.theta_plan import AreaContext, LeftCells, ThetaPlan, evaluate_theta, score
+from planning.coverage.theta_plan import AreaContext, LeftCells, ThetaPlan, evaluate_theta, score_plan
 
 
 @dataclass
@@ -96,7 +96,7 @@ def verify_dig_order(ctx: AreaContext, tp: ThetaPlan, rounds: int, state: Search
             p.feasible, p.cost = False, math.inf
             p.reason = ("dug ground", p.runs[0].run.lane if p.runs else 0)
         tp.dp = corner_dp(tp.candidates, tp.blockers_after, ctx.weights)
-        score(ctx, tp)
+        score_plan(ctx, tp)
     return None
 
 
@@ -227,7 +227,7 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, state: SearchState, max_ba
         if not _rerun_dp(ctx, tp, prefix, allowed[k:], blockers):
             break
     tp.dp = original
-    score(ctx, tp)
+    score_plan(ctx, tp)
     return fail
 
 
@@ -237,7 +237,7 @@ def _rerun_dp(ctx: AreaContext, tp: ThetaPlan, prefix: list[Pattern], rest: list
     if not math.isfinite(dp.cost):
         return False
     tp.dp = dp
-    score(ctx, tp)
+    score_plan(ctx, tp)
     return True
 
 
@@ -266,7 +266,7 @@ def _visit_before(ctx: AreaContext, tp: ThetaPlan, allowed, blockers, prefix, k:
         allowed[b:] = stages
         blockers[b:] = blks
         tp.dp = dp
-        score(ctx, tp)
+        score_plan(ctx, tp)
         return True
     return False
 

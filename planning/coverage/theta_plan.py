@@ -194,7 +194,7 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
         theta=theta, cells=cells, corners=corners, order=order, branch_vertices=branch_vertices(tree), dp=dp,
         candidates=candidates, blockers_after=blockers_after, left=left,
     )
-    score(ctx, tp)
+    score_plan(ctx, tp)
     return tp
 
 
@@ -230,7 +230,7 @@ def _cell_candidates(ctx: AreaContext, tkey: float, theta: float, cell: Polygon,
     return cand
 
 
-def score(ctx: AreaContext, tp: ThetaPlan) -> None:
+def score_plan(ctx: AreaContext, tp: ThetaPlan) -> None:
     """The terms of eq. 3 for the DP's solution (into ``tp.terms``)."""
     tp.terms = ctx.objective.terms(tp.theta, ctx.phi, tp.dp, ctx.polygon.area)
 
@@ -255,4 +255,4 @@ def stands_of(tp: ThetaPlan) -> list[list[Stand]]:
     return out
 
 
-__all__ = ["AreaContext", "LeftCells", "Stand", "ThetaPlan", "evaluate_theta", "score", "stands_of"]
+__all__ = ["AreaContext", "LeftCells", "Stand", "ThetaPlan", "evaluate_theta", "score_plan", "stands_of"]
