@@ -15,13 +15,14 @@ import numpy as np
 import pytest
 import shapely
 from shapely.geometry import Polygon, box
+from test_coverage_dig_order import on_dug_reference
 
 from planning.config import PlannerConfig
-from planning.coverage.dug_ground import DugGroundAudit, _sector
 from planning.coverage.planner import plan_areas
+from planning.dig_order.exact import DugGroundAudit
+from planning.geometry.zones import sector_ring as _sector
 from planning.workspace import points_in_zone
 from sitemap.machine import MachineProfile
-from test_coverage_dig_order import on_dug_reference
 
 M = MachineProfile()
 DATA = Path(__file__).resolve().parents[1] / "data" / "benchmarks"
@@ -74,7 +75,7 @@ def test_sliver_between_grid_points_is_found_and_closed():
     site = building_site("exterior-traversable", fid, fp.polygons[fp.ids.index(fid)])
     plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
     poses = np.array([[p.x, p.y, p.yaw] for p in plan.base_poses])
-    assert plan.metrics["n_on_dug_ground"] == 0
+    assert plan.metrics.n_on_dug_ground == 0
     assert DugGroundAudit(M, site.dig, shrink=0.1).residues(poses) == []
     m = evaluate(site, poses, M)
     assert m.success, m.reasons

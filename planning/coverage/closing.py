@@ -3,7 +3,7 @@
 Where a lane ends against a wall, its last stand stands inside the area; no later
 stand of the lane reaches the ground under it. If a stand of an earlier cell reaches
 that ground (streets between buildings: neighbouring strips reach into each other),
-the benchmark's exact reading (:class:`planning.coverage.collision.DigOrderCheck`:
+the benchmark's exact reading (:class:`planning.dig_order.grid.DigOrderCheck`:
 ground is dug by the last stand that reaches it) has the lane end standing on dug
 ground. When the forward repair finds no other patterns, one more stand after that
 cell, facing the ground from a free spot (obstacles, no-drive and dug ground
@@ -19,9 +19,10 @@ import math
 
 import numpy as np
 
-from planning.coverage.collision import UNREACHED, DigOrderCheck
 from planning.coverage.corner_dp import Pattern, RunEval, _assemble, pattern_poses
 from planning.coverage.lanes import LaneRun
+from planning.dig_order.grid import UNREACHED, DigOrderCheck
+from planning.geometry.footprint import FootprintBox
 from planning.workspace import footprint_polygon, front_zone
 
 
@@ -111,14 +112,11 @@ def _clear_around(check: DigOrderCheck, m, last: np.ndarray, x: float, y: float,
     """No ground reached before stand ``index`` under its chassis grown by ``pad``: an
     added stand keeps clear of dug ground by more than the grid's resolution (the
     benchmark rasterises on its own grid)."""
-    hl, hw = m.footprint.length / 2 + pad, m.footprint.width / 2 + pad
-    idx = np.asarray(check.tree.query_ball_point((x, y), math.hypot(hl, hw)), dtype=np.int64)
+    box = FootprintBox.of(m, margin=False, grow=pad)
+    idx = np.asarray(check.tree.query_ball_point((x, y), box.half_diagonal), dtype=np.int64)
     if not len(idx):
         return True
-    dx, dy = check.px[idx] - x, check.py[idx] - y
-    u = dx * math.cos(yaw) + dy * math.sin(yaw)
-    v = -dx * math.sin(yaw) + dy * math.cos(yaw)
-    li = last[idx[(np.abs(u) <= hl) & (np.abs(v) <= hw)]]
+    li = last[idx[box.contains(x, y, yaw, check.px[idx], check.py[idx])]]
     return not ((li != UNREACHED) & (li < index)).any()
 
 
@@ -133,6 +131,8 @@ def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, dire
     other stand off dug ground; it is inserted where it lengthens the path least.
     Returns the patterns, the extra transition length and the number of stands added.
     """
+    # ~100 lines on purpose: the greedy loop scores, filters and places candidates
+    # against one reach array it updates in place; the steps share a dozen locals.
     from scipy import ndimage
 
     from planning.workspace import points_in_dig_zones
