@@ -18,6 +18,7 @@ from typing import Any
 
 from planning.io.plan_json import _generator, json_safe
 from sitemap.errors import SitemapError
+from sitemap.io.jsondoc import read_json_object
 
 PATHS_VERSION = "1.0.0"
 LEG_KEYS = ("from", "to", "solved", "states", "length_m", "cost", "time_s", "trials", "reason")
@@ -67,12 +68,7 @@ def paths_text(doc: dict[str, Any]) -> str:
 
 def read_paths(path: str | Path) -> dict[str, Any]:
     path = Path(path)
-    if not path.exists():
-        raise SitemapError("file not found", path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise SitemapError(f"not valid JSON ({exc})", path) from exc
+    doc = read_json_object(path, "paths.json")
     check_paths_doc(doc, path)
     return doc
 

@@ -25,11 +25,21 @@ from shapely.geometry import mapping, shape
 
 from planning.config import PlannerConfig
 from planning.dig_order.plan import cell_runs, cells_of_runs
-from planning.plan import PLAN_SCHEMA_VERSION, Area, BasePose, Cell, DriveDirection, Lane, Plan, PlanMetrics
+from planning.plan import (
+    PLAN_SCHEMA_VERSION,
+    Area,
+    BasePose,
+    Cell,
+    DriveDirection,
+    Lane,
+    Plan,
+    PlanMetrics,
+)
 from planning.schema import plan_schema
 from sitemap.errors import SitemapError
 from sitemap.georef import lla_to_ecef, transformer
 from sitemap.io.atomic import write_text_atomic
+from sitemap.io.jsondoc import check_versioned, load_json_object
 from sitemap.machine import MachineProfile
 
 ZONE_ARC_SEGMENTS = 16  # segments per arc of a zone polygon: 0.3 % area error, compact files
@@ -375,7 +385,6 @@ def from_json(source: str | Path) -> Plan:
     Problems a user can cause (missing file, bad JSON, schema violation, a newer
     major version) raise a one-line :class:`SitemapError`.
     """
-    import jsonschema
 
     path: Path | None = None
     if isinstance(source, Path) or (isinstance(source, str) and not source.lstrip().startswith("{")):
@@ -385,18 +394,6 @@ def from_json(source: str | Path) -> Plan:
         text = path.read_text(encoding="utf-8")
     else:
         text = str(source)
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise SitemapError(f"not valid JSON: {exc.msg} at line {exc.lineno}", path) from exc
-    if not isinstance(doc, dict):
-        raise SitemapError("plan.json must hold a JSON object", path)
-    ver = str(doc.get("schema_version", ""))
-    if ver.split(".")[0] != PLAN_SCHEMA_VERSION.split(".")[0]:
-        raise SitemapError(f"plan schema version {ver or 'missing'} is not supported (this reader: {PLAN_SCHEMA_VERSION})", path)
-    try:
-        validate(doc)
-    except jsonschema.ValidationError as exc:
-        where = "/".join(str(p) for p in exc.absolute_path) or "(top level)"
-        raise SitemapError(f"does not follow the plan schema at {where}: {exc.message}", path) from exc
+    doc = load_json_object(text, "plan.json", path)
+    check_versioned(doc, PLAN_SCHEMA_VERSION, "plan", validate, path)
     return plan_from_dict(doc)

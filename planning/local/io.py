@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from planning.local.simulate import ExcavationResult
-from sitemap.errors import SitemapError
+from sitemap.io.jsondoc import check_versioned, read_json_object
 
 EXCAVATION_SCHEMA_VERSION = "1.0.0"
 SCHEMA_PATH = Path(__file__).resolve().parents[1] / "schema" / "excavation.schema.json"
@@ -87,23 +87,8 @@ def to_json(doc: dict[str, Any]) -> str:
 
 
 def from_json(path: str | Path) -> dict[str, Any]:
-    import jsonschema
-
+    """excavation.json read back: one JSON object of this major version, following the schema."""
     path = Path(path)
-    if not path.exists():
-        raise SitemapError("file not found", path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise SitemapError(f"not valid JSON: {exc.msg} at line {exc.lineno}", path) from exc
-    if not isinstance(doc, dict):
-        raise SitemapError("excavation.json must hold a JSON object", path)
-    ver = str(doc.get("schema_version", ""))
-    if ver.split(".")[0] != EXCAVATION_SCHEMA_VERSION.split(".")[0]:
-        raise SitemapError(f"excavation schema version {ver or 'missing'} is not supported (this reader: {EXCAVATION_SCHEMA_VERSION})", path)
-    try:
-        validate(doc)
-    except jsonschema.ValidationError as exc:
-        where = "/".join(str(p) for p in exc.absolute_path) or "(top level)"
-        raise SitemapError(f"does not follow the excavation schema at {where}: {exc.message}", path) from exc
+    doc = read_json_object(path, "excavation.json")
+    check_versioned(doc, EXCAVATION_SCHEMA_VERSION, "excavation", validate, path)
     return doc
