@@ -77,6 +77,38 @@ def make_cloud(path: Path, n_points: int, seed: int = 0) -> None:
     write_ecef_laz(path, site_cloud(site, density=density, seed=seed), site.frame)
 
 
+# The wide site: a dense 70 m x 70 m core (the analytic site and the terrain round it), a
+# sparse ground apron out to +-78 m and four 3 m walls on its edge, 45 m beyond the core:
+# 156 m x 156 m, 2.4 M cells at 0.1 m, most of them nearly empty (a survey map whose
+# scanner saw far walls). The grid's size, not the point count, sets the band cost.
+WIDE_CORE, WIDE_HALF, WIDE_WALL_H = 35.0, 78.0, 3.0
+
+
+def make_wide_cloud(path: Path, n_points: int, seed: int = 0) -> None:
+    sys.path.insert(0, str(REPO / "tests"))
+    from test_raster_site import NOISE, AnalyticSite, write_ecef_laz
+
+    site = AnalyticSite()
+    rng = np.random.default_rng(seed)
+    c, h = WIDE_CORE, WIDE_HALF
+    n_apron = n_points // 10
+    n_wall = n_points // 50
+    n_core = n_points - n_apron - n_wall
+    x, y = rng.uniform(-c, c, n_core), rng.uniform(-c, c, n_core)
+    core = np.column_stack([x, y, site.top_height(x, y)])
+    x, y = rng.uniform(-h, h, 2 * n_apron), rng.uniform(-h, h, 2 * n_apron)
+    out = (np.abs(x) > c) | (np.abs(y) > c)
+    x, y = x[out][:n_apron], y[out][:n_apron]
+    apron = np.column_stack([x, y, site.ground_height(x, y)])
+    side, u, v = rng.integers(0, 4, n_wall), rng.uniform(-h, h, n_wall), rng.random(n_wall)
+    wx = np.where(side == 0, -h, np.where(side == 1, h, u))
+    wy = np.where(side == 2, -h, np.where(side == 3, h, u))
+    wall = np.column_stack([wx, wy, site.ground_height(wx, wy) + v * WIDE_WALL_H])
+    pts = np.vstack([core, apron, wall])
+    pts[:, 2] += rng.normal(0.0, NOISE, len(pts))
+    write_ecef_laz(path, pts, site.frame)
+
+
 def gdal_inputs(laz: Path, work: Path, res: float) -> tuple[Path, list[str]]:
     """CSV + VRT of the points in the grid CRS, and gdal_grid's extent/size arguments."""
     import laspy
@@ -118,6 +150,30 @@ DECODE = (
 )
 
 
+# The plain chain: what a hand-written script does (decode, pyproj ECEF -> UTM, the highest
+# point per cell), the yardstick of the wide case. One band, no filtering, no files.
+PLAIN = (
+    "import sys, laspy, numpy as np\n"
+    "from pyproj import Transformer\n"
+    "sel = laspy.DecompressionSelection.XY_RETURNS_CHANNEL | laspy.DecompressionSelection.Z\n"
+    "tr = Transformer.from_crs('EPSG:4978', 'EPSG:32632', always_xy=True)\n"
+    "xs, ys, zs = [], [], []\n"
+    "with laspy.open(sys.argv[1], laz_backend=laspy.LazBackend.LazrsParallel, decompression_selection=sel) as r:\n"
+    "    for c in r.chunk_iterator(250_000):\n"
+    "        x, y, z = tr.transform(np.asarray(c.x), np.asarray(c.y), np.asarray(c.z))\n"
+    "        xs.append(x); ys.append(y); zs.append(z)\n"
+    "x, y, z = np.concatenate(xs), np.concatenate(ys), np.concatenate(zs)\n"
+    "res = 0.1\n"
+    "i, j = np.floor(x / res).astype(np.int64), np.floor(y / res).astype(np.int64)\n"
+    "i0, j1 = i.min(), j.max()\n"
+    "cols, rows = int(i.max() - i0 + 1), int(j1 - j.min() + 1)\n"
+    "top = np.full(rows * cols, -np.inf)\n"
+    "np.maximum.at(top, (j1 - j) * cols + (i - i0), z)\n"
+    "top[np.isinf(top)] = np.nan\n"
+    "print(rows * cols, np.isfinite(top).sum())\n"
+)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench_rasterize", description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=None, help="cloud size (default 5e6; --full: 2e7)")
@@ -125,7 +181,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-gdal", action="store_true", help="skip gdal_grid")
     ap.add_argument("--repeat", type=int, default=2, help="runs of decode and sitemap (interleaved; the fastest is kept)")
+    ap.add_argument("--wide", action="store_true", help="the wide site (156 m x 156 m, 2.4 M cells, 8 M points) against the plain chain")
+    ap.add_argument("--keep", type=Path, default=None, help="(--wide) keep the cloud and the site directories here")
     args = ap.parse_args(argv or [])
+    if args.wide:
+        return main_wide(args)
     n = args.points or (20_000_000 if args.full else 5_000_000)
     res = 0.1
     work = Path(tempfile.mkdtemp(prefix="bench-rasterize-"))
@@ -208,6 +268,106 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return 0
+
+
+def _interleaved(runs: dict[str, list[str]], repeat: int, after=None) -> dict[str, dict]:
+    """Each command ``repeat`` times, interleaved; the fastest run of each is kept (all in the row)."""
+    rows: dict[str, dict] = {}
+    for rep in range(repeat):
+        for name, cmd in runs.items():
+            m = _measure(cmd)
+            extra = after(name) if after else {}
+            print(f"  {name}: {m['seconds']:.2f} s, {m['cpu_seconds']:.2f} CPU s", flush=True)
+            seen = rows.get(name, {})
+            walls, cpus = seen.get("all_seconds", []) + [m["seconds"]], seen.get("all_cpu_seconds", []) + [m["cpu_seconds"]]
+            best = {**m, **extra} if not seen or m["seconds"] < seen["seconds"] else {k: v for k, v in seen.items() if not k.startswith("all_")}
+            rows[name] = {**best, "repeats": rep + 1, "all_seconds": walls, "all_cpu_seconds": cpus}
+    return rows
+
+
+def main_wide(args: argparse.Namespace) -> int:
+    """The wide case: the whole stage against the bare decode and the plain chain, per-band costs."""
+    n = args.points or 8_400_000
+    work = args.keep or Path(tempfile.mkdtemp(prefix="bench-rasterize-wide-"))
+    work.mkdir(parents=True, exist_ok=True)
+    try:
+        laz = work / "map.laz"
+        t = time.perf_counter()
+        if not laz.exists():
+            make_wide_cloud(laz, n)
+        import laspy
+
+        n = laspy.open(laz).header.point_count
+        print(f"wide cloud: {n:,} points, {laz.stat().st_size / 2**20:.0f} MiB LAZ (ready in {time.perf_counter() - t:.0f} s)", flush=True)
+        sm = shutil.which("sitemap") or str(Path(sys.executable).with_name("sitemap"))
+        j = args.workers
+        runs = {
+            "decode (laspy, floor)": [sys.executable, "-c", DECODE, str(laz)],
+            "plain chain (decode, pyproj, max per cell)": [sys.executable, "-c", PLAIN, str(laz)],
+            f"sitemap rasterize (-j {j})": [sm, "rasterize", str(laz), "--site", str(work / "site"), "--quiet", "--workers", str(j)],
+            "sitemap rasterize (-j 1)": [sm, "rasterize", str(laz), "--site", str(work / "site1"), "--quiet", "--workers", "1"],
+        }
+        sites = {f"sitemap rasterize (-j {j})": "site", "sitemap rasterize (-j 1)": "site1"}
+
+        def stage(name: str) -> dict:
+            if name not in sites:
+                return {}
+            rep = json.loads((work / sites[name] / "rasterize_report.json").read_text())
+            return {"stage_timings_s": rep["timings"], "grid_cells": rep["cells"], "grid_shape": rep["shape"]}
+
+        load_before = os.getloadavg()
+        rows = _interleaved(runs, args.repeat, stage)
+        load_after = os.getloadavg()
+        same = all(
+            np.array_equal(a, b, equal_nan=True)
+            for a, b in zip(_bands(work / "site" / "terrain.tif"), _bands(work / "site1" / "terrain.tif"))
+        )
+        ours, floor, plain = rows[f"sitemap rasterize (-j {j})"], rows["decode (laspy, floor)"], rows["plain chain (decode, pyproj, max per cell)"]
+        print(f"\nload average (1, 5, 15 min) before {load_before}, after {load_after}; {os.cpu_count()} CPUs")
+        print(f"{'run':46s} {'seconds':>8s} {'CPU s':>7s} {'peak MiB':>9s}")
+        for name, v in rows.items():
+            print(f"{name:46s} {v['seconds']:8.2f} {v['cpu_seconds']:7.2f} {v['peak_rss_mib']:9.0f}")
+        ratios = {
+            "sitemap_over_plain_time": ours["seconds"] / plain["seconds"],
+            "sitemap_over_plain_cpu": ours["cpu_seconds"] / plain["cpu_seconds"],
+            "sitemap_over_decode_time": ours["seconds"] / floor["seconds"],
+            "sitemap_over_decode_cpu": ours["cpu_seconds"] / floor["cpu_seconds"],
+            "stage_over_plain_time": ours["stage_timings_s"]["total_s"] / plain["seconds"],
+            "stage_over_decode_time": ours["stage_timings_s"]["total_s"] / floor["seconds"],
+        }
+        summary = {
+            "case": "wide",
+            "points": n,
+            "seed": 0,
+            "resolution_m": 0.1,
+            "grid_cells": ours["grid_cells"],
+            "grid_shape": ours["grid_shape"],
+            "workers": j,
+            "cpu_count": os.cpu_count(),
+            "load_average_before": list(load_before),
+            "load_average_after": list(load_after),
+            "bands_identical_j1_vs_j": same,
+            "runs": rows,
+            "ratios": ratios,
+            "goals": {"sitemap_over_plain_time": "<= 1.5", "sitemap_over_decode_time": "<= 3"},
+        }
+        print("\n" + json.dumps({**ratios, "bands_identical_j1_vs_j": same}, indent=1))
+        print("stage timings (-j %d): %s" % (j, json.dumps(ours["stage_timings_s"])))
+        out = HERE / "results" / "rasterize_wide.json"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(summary, indent=2) + "\n")
+        print(f"wrote {out}")
+    finally:
+        if args.keep is None:
+            shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+def _bands(path: Path) -> list[np.ndarray]:
+    import rasterio
+
+    with rasterio.open(path) as src:
+        return [src.read(i) for i in range(1, src.count + 1)]
 
 
 if __name__ == "__main__":

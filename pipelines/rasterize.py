@@ -157,6 +157,7 @@ def command(
     grid.tags[TIFF_TAG] = json.dumps(report["provenance"], sort_keys=True)
     t1 = time.perf_counter()
     grid.write(sd.terrain_tif, names=BANDS, cog=cog)
+    report["timings"]["write_tif_s"] = time.perf_counter() - t1
     units = report["crs"]["units"]
     render_terrain(grid, sd.terrain_png, unit_name=units["horizontal"], metres_per_unit=units["metres_per_unit"])
     report["timings"]["write_s"] = time.perf_counter() - t1

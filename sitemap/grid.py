@@ -141,7 +141,9 @@ class SiteGrid:
         rows, cols = self.shape
         # GDAL tiles must be multiples of 16; small rasters use one small tile.
         block = (min(256, 16 * math.ceil(cols / 16)), min(256, 16 * math.ceil(rows / 16)))
-        compression = dict(compress="deflate", predictor=3 if is_float else 2)
+        # Deflate level 1: a third of level 6's CPU (5.2 -> 1.8 s for 12 bands of 2.5 M cells)
+        # for a file ~6 % larger; the write was a fifth of a wide site's rasterize.
+        compression = dict(compress="deflate", predictor=3 if is_float else 2, zlevel=1)
         profile = dict(
             driver="GTiff",
             width=cols,
@@ -189,6 +191,7 @@ class SiteGrid:
                         INTERLEAVE="BAND",
                         COMPRESS="DEFLATE",
                         PREDICTOR=compression["predictor"],
+                        ZLEVEL=compression["zlevel"],
                         BIGTIFF="IF_SAFER",
                     )
             except rasterio.errors.RasterioIOError as exc:

@@ -21,7 +21,7 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +73,7 @@ class TileParams:
     config: RasterConfig
     machine: MachineProfile
     cells: tuple[int, int, int, int] = (0, -1, 0, -1)  # grid extent: i_min, i_max, j_min, j_max
+    group: int = 1  # tiles a side sharing one ground filter run (band_groups)
 
 
 @dataclass
@@ -137,34 +138,76 @@ def _ground_window(tile: tuple[int, int], p: TileParams) -> tuple[slice, slice]:
     return tuple(slice(a // block * block, min(size, -(-b // block) * block)) for a, b in (rr, cc))  # type: ignore[return-value]
 
 
-def band_groups(tiles: list[tuple[int, int]], p: TileParams) -> list[tuple[tuple[int, int], ...]]:
-    """Tiles whose ground windows are the same cells (a site smaller than the halo: every
-    tile's window is the whole grid) share one ground filter run. The grouping depends
-    only on the grid, so it does not change the result: each tile's inputs are the same
-    cells whether it is computed alone or in its group."""
+def group_tiles(halo: int, tile_cells: int) -> int:
+    """Tiles a side that share one ground filter run. The filter's window is the tiles plus
+    the halo on each side, so one tile alone (512 cells, a 331-cell halo) filters 5x its
+    own cells; 2 x 2 tiles filter 2.7x theirs. Capped at ~2048 cells a side (memory)."""
+    return max(1, min(math.ceil(2 * halo / tile_cells), max(1, 2048 // tile_cells)))
+
+
+def _abs_window(tile: tuple[int, int], p: TileParams) -> tuple[int, int, int, int]:
+    """:func:`_ground_window` in absolute cells: i_lo, i_hi (exclusive), j_lo, j_hi (exclusive)."""
     T, r = p.tile_cells, p.ring
-    groups: dict[tuple[int, ...], list[tuple[int, int]]] = {}
+    rows, cols = _ground_window(tile, p)
+    # Column c of t's mosaic is i = (ti - r) T + c, row q is j = (tj + r) T + T - 1 - q.
+    top = (tile[1] + r) * T + T
+    return cols.start + (tile[0] - r) * T, cols.stop + (tile[0] - r) * T, top - rows.stop, top - rows.start
+
+
+def _union(windows: list[tuple[int, int, int, int]]) -> tuple[int, int, int, int]:
+    return min(w[0] for w in windows), max(w[1] for w in windows), min(w[2] for w in windows), max(w[3] for w in windows)
+
+
+def band_groups(tiles: list[tuple[int, int]], p: TileParams) -> list[tuple[tuple[int, int], ...]]:
+    """The tiles in groups that share one ground filter run: the ``p.group`` x ``p.group``
+    blocks of tiles at fixed absolute positions, and blocks whose windows are the same
+    cells (a site smaller than the halo: every tile's window is the whole grid) merged.
+    The grouping depends only on the grid and the config, never on the workers; and the
+    filter is local within the halo, so a tile's bands agree with those of a tile filtered
+    alone up to the last bits of the box filters (tests/test_raster_robust.py)."""
+    G = max(1, p.group)
+    blocks: dict[tuple[int, int], list[tuple[int, int]]] = {}
     for t in tiles:
-        rows, cols = _ground_window(t, p)
-        # Absolute: column c of t's mosaic is i = (ti - r) T + c, row q is j = (tj + r) T + T - 1 - q.
-        key = (cols.start + (t[0] - r) * T, cols.stop + (t[0] - r) * T, (t[1] + r) * T - rows.start, (t[1] + r) * T - rows.stop)
-        groups.setdefault(key, []).append(t)
+        blocks.setdefault((t[0] // G, t[1] // G), []).append(t)
+    groups: dict[tuple[int, ...], list[tuple[int, int]]] = {}
+    for block in blocks.values():
+        groups.setdefault(_union([_abs_window(t, p) for t in block]), []).extend(block)
     return [tuple(g) for g in groups.values()]
 
 
-def bands_task(tiles: tuple[tuple[int, int], ...], p: TileParams) -> list[dict[str, int]]:
+class _Clock:
+    """CPU seconds of this thread per band (threads overlap, so wall time would not add up)."""
+
+    def __init__(self) -> None:
+        self.spent: dict[str, float] = {}
+        self._t = time.thread_time()
+
+    def lap(self, name: str) -> None:
+        now = time.thread_time()
+        self.spent[name] = self.spent.get(name, 0.0) + now - self._t
+        self._t = now
+
+
+def bands_task(tiles: tuple[tuple[int, int], ...], p: TileParams) -> dict[str, Any]:
     """Pass 3 for a group of tiles sharing one ground window (see :func:`band_groups`):
     their cells plus a halo from the neighbours -> output bands on disk, one file a tile.
+    Returns the tiles' counts and the CPU seconds of each band.
 
     Cells outside the grid hold no points, so every window is clipped to the grid;
     the filters treat unknown cells as absent, which makes the clip exact.
     """
+    clock = _Clock()
     lead = tiles[0]
-    T, r = p.tile_cells, p.ring
+    T = p.tile_cells
     cfg = p.config
+    # The lead's mosaic reaches every tile of the group and its halo.
+    r = p.ring + max(max(abs(t[0] - lead[0]), abs(t[1] - lead[1])) for t in tiles)
     size = (2 * r + 1) * T
     need = ("elevation", "low", "sparse")
-    W = _ground_window(lead, p)
+    i_lo, i_hi, j_lo, j_hi = _union([_abs_window(t, p) for t in tiles])
+    top = (lead[1] + r) * T + T
+    W = (slice(top - j_hi, top - j_lo), slice(i_lo - (lead[0] - r) * T, i_hi - (lead[0] - r) * T))
+    pg = replace(p, ring=r)
     mosaic = {n: np.full((W[0].stop - W[0].start, W[1].stop - W[1].start), np.nan) for n in need}
     for dx in range(-r, r + 1):
         for dy in range(-r, r + 1):
@@ -181,20 +224,24 @@ def bands_task(tiles: tuple[tuple[int, int], ...], p: TileParams) -> list[dict[s
                     CELL_BANDS.index(n), rr[0] - rs : rr[1] - rs, cc[0] - cs : cc[1] - cs
                 ]
     elev, low = mosaic["elevation"], mosaic["low"]
+    clock.lap("load")
     lone = lone_cells(elev, mosaic["sparse"] > 0, cfg.top.gap / p.unit_m)
     elev = np.where(lone, np.nan, elev)
     low = np.where(lone, np.nan, low)
+    clock.lap("lone_cells")
     spike = cfg.ground.spike_depth / p.unit_m
     low = np.where(ground.low_spikes(low, spike), np.nan, low)
+    clock.lap("low_spikes")
     ground_, objects = ground.bare_earth(low, cfg.ground, cfg.resolution, p.unit_m, T)
+    clock.lap("ground_filter")
     out = []
     for t in tiles:
         kr, kc = (r - (t[1] - lead[1])) * T, (r + (t[0] - lead[0])) * T  # t's core in the lead's mosaic
-        out.append(_tile_bands(t, lead, p, W, (kr, kc), elev, ground_, objects, lone, size))
-    return out
+        out.append(_tile_bands(t, lead, pg, W, (kr, kc), elev, ground_, objects, lone, size, clock))
+    return {"tiles": out, "cpu_s": clock.spent, "window_cells": (W[0].stop - W[0].start) * (W[1].stop - W[1].start)}
 
 
-def _tile_bands(tile, lead, p: TileParams, W, k, elev, ground_, objects, lone, size) -> dict[str, int]:
+def _tile_bands(tile, lead, p: TileParams, W, k, elev, ground_, objects, lone, size, clock: _Clock) -> dict[str, int]:
     """Hole filling, slope/step/roughness and traversability of one tile from the ground
     window ``W`` (mosaic coordinates, ``k`` = the tile's core corner in them)."""
     T = p.tile_cells
@@ -219,6 +266,7 @@ def _tile_bands(tile, lead, p: TileParams, W, k, elev, ground_, objects, lone, s
     V = window(max_cells + 2 + max(w_r, w_s) // 2 + 1)
     sub = (slice(V[0].start - W[0].start, V[0].stop - W[0].start), slice(V[1].start - W[1].start, V[1].stop - W[1].start))
     elev, ground_, objects, lone = elev[sub], ground_[sub], objects[sub], lone[sub]
+    clock.lap("load")
 
     # Each band is filled where its own surroundings are continuous: the ground is
     # filled beside a wall (objects removed) where the top surface steps and is not.
@@ -228,13 +276,18 @@ def _tile_bands(tile, lead, p: TileParams, W, k, elev, ground_, objects, lone, s
     elev_f = fill.fill_holes(elev, holes_e, max_cells, cfg.fill.smoothing_iterations)
     ground_f = fill.fill_holes(ground_, holes_g, max_cells, cfg.fill.smoothing_iterations)
     filled = (holes_e & np.isfinite(elev_f)) | (holes_g & np.isfinite(ground_f))
+    clock.lap("fill")
 
     cell_h = cfg.resolution / p.unit_m  # cell size in height units
     slope = traversability.slope_deg(ground_f, w_r, cell_h)
+    clock.lap("slope")
     rough = traversability.roughness(elev_f, w_r)
+    clock.lap("roughness")
     stp = traversability.step(elev_f, w_s)
+    clock.lap("step")
     hag = elev_f - ground_f
     trav = traversability.traversable(slope, stp, rough, hag, lim, p.unit_m)
+    clock.lap("traversable")
 
     if core is None:
         core = np.full((len(CELL_BANDS), T, T), np.nan)
@@ -262,6 +315,7 @@ def _tile_bands(tile, lead, p: TileParams, W, k, elev, ground_, objects, lone, s
     ):
         out[BANDS.index(n)][dst] = band[src]
     np.save(_b_path(p.directory, tile), out)
+    clock.lap("save")
     return {
         "lone": int(lone[src].sum()),
         "objects": int(objects[src].sum()),
@@ -524,13 +578,23 @@ def compute_bands(spill: readpass.ReadSummary, params: TileParams, workers: int,
     near = {(a + dx, b + dy) for a, b in a_tiles for dx in (-1, 0, 1) for dy in (-1, 0, 1)}
     b_tiles = sorted(t for t in near if i0 // T <= t[0] <= i1 // T and j0 // T <= t[1] <= j1 // T)
     out = BandsProduct(a_tiles, b_tiles)
-    for group in _run(bands_task, band_groups(b_tiles, params), params, workers, client, progress, "bands"):
-        for s in group:
+    groups = band_groups(b_tiles, params)
+    cpu: dict[str, float] = {}
+    window = 0
+    for group in _run(bands_task, groups, params, workers, client, progress, "bands"):
+        for s in group["tiles"]:
             out.lone += s["lone"]
             out.objects += s["objects"]
             out.objects_without_ground += s["objects_without_ground"]
             out.strays += s["strays"]
+        for k, v in group["cpu_s"].items():
+            cpu[k] = cpu.get(k, 0.0) + v
+        window += group["window_cells"]
     timings["bands_s"] = time.perf_counter() - t1
+    # CPU seconds of each band summed over the tasks (their threads overlap in wall time).
+    timings["bands_cpu_s"] = {k: round(v, 4) for k, v in cpu.items()}
+    timings["bands_groups"] = len(groups)
+    timings["bands_ground_window_cells"] = window
     return out
 
 
@@ -587,7 +651,9 @@ def rasterize(
         timings["read_s"] = time.perf_counter() - t0
         cb = _bounds_cells(bounds, inp.res) if bounds is not None else spill.bounds
         assert cb is not None
-        params = TileParams(str(work), T, max(1, math.ceil(halo / T)), halo, cfg.resolution, inp.units.vertical_m, cfg, machine, (cb.i_min, cb.i_max, cb.j_min, cb.j_max))
+        params = TileParams(
+            str(work), T, max(1, math.ceil(halo / T)), halo, cfg.resolution, inp.units.vertical_m, cfg, machine, (cb.i_min, cb.i_max, cb.j_min, cb.j_max), group_tiles(halo, T)
+        )
         bands = compute_bands(spill, params, workers, client, progress, timings)
         t2 = time.perf_counter()
         grid = assemble(inp, cb, bands, work, T)
