@@ -160,15 +160,17 @@ def _union(windows: list[tuple[int, int, int, int]]) -> tuple[int, int, int, int
 
 def band_groups(tiles: list[tuple[int, int]], p: TileParams) -> list[tuple[tuple[int, int], ...]]:
     """The tiles in groups that share one ground filter run: the ``p.group`` x ``p.group``
-    blocks of tiles at fixed absolute positions, and blocks whose windows are the same
+    blocks of tiles from the grid's corner, and blocks whose windows are the same
     cells (a site smaller than the halo: every tile's window is the whole grid) merged.
     The grouping depends only on the grid and the config, never on the workers; and the
     filter is local within the halo, so a tile's bands agree with those of a tile filtered
     alone up to the last bits of the box filters (tests/test_raster_robust.py)."""
     G = max(1, p.group)
+    # Blocks counted from the grid's first tile, so a grid of 4 x 4 tiles makes 4 blocks, not 9.
+    t0 = (p.cells[0] // p.tile_cells, p.cells[2] // p.tile_cells)
     blocks: dict[tuple[int, int], list[tuple[int, int]]] = {}
     for t in tiles:
-        blocks.setdefault((t[0] // G, t[1] // G), []).append(t)
+        blocks.setdefault(((t[0] - t0[0]) // G, (t[1] - t0[1]) // G), []).append(t)
     groups: dict[tuple[int, ...], list[tuple[int, int]]] = {}
     for block in blocks.values():
         groups.setdefault(_union([_abs_window(t, p) for t in block]), []).extend(block)
