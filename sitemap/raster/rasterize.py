@@ -7,8 +7,10 @@ Three passes, memory bounded by the chunk and the tile, not the cloud:
    worker processes (:mod:`sitemap.raster.readpass`, :mod:`sitemap.raster.tiles`);
 2. cells: each tile's points -> per-cell statistics (:mod:`sitemap.raster.gridding`),
    one dask task a tile;
-3. bands: each tile with a halo of neighbouring cells -> ground filter, hole
-   filling, slope/step/roughness, traversable; one dask task a tile.
+3. bands: each block of tiles (2 x 2 at the default tile and halo) with a halo of
+   neighbouring cells -> ground filter, hole filling, slope/step/roughness,
+   traversable; one dask task a block (:func:`band_groups`), the CPU seconds of each
+   band in the report's ``timings.bands_cpu_s``.
 
 Tiles sit at fixed absolute positions and every reduction is order-free, so the
 bands are bit-identical whatever the chunk size or the number of workers.
