@@ -18,6 +18,12 @@ everything it started, from the kernel's child rusage) and peak RSS (psutil, pro
 tree) are measured, and the load average of the machine before and after (it is
 shared: other jobs inflate wall times, CPU times much less). ``python -m bench.bench_rasterize [--points N] [--full]`` (default 5 M,
 ``--full`` 20 M). Writes bench/results/rasterize.json (``--full``: rasterize_full.json).
+
+``--wide``: the wide site (156 m x 156 m, 2.46 M cells at 0.1 m, 8.4 M points, walls 45 m beyond
+the dense core; :func:`make_wide_cloud`), where the grid and not the points sets the cost: the bare
+decode, a plain chain (decode -> pyproj ECEF -> UTM -> highest point per cell, :data:`PLAIN`) and
+``sitemap rasterize`` with ``-j N`` and ``-j 1`` (bands checked bit-identical), interleaved, with
+the stage's phase and per-band timings. Writes bench/results/rasterize_wide.json.
 """
 
 from __future__ import annotations
