@@ -250,29 +250,12 @@ def plan_site_job(job: SiteJob) -> dict[str, Any]:
 
 def write_site_files(dest: Path, files: dict[str, bytes]) -> None:
     """Replace ``dest`` with the returned site directory, never half written (built beside it, then swapped)."""
-    import contextlib
-    import os
-    import shutil
-    import tempfile
+    from sitemap.io.atomic import atomic_dir
 
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", dir=dest.parent))
-    try:
+    with atomic_dir(dest) as tmp:
         for rel, data in files.items():
             (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
             (tmp / rel).write_bytes(data)
-        os.chmod(tmp, 0o755)
-        old = None
-        if dest.exists():
-            old = dest.parent / f".{dest.name}.old.{os.getpid()}"
-            os.replace(dest, old)
-        os.replace(tmp, dest)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            shutil.rmtree(tmp)
-        raise
 
 
 def prune_failed(e: SiteEntry, dest: Path) -> None:

@@ -7,10 +7,7 @@ Example: sitemap synth /tmp/survey --faults paper --format pcd --columns 1024 --
 
 from __future__ import annotations
 
-import contextlib
 import os
-import shutil
-import tempfile
 from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
@@ -19,6 +16,7 @@ import typer
 
 from pipelines.common import ConfigOpt, QuietOpt, Ui, VerboseOpt, user_errors
 from sitemap.errors import SitemapError
+from sitemap.io.atomic import atomic_dir
 
 NO_ARGS_IS_HELP = True
 
@@ -92,25 +90,11 @@ def command(
             raise SitemapError(f"--faults paper: {exc}", out) from exc
 
     # Build beside OUT, then swap it in, so OUT is never half written.
-    parent = out.resolve().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
-    try:
+    with atomic_dir(out) as tmp:
         with ui.progress() as p:
             task = p.add_task("ray casting sweeps", total=None)
             make_survey(tmp, cfg, progress=lambda k, n: p.update(task, completed=k, total=n), world=world)
         _fix_modes(tmp)
-        old = None
-        if out.exists():
-            old = parent / f".{out.name}.old.{os.getpid()}"
-            os.replace(out, old)
-        os.replace(tmp, out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            shutil.rmtree(tmp)
-        raise
     n = len(list((out / "scans").iterdir()))
     ui.info(f"wrote {out}: {n} sweeps ({cfg.scan_format}), gps.csv, survey.yaml, design.kml, truth/")
 

@@ -58,3 +58,36 @@ def write_text_atomic(dest: str | Path, text: str) -> None:
 def write_bytes_atomic(dest: str | Path, data: bytes) -> None:
     with atomic_path(dest) as tmp:
         tmp.write_bytes(data)
+
+
+@contextlib.contextmanager
+def atomic_dir(dest: str | Path) -> Iterator[Path]:
+    """Yield an empty temporary directory beside ``dest``; on success it replaces
+    ``dest`` (an existing one is moved aside first and removed after the swap), on
+    any exception it is removed and ``dest`` is left as it was."""
+    import shutil
+
+    dest = Path(dest)
+    parent = dest.resolve().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", dir=parent))
+    try:
+        yield tmp
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700 directories
+        old = None
+        if dest.exists():
+            old = parent / f".{dest.name}.old.{os.getpid()}"
+            os.replace(dest, old)
+        os.replace(tmp, dest)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            shutil.rmtree(tmp)
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
