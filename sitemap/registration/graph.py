@@ -182,9 +182,17 @@ def odometry_breaks(
             jumps[k] = (j, tol)
     spikes: set[int] = set()
     for k, (j, tol) in jumps.items():
+        # Out and back within a few keyframes; the steps between count too, so outliers on
+        # neighbouring keyframes (out, across, back: no two of the jumps cancel) are spikes.
+        total = j.copy()
         for m in range(k + 1, k + 4):
-            if m in jumps and np.linalg.norm(j + jumps[m][0]) <= max(tol, jumps[m][1]):
-                spikes |= {k, m}
+            if m - 1 != k and (m - 1) in by_k and m in by_k and (m - 1) not in jumps:
+                total += (ant[m] - by_k[m].enu) - (ant[m - 1] - by_k[m - 1].enu)
+            if m in jumps:
+                total += jumps[m][0]
+                if np.linalg.norm(total) <= max(tol, jumps[m][1]):
+                    spikes |= set(range(k, m + 1)) & set(jumps)
+                    break
     return [(k, float(np.linalg.norm(j))) for k, (j, _) in sorted(jumps.items()) if k not in spikes]
 
 
