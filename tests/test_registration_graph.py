@@ -207,3 +207,24 @@ def test_isam2_agrees_with_levenberg_marquardt(chain):
     _, _, p_isam, _ = run_graph(times, odo, meas, RegisterConfig.model_validate({"graph": {"optimizer": "isam2"}}))
     assert ate(p_isam, T) < 0.03
     assert np.abs(p_isam[:, :3, 3] - p_lm[:, :3, 3]).max() < 0.01
+
+
+def test_outliers_on_neighbouring_keyframes_are_not_odometry_breaks(chain):
+    # Two multipath outliers on consecutive keyframes: the offset jumps out, across and back,
+    # and no two of the jumps cancel. They are GPS spikes; calling them odometry breaks would cut
+    # the attitude of one part of the track off from the rest (roll about a straight stretch
+    # is seen only through the turns).
+    times, T, odo, truth = chain
+    rng = np.random.default_rng(6)
+    t_fix = np.round(np.arange(0.0, 119.01, 0.2), 6)
+    meas, _ = gps(t_fix, truth, rng)
+    _, _, clean, _ = run_graph(times, odo, meas, RegisterConfig())
+    bad = np.flatnonzero(np.isin(t_fix, [60.0, 61.0]))
+    meas.enu[bad] += np.array([[3.0, 1.0, 0.5], [-1.0, -4.0, 0.2]])
+    g, X, poses, active = run_graph(times, odo, meas, RegisterConfig())
+    assert g.breaks == set()
+    assert set(np.flatnonzero(~active)) == set(bad)
+    assert ate(poses, T) < 0.03
+    rot = np.array([se3.angle_deg(se3.inv(a) @ b) for a, b in zip(T, poses)])
+    rot_clean = np.array([se3.angle_deg(se3.inv(a) @ b) for a, b in zip(T, clean)])
+    assert rot.max() < rot_clean.max() + 0.05  # attitude as good as without the outliers
