@@ -36,6 +36,23 @@ class OdometryConfig(_Section):
     gps_seed: bool = True
     """Seed ICP's initial guess from GPS once the odometry-to-ENU alignment is known
     (helps decimated surveys, where the constant-velocity guess can be far off)."""
+    gps_guess: bool = True
+    """Start ICP from the GPS displacement (rotated into the odometry frame by a rigid fit of
+    the recent antenna track to GPS) instead of the constant-velocity guess, on steps at least
+    ``gps_guess_min_dt_s`` long between fixes no worse than ``gps_guess_max_sigma_m``."""
+    gps_guess_min_dt_s: float = Field(0.5, ge=0.0)
+    """Shorter steps (10 Hz sweeps) keep the constant-velocity guess: over 0.1 s it is good to
+    millimetres, better than two RTK fixes' difference."""
+    gps_guess_max_sigma_m: float = Field(0.05, gt=0.0)
+    gps_guess_threshold_m: float = Field(0.3, gt=0.0)
+    """ICP's correspondence scale on a GPS-guided step (KISS-ICP's kernel; correspondences up
+    to 3x): the guess is good to centimetres in position, a few tenths of a degree in rotation."""
+    gps_guess_convergence: float = Field(1e-3, gt=0.0)
+    """ICP's convergence test on a GPS-guided step (KISS-ICP's default 1e-4 elsewhere): ICP's
+    last iterations move a decimated sweep by millimetres that the graph's GPS factors
+    outweigh anyway, and they are most of its time."""
+    gps_guess_window: int = Field(20, ge=2)
+    """Sweeps in the rigid fit (the recent track: odometry drift makes a long one bend)."""
 
 
 class KeyframeConfig(_Section):

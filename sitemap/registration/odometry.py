@@ -123,6 +123,7 @@ class Odometry:
         self.kiss = KissICP(kiss_config(cfg, min_range, max_range))
         self._prev_time: float | None = None
         self._prev_dt: float | None = None
+        self._guided_registration = None
 
     def _predicted_delta(self, time: float) -> tuple[np.ndarray, float | None]:
         if self._prev_time is None:
@@ -132,7 +133,18 @@ class Odometry:
             return np.eye(4), dt
         return se3.scale(self.kiss.last_delta, dt / self._prev_dt), dt
 
-    def register(self, sweep: Sweep, gps_step: tuple[float, float] | None = None) -> OdometryStep | None:
+    def predicted_pose(self, sweep: Sweep) -> np.ndarray:
+        """KISS-ICP's constant-velocity guess of the pose at ``sweep``'s reference time (time-scaled)."""
+        delta, _ = self._predicted_delta(sweep.time + reference_offset(sweep, self.cfg.deskew))
+        return self.kiss.last_pose @ delta
+
+    @property
+    def last_pose(self) -> np.ndarray:
+        return np.asarray(self.kiss.last_pose, dtype=np.float64)
+
+    def register(
+        self, sweep: Sweep, gps_step: tuple[float, float] | None = None, guess: np.ndarray | None = None, threshold: float | None = None
+    ) -> OdometryStep | None:
         """Register one sweep; None (state unchanged) if too few points remain.
 
         ``gps_step`` = (distance, tolerance): how far GPS says the sensor moved since
@@ -142,10 +154,19 @@ class Odometry:
         GPS distance -- along the predicted direction and around the horizon -- and
         the result that agrees best with GPS is kept. Only the distance is used: the
         odometry frame's heading relative to ENU is not known yet.
+
+        ``guess``: the initial pose (odometry frame, reference time) to start ICP from
+        instead of the constant-velocity prediction, e.g. from GPS (see
+        ``pipeline.GpsGuess``); its motion from the last pose also deskews the sweep.
+        ``threshold``: ICP's correspondence scale for this step (m) in place of KISS-ICP's
+        adaptive one, which only learns from steps whose guess was off by more than
+        ``min_motion_th`` and so stays at the constant-velocity guesses' decimetres.
         """
         k = self.kiss
         t_ref = sweep.time + reference_offset(sweep, self.cfg.deskew)
         delta, dt = self._predicted_delta(t_ref)
+        if guess is not None and self._prev_time is not None:
+            delta = se3.inv(k.last_pose) @ guess
         empty = np.empty(0, dtype=np.float64)
         span = float(np.ptp(sweep.times)) if t_ref > sweep.time else 0.0
         if dt and span > 1e-6:
@@ -157,9 +178,15 @@ class Odometry:
             return None
         source, frame_downsample = k.voxelize(frame)
         sigma = k.adaptive_threshold.get_threshold()
+        if threshold is not None:
+            sigma = min(sigma, threshold)
+
+        registration = k.registration
+        if threshold is not None:
+            registration = self._guided()
 
         def icp(guess: np.ndarray) -> np.ndarray:
-            return k.registration.align_points_to_map(
+            return registration.align_points_to_map(
                 points=source,
                 voxel_map=k.local_map,
                 initial_guess=guess,
@@ -193,6 +220,15 @@ class Odometry:
         self._prev_dt = dt
         self._prev_time = t_ref
         return OdometryStep(pose=np.asarray(new_pose, dtype=np.float64), points=frame, time=t_ref, reseeded=reseeded)
+
+    def _guided(self):  # noqa: ANN202 - kiss_icp Registration
+        """KISS-ICP's registration with the looser convergence test of GPS-guided steps."""
+        if self._guided_registration is None:
+            from kiss_icp.registration import Registration
+
+            c = self.cfg
+            self._guided_registration = Registration(c.max_num_iterations, c.gps_guess_convergence, c.max_num_threads)
+        return self._guided_registration
 
     @staticmethod
     def _seeds(delta: np.ndarray, dist: float, n_dirs: int = 8) -> list[np.ndarray]:

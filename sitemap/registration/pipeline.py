@@ -64,6 +64,8 @@ class OdometryRun:
     dropped: list[dict[str, str]]
     path_m: float
     reseeded: int = 0
+    gps_guided: int = 0
+    """Sweeps whose ICP started from the GPS displacement (``GpsGuess``)."""
 
 
 @dataclass
@@ -115,14 +117,8 @@ def register(survey, config: RegisterConfig | None = None, progress: ProgressFn 
         n_voxels = len(vm)
         timings["mapping"] = time.perf_counter() - t3
     t4 = time.perf_counter()
-    m = cfg.mapping
-    cells = vm.cells(m.outlier_grid_m) if m.outlier_grid_m is not None else None
-    cent = vm.centroids()
-    keep = remove_outliers(cent, m.outlier_neighbors, m.outlier_std_ratio, weights=vm.counts, cells=cells)
-    del cells, vm
-    # cent is the N x 3 view of 3 x N rows: gather whole rows (a strided row gather is slow)
-    map_ecef = frame.enu_to_ecef(cent.T[:, keep].T)
-    del cent, keep
+    map_ecef = frame.enu_to_ecef(filtered_map(vm, cfg))
+    del vm
     timings["outlier_removal"] = time.perf_counter() - t4
     timings["total"] = time.perf_counter() - t0
 
@@ -217,20 +213,25 @@ def odometry_pass(
     last_submap_path = -np.inf
     pending: _PendingSubmap | None = None
     seed_fixes = ~spikes(meas) if meas is not None else None
-    prev_gps: np.ndarray | None = None
+    prev_gps: tuple[np.ndarray, np.ndarray] | None = None
     reseeded = 0
+    guide = GpsGuess(cfg.odometry, np.asarray(survey.config.lever_arm, dtype=np.float64))
+    guided = 0
     for sweep in survey.sweeps():
         gps_step = None
         gps_now = None
-        if cfg.odometry.gps_seed and meas is not None:
+        guess = None
+        if (cfg.odometry.gps_seed or cfg.odometry.gps_guess) and meas is not None:
             t_ref = sweep.time + reference_offset(sweep, cfg.odometry.deskew)
             enu, sig, ok, _ = interpolate(meas, seed_fixes, np.array([t_ref]), cfg.gps.max_gap_s)
             if ok[0]:
                 gps_now = (enu[0], sig[0])
-                if prev_gps is not None:
+                if prev_gps is not None and cfg.odometry.gps_seed:
                     tol = cfg.graph.break_threshold_m + 3.0 * float(np.linalg.norm(np.hypot(sig[0], prev_gps[1])))
                     gps_step = (float(np.linalg.norm(enu[0] - prev_gps[0])), tol)
-        step = odo.register(sweep, gps_step)
+                if prev_gps is not None and cfg.odometry.gps_guess and times:
+                    guess = guide.guess(odo, sweep, t_ref - times[-1], prev_gps, gps_now)
+        step = odo.register(sweep, gps_step, guess, cfg.odometry.gps_guess_threshold_m if guess is not None else None)
         if step is None:
             dropped.append(
                 {
@@ -244,6 +245,9 @@ def odometry_pass(
                 path += float(np.linalg.norm(step.pose[:3, 3] - poses[-1][:3, 3]))
             prev_gps = gps_now
             reseeded += int(step.reseeded)
+            guided += int(guess is not None)
+            if gps_now is not None:
+                guide.add(step.pose, gps_now)
             if cache is not None and sweep.index % cfg.mapping.sweep_step == 0:
                 cache.put(sweep)
             times.append(step.time)
@@ -282,7 +286,55 @@ def odometry_pass(
         raise SitemapError(f"fewer than 2 usable sweeps ({len(times)} of {n})", survey.source)
     if keyframes[-1] != len(times) - 1:
         keyframes.append(len(times) - 1)
-    return OdometryRun(np.array(times), np.stack(poses), np.array(sweep_times), np.array(indices), np.array(keyframes), submaps, dropped, path, reseeded)
+    return OdometryRun(np.array(times), np.stack(poses), np.array(sweep_times), np.array(indices), np.array(keyframes), submaps, dropped, path, reseeded, guided)
+
+
+class GpsGuess:
+    """ICP's initial guess from GPS for sweeps far apart in time.
+
+    The constant-velocity guess is off by decimetres over a 1-2 s gap (the vehicle turns and
+    changes speed). GPS knows the displacement to a few centimetres; its direction in the
+    odometry frame comes from a rigid fit (``gps.align``) of the recent odometry antenna
+    track to the fixes. The guess keeps the constant-velocity rotation and moves the antenna
+    by the GPS displacement.
+    """
+
+    def __init__(self, cfg, lever_arm: np.ndarray) -> None:  # noqa: ANN001 - OdometryConfig
+        self.cfg = cfg
+        self.lever = lever_arm
+        self.ant: list[np.ndarray] = []
+        self.enu: list[np.ndarray] = []
+        self.sig: list[np.ndarray] = []
+        self._R: np.ndarray | None = None
+
+    def add(self, pose: np.ndarray, gps: tuple[np.ndarray, np.ndarray]) -> None:
+        w = self.cfg.gps_guess_window
+        self.ant = [*self.ant[1 - w :], se3.apply(pose, self.lever[None])[0]]
+        self.enu = [*self.enu[1 - w :], gps[0]]
+        self.sig = [*self.sig[1 - w :], gps[1]]
+        self._R = None
+
+    def rotation(self) -> np.ndarray | None:
+        """ENU -> odometry rotation of the recent track (None until it spans a metre)."""
+        if self._R is None and len(self.ant) >= 2:
+            enu = np.stack(self.enu)
+            if np.ptp(enu[:, :2], axis=0).max() >= 1.0:
+                self._R = align(np.stack(self.ant), enu, np.stack(self.sig))[:3, :3].T
+        return self._R
+
+    def guess(self, odo: Odometry, sweep, dt: float, prev: tuple[np.ndarray, np.ndarray], now: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:  # noqa: ANN001
+        """The initial pose for ``sweep`` (odometry frame), or None to keep the constant-velocity one."""
+        c = self.cfg
+        if dt < c.gps_guess_min_dt_s or max(float(prev[1][:2].max()), float(now[1][:2].max())) > c.gps_guess_max_sigma_m:
+            return None
+        R = self.rotation()
+        if R is None:
+            return None
+        last = odo.last_pose
+        g = odo.predicted_pose(sweep)
+        ant_last = last[:3, :3] @ self.lever + last[:3, 3]
+        g[:3, 3] = ant_last + R @ (now[0] - prev[0]) - g[:3, :3] @ self.lever
+        return g
 
 
 class _PendingSubmap:
@@ -352,6 +404,17 @@ def map_pass(
     return vm
 
 
+def filtered_map(vm: VoxelMap, cfg: RegisterConfig) -> np.ndarray:
+    """The voxel map's centroids without statistical outliers (N x 3 ENU; ends ``vm``)."""
+    m = cfg.mapping
+    cells = vm.cells(m.outlier_grid_m) if m.outlier_grid_m is not None else None
+    cent = vm.centroids()
+    keep = remove_outliers(cent, m.outlier_neighbors, m.outlier_std_ratio, weights=vm.counts, cells=cells)
+    del cells
+    # cent is the N x 3 view of 3 x N rows: gather whole rows (a strided row gather is slow)
+    return cent.T[:, keep].T
+
+
 def _stats(res: np.ndarray) -> dict[str, Any]:
     if len(res) == 0:
         return {"n": 0}
@@ -383,6 +446,7 @@ def _report(survey, cfg: RegisterConfig, geo: Georeferenced, run: OdometryRun, n
             "time_span": (float(run.sweep_times[0]), float(run.sweep_times[-1])),
         },
         "odometry_reseeded_from_gps": run.reseeded,
+        "odometry_gps_guided": run.gps_guided,
         "keyframes": int(len(run.keyframes)),
         "keyframes_with_gps": len(graph.gps),
         "path_length_m": round(run.path_m, 3),
