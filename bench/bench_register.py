@@ -35,6 +35,7 @@ import numpy as np
 
 RESULTS = Path(__file__).resolve().parent / "results" / "register.json"
 RESULTS_FULL = RESULTS.with_name("register_full.json")  # kept when a later run has no --full
+RESULTS_ABLATION = RESULTS.with_name("register_ablation.json")
 
 
 # -- workers (run in a subprocess: python -m bench.bench_register --worker KIND DIR) --------
@@ -128,13 +129,23 @@ def _make(dir_: Path, **kw) -> object:
     return make_survey(dir_, SynthConfig(design_kml=False, **kw))
 
 
-def throughput(work: Path, sweeps: int, columns: int, beams: int, period: float = 0.1, repeat: bool = True) -> dict:
-    """A 10 Hz survey (every sweep, as recorded): KISS-ICP's own setting."""
-    d = work / f"throughput_{sweeps}x{beams}x{columns}"
-    _make(d, duration_s=(sweeps - 1) * period, sweep_period_s=period, columns=columns, beams=beams)
+def throughput(work: Path, sweeps: int, columns: int, beams: int, period: float = 0.1, repeat: bool = True, decimated: bool = False, goal: float = 0.9) -> dict:
+    """A 10 Hz survey (every sweep, as recorded): KISS-ICP's own setting; ``decimated``: sweeps
+    ``period`` apart with the paper's GPS faults, the odometry-only run left out."""
+    from sitemap.synth import GpsFaults
+
+    d = work / (f"throughput_{sweeps}x{beams}x{columns}" + ("" if period == 0.1 else f"_{period:g}s"))
+    duration = (sweeps - 1) * period
+    # The paper's faults need 60 s; a shorter survey gets a 3 s outage and two outliers.
+    faults = GpsFaults.paper(duration) if duration >= 60.0 else GpsFaults(outage=(round(0.4 * duration, 1), 3.0), outliers=(2, 2.0, 8.0))
+    extra = {"faults": faults, "seed": 5} if decimated else {}
+    _make(d, duration_s=duration, sweep_period_s=period, columns=columns, beams=beams, **extra)
     # A shared machine's load drifts: run A B C C B A and keep each one's faster run.
     runs: dict[str, list[dict]] = {"kiss": [], "odometry": [], "register": []}
-    order = ("kiss", "odometry", "register", "register", "odometry", "kiss") if repeat else ("kiss", "register")
+    if decimated:
+        order: tuple[str, ...] = ("kiss", "register", "register", "kiss")
+    else:
+        order = ("kiss", "odometry", "register", "register", "odometry", "kiss") if repeat else ("kiss", "register")
     for kind in order:
         runs[kind].append(_spawn(kind, d))
     kiss, reg = (min(runs[k], key=lambda r: r["wall_s"]) for k in ("kiss", "register"))
@@ -151,7 +162,7 @@ def throughput(work: Path, sweeps: int, columns: int, beams: int, period: float 
         "ratio_vs_odometry_only": reg["sweeps_per_s"] / odo["sweeps_per_s"] if odo else None,
         # CPU seconds are less sensitive than wall time to other jobs on a shared machine
         "ratio_cpu": kiss["cpu_s"] / reg["cpu_s"],
-        "goal_ratio": 0.8,
+        "goal_ratio": goal,
     }
 
 
@@ -200,8 +211,12 @@ def robust_loss(work: Path) -> list[dict]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.bench_register", description=__doc__.split("\n\n")[0])
     ap.add_argument("--full", action="store_true", help="also the 1,000-sweep x 64k-point memory case")
-    ap.add_argument("--sweeps", type=int, default=150, help="sweeps of the throughput case (default 150, 10 Hz)")
+    ap.add_argument("--sweeps", type=int, default=150, help="sweeps of the throughput case (default 150, 10 Hz; 0 skips it)")
     ap.add_argument("--workdir", type=Path, default=None, help="keep generated surveys here (default: a temp dir)")
+    ap.add_argument("--decimated-sweeps", type=int, default=50, help="sweeps of the decimated throughput case (1.2 s apart, GPS faults; default 50)")
+    ap.add_argument("--throughput-only", action="store_true", help="only the two side-by-side throughput cases")
+    ap.add_argument("--ablation", action="store_true", help="only the ablation of error sources (bench/register_ablation.py)")
+    ap.add_argument("--surveys", nargs="*", default=None, help="with --ablation: only these surveys (decimated, 10hz)")
     ap.add_argument("--worker", nargs=2, metavar=("KIND", "DIR"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -212,10 +227,13 @@ def main(argv: list[str] | None = None) -> int:
 
     work = args.workdir or Path(tempfile.mkdtemp(prefix="bench-register-"))
     work.mkdir(parents=True, exist_ok=True)
+    if args.ablation:
+        return _ablation(work, args.surveys)
     t0 = time.perf_counter()
     result: dict = {"area": "register", "cpus": os.cpu_count(), "load_avg_at_start": os.getloadavg()[0]}
-    result["throughput"] = throughput(work, args.sweeps, columns=768, beams=128)
-    result["robust_loss"] = robust_loss(work)
+    result["throughput"] = throughput(work, args.sweeps, columns=768, beams=128) if args.sweeps else None
+    result["throughput_decimated"] = throughput(work, args.decimated_sweeps, columns=512, beams=128, period=1.2, decimated=True, goal=1.2)
+    result["robust_loss"] = robust_loss(work) if not args.throughput_only else []
     result["full"] = throughput(work, 1000, columns=1536, beams=128, repeat=False) if args.full else None
     result["bench_wall_s"] = time.perf_counter() - t0
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
@@ -230,11 +248,27 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _ablation(work: Path, only: list[str] | None) -> int:
+    from bench.register_ablation import ablation
+
+    t0 = time.perf_counter()
+    result = {"area": "register_ablation", "cpus": os.cpu_count(), "load_avg_at_start": os.getloadavg()[0]}
+    print(f"{'':2} {'survey':<10} {'variant':<52}")
+    result["rows"] = ablation(work, only, log=lambda line: print(line, flush=True))
+    result["bench_wall_s"] = time.perf_counter() - t0
+    path = RESULTS_ABLATION if not only else RESULTS_ABLATION.with_name(f"register_ablation_{'_'.join(only)}.json")
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(result, indent=2) + "\n")
+    os.replace(tmp, path)
+    print(f"(wall {result['bench_wall_s']:.0f} s, load average at start {result['load_avg_at_start']:.1f} on {result['cpus']} CPUs; wrote {path.name})")
+    return 0
+
+
 def _print(r: dict) -> None:
     def row(name: str, x: dict) -> str:
         return f"  {name:<28} {x['sweeps_per_s']:>9.2f} {x['wall_s']:>9.1f} {x['cpu_s']:>9.1f} {x['peak_rss_mb']:>12.0f}"
 
-    for key, title in (("throughput", "throughput"), ("full", "memory case (--full)")):
+    for key, title in (("throughput", "throughput"), ("throughput_decimated", "throughput, decimated survey"), ("full", "memory case (--full)")):
         t = r.get(key)
         if not t:
             continue

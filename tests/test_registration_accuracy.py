@@ -1,0 +1,62 @@
+"""``register`` end to end against the simulator's truth: the grade-control goals.
+
+Two generated surveys with their own seeds and sweep spacings (the benchmark's ablation uses
+others): a decimated one, sweeps 2 m / 1.6 s apart with the paper's GPS faults (a 15 s
+outage, 20 s of float RTK, five 2-8 m multipath outliers reported as fixed), and a
+consecutive 10 Hz one. Each is registered, its map rasterized, and scored
+(``sitemap.synth.score``): ATE (absolute, ECEF), the map points' distance to the true
+mesh, the DEM ground band against the true bare earth.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from sitemap.io.survey import open_survey
+from sitemap.registration import register
+from sitemap.synth import GpsFaults, SynthConfig, make_survey
+from sitemap.synth.score import registration_errors
+
+pytestmark = pytest.mark.slow
+
+SURVEYS = {
+    "decimated_2m": dict(seed=11, duration_s=64.0, sweep_period_s=1.6, faults=GpsFaults.paper(64.0)),
+    "consecutive_10hz": dict(seed=12, duration_s=4.0, sweep_period_s=0.1),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(SURVEYS))
+def scored(request, tmp_path_factory):
+    d = tmp_path_factory.mktemp(request.param)
+    truth = make_survey(d / "survey", SynthConfig(columns=512, design_kml=False, **SURVEYS[request.param]))
+    res = register(open_survey(d / "survey"))
+    err = registration_errors(truth, res.trajectory.times, res.trajectory.poses, res.map_ecef, d)
+    print(request.param, {k: round(v, 4) if isinstance(v, float) else v for k, v in err.items()}, res.report["timings_s"])
+    return request.param, truth, res, err
+
+
+def test_trajectory_ate(scored):
+    name, truth, res, err = scored
+    assert len(res.trajectory) == len(truth.times)
+    assert err["ate_rmse_m"] <= 0.025
+
+
+def test_map_p95(scored):
+    name, truth, res, err = scored
+    assert err["map_p95_m"] <= 0.05
+
+
+def test_dem_ground_rmse(scored):
+    name, truth, res, err = scored
+    assert err["ground_cells"] > 50_000
+    assert err["ground_rmse_m"] <= 0.02
+
+
+def test_gps_faults_handled_on_the_decimated_survey(scored):
+    name, truth, res, err = scored
+    if name != "decimated_2m":
+        pytest.skip("no faults on the 10 Hz survey")
+    rep = res.report
+    assert set(rep["gps"]["rejected_outliers"]["rows"]) == set(truth.outlier_rows.tolist())
+    assert rep["odometry_breaks"] == []
+    assert rep["odometry_gps_guided"] > 0.25 * len(truth.times)  # GPS-seeded ICP where the fixes are RTK
