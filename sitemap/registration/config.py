@@ -90,10 +90,10 @@ class GraphConfig(_Section):
     """The GTSAM factor graph and its optimisation."""
 
     odom_sigma_m: float = Field(0.01, gt=0.0)
-    odom_sigma_per_m: float = Field(0.01, ge=0.0)
+    odom_sigma_per_m: float = Field(0.005, ge=0.0)
     """Translation std of an odometry between-factor: a + b * distance travelled."""
     odom_sigma_deg: float = Field(0.05, gt=0.0)
-    odom_sigma_deg_per_m: float = Field(0.02, ge=0.0)
+    odom_sigma_deg_per_m: float = Field(0.01, ge=0.0)
     warmup_m: float = Field(6.0, ge=0.0)
     warmup_scale: float = Field(4.0, ge=1.0)
     """Odometry std x warmup_scale over the first warmup_m of path: until KISS-ICP's local map
