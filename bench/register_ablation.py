@@ -19,7 +19,7 @@ Variants: the true poses (each point at its own firing time: the floor of map + 
 odometry only (one rigid fit to GPS), GPS only (positions from the fixes, attitude from
 the fitted odometry), fused (the default pipeline), deskew off, KISS-ICP voxel size, map
 voxel 0.01 m (about every point) instead of 0.05 m centroids, and a lever arm / time
-offset that are off (5 cm, 30 ms) fixed vs estimated.
+offset that are off (5 cm, 30 ms), kept fixed (the graph does not estimate them).
 """
 
 from __future__ import annotations
@@ -49,8 +49,8 @@ def surveys(work: Path) -> list[Case]:
     from sitemap.synth import GpsFaults, SynthConfig, load_truth, make_survey
 
     specs = [
-        ("decimated", "1.5 m / 1.2 s apart, GPS faults", dict(seed=7, duration_s=72.0, sweep_period_s=1.2, faults=GpsFaults.paper(72.0))),
-        ("10hz", "consecutive 10 Hz", dict(seed=3, duration_s=6.0, sweep_period_s=0.1)),
+        ("decimated", "1.5 m / 1.2 s apart, GPS faults", {"seed": 7, "duration_s": 72.0, "sweep_period_s": 1.2, "faults": GpsFaults.paper(72.0)}),
+        ("10hz", "consecutive 10 Hz", {"seed": 3, "duration_s": 6.0, "sweep_period_s": 0.1}),
     ]
     out = []
     for name, spacing, kw in specs:
@@ -108,7 +108,12 @@ def run_variant(case: Case, cfg, mode: str, survey_override: dict | None, odo_ca
     from sitemap.io.survey import open_survey
     from sitemap.registration.gps import anchor_frame, measurements
     from sitemap.registration.odometry import Odometry, to_sweep_times
-    from sitemap.registration.pipeline import filtered_map, georeference, map_pass, odometry_pass
+    from sitemap.registration.pipeline import (
+        filtered_map,
+        georeference,
+        map_pass,
+        odometry_pass,
+    )
     from sitemap.registration.sweepcache import SweepCache
 
     s = open_survey(case.dir)

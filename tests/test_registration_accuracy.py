@@ -20,8 +20,8 @@ from sitemap.synth.score import registration_errors
 pytestmark = pytest.mark.slow
 
 SURVEYS = {
-    "decimated_2m": dict(seed=11, duration_s=64.0, sweep_period_s=1.6, faults=GpsFaults.paper(64.0)),
-    "consecutive_10hz": dict(seed=12, duration_s=4.0, sweep_period_s=0.1),
+    "decimated_2m": {"seed": 11, "duration_s": 64.0, "sweep_period_s": 1.6, "faults": GpsFaults.paper(64.0)},
+    "consecutive_10hz": {"seed": 12, "duration_s": 4.0, "sweep_period_s": 0.1},
 }
 
 
@@ -57,12 +57,12 @@ def test_within_todays_accuracy(scored, metric):
 @pytest.mark.xfail(reason="grade-control goals not reached yet: decimated ATE 4.7 cm, map p95 10.9 cm, ground 5.6 cm", strict=False)
 @pytest.mark.parametrize("metric", sorted(GOALS))
 def test_grade_control_goal(scored, metric):
-    name, truth, res, err = scored
+    err = scored[3]
     assert err[metric] <= GOALS[metric]
 
 
 def test_gps_faults_handled_on_the_decimated_survey(scored):
-    name, truth, res, err = scored
+    name, truth, res, _ = scored
     if name != "decimated_2m":
         pytest.skip("no faults on the 10 Hz survey")
     rep = res.report

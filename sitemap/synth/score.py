@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 
-def site_bounds(world, crs) -> tuple[float, float, float, float]:  # noqa: ANN001
+def site_bounds(world, crs) -> tuple[float, float, float, float]:
     """Bounding box, in ``crs``, of the site's ENU bounds."""
     from pyproj import CRS, Transformer
 
@@ -25,7 +25,7 @@ def site_bounds(world, crs) -> tuple[float, float, float, float]:  # noqa: ANN00
     return float(np.min(X)), float(np.min(Y)), float(np.max(X)), float(np.max(Y))
 
 
-def dem_ground_error(map_ecef: np.ndarray, world, work: Path) -> dict:  # noqa: ANN001
+def dem_ground_error(map_ecef: np.ndarray, world, work: Path) -> dict:
     """``rasterize`` the map (written to ``work``) over the site; the ground band against the true bare earth."""
     from pyproj import CRS, Transformer
 
@@ -54,7 +54,7 @@ def dem_ground_error(map_ecef: np.ndarray, world, work: Path) -> dict:  # noqa: 
     return {"ground_rmse_m": float(np.sqrt(np.mean(err**2))), "ground_median_abs_m": float(np.median(np.abs(err))), "ground_cells": int(bare.sum())}
 
 
-def registration_errors(truth, sweep_times: np.ndarray, poses_ecef: np.ndarray, map_ecef: np.ndarray, work: Path | None = None) -> dict:  # noqa: ANN001 - SurveyTruth
+def registration_errors(truth, sweep_times: np.ndarray, poses_ecef: np.ndarray, map_ecef: np.ndarray, work: Path | None = None) -> dict:
     """ATE, map distance and (with ``work``, a scratch directory) DEM ground errors, in metres."""
     world = truth.world
     idx = np.searchsorted(truth.times, sweep_times)
@@ -67,7 +67,7 @@ def registration_errors(truth, sweep_times: np.ndarray, poses_ecef: np.ndarray, 
         "ate_max_m": float(e.max()),
         "map_rms_m": float(np.sqrt(np.mean(d**2))),
         "map_p95_m": float(np.percentile(d, 95)),
-        "map_points": int(len(map_ecef)),
+        "map_points": len(map_ecef),
     }
     if work is not None:
         out.update(dem_ground_error(map_ecef, world, work))
