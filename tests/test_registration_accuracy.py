@@ -39,8 +39,8 @@ def scored(request, tmp_path_factory):
 # regression guard. The 10 Hz survey drives 5 m in a straight line, where roll about the
 # track is not observable from GPS (docs/registration.md, Limits), hence its large map error.
 BOUNDS = {
-    "decimated_2m": {"ate_rmse_m": 0.06, "map_p95_m": 0.14, "ground_rmse_m": 0.075},  # measured 0.047, 0.109, 0.056
-    "consecutive_10hz": {"ate_rmse_m": 0.10, "map_p95_m": 0.60, "ground_rmse_m": 0.35},  # measured 0.072, 0.480, 0.277
+    "decimated_2m": {"ate_rmse_m": 0.045, "map_p95_m": 0.11, "ground_rmse_m": 0.055},  # measured 0.035, 0.083, 0.041
+    "consecutive_10hz": {"ate_rmse_m": 0.09, "map_p95_m": 0.55, "ground_rmse_m": 0.30},  # measured 0.071, 0.437, 0.239
 }
 # The grade-control goals; not reached yet (see BENCHMARKS.md, registration ablation).
 GOALS = {"ate_rmse_m": 0.025, "map_p95_m": 0.05, "ground_rmse_m": 0.02}
@@ -54,7 +54,7 @@ def test_within_todays_accuracy(scored, metric):
     assert err[metric] <= BOUNDS[name][metric]
 
 
-@pytest.mark.xfail(reason="grade-control goals not reached yet: decimated ATE 4.7 cm, map p95 10.9 cm, ground 5.6 cm", strict=False)
+@pytest.mark.xfail(reason="grade-control goals not reached yet: decimated ATE 3.5 cm, map p95 8.3 cm, ground 4.1 cm", strict=False)
 @pytest.mark.parametrize("metric", sorted(GOALS))
 def test_grade_control_goal(scored, metric):
     err = scored[3]
