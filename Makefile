@@ -6,7 +6,7 @@ SITE    ?= out/sample
 SURVEY  ?= sample_scans
 DESIGN  ?= sample_scans/design.kml
 
-.PHONY: setup demo test test-fast bench clean sample
+.PHONY: setup demo test test-fast lint bench clean sample
 
 setup:
 	bash scripts/setup.sh
@@ -31,10 +31,15 @@ $(SITE)/asdug.tif: $(SITE)/plan/plan.json | setup
 demo: setup
 	$(SITEMAP) run $(SURVEY) $(DESIGN) --site $(SITE)
 
-test: setup
+test: setup lint
 	$(PY) -m pytest -n 2 -q
 
-test-fast: setup
+# The linter (ruff, configured in pyproject.toml) runs before the tests.
+lint: setup
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+
+test-fast: setup lint
 	$(PY) -m pytest -n 2 -q -m "not slow"
 
 bench: setup

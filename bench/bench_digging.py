@@ -200,7 +200,10 @@ def run(n: int, seed: int) -> dict:
     by_kind = {}
     for k in KINDS:
         m = np.array([x == k for x in kinds])
-        by_kind[k] = {"states": int(m.sum()), **{name: float(np.mean((truth - np.asarray(rec[name]["vol"]))[m])) for name in ("optimizer", "grid30", "random30")}}
+        by_kind[k] = {
+            "states": int(m.sum()),
+            **{name: float(np.mean((truth - np.asarray(rec[name]["vol"]))[m])) for name in ("optimizer", "grid30", "random30")},
+        }
     out.update(
         {
             "seed": seed,
@@ -296,7 +299,10 @@ def main(argv: list[str] | None = None) -> int:
     res = run(args.states, args.seed)
     for k in ("optimizer", "grid30", "random30", "exhaustive"):
         r = res[k]
-        print(f"{k:10s} mean {r['mean_error_m3']:.4f}  p95 {r['p95_error_m3']:.4f}  max {r['max_error_m3']:.4f}  median {r['median_time_s']:.3f} s ({r['median_cpu_s']:.3f} CPU s)")
+        print(
+            f"{k:10s} mean {r['mean_error_m3']:.4f}  p95 {r['p95_error_m3']:.4f}  max {r['max_error_m3']:.4f}  "
+            f"median {r['median_time_s']:.3f} s ({r['median_cpu_s']:.3f} CPU s)"
+        )
     write_text_atomic(RESULTS, json.dumps(res, indent=2) + "\n")
     write_text_atomic(SECTION, section(res))
     print(f"wrote {RESULTS} and {SECTION}")

@@ -100,6 +100,7 @@ def render(out: dict) -> str:
     r, name, seed = out["result"], out["site"], out["seed"]
     load0, load1 = out["load_average"]
     reasons = ", ".join(f"{k} {v}" for k, v in sorted(r["pose_reasons"].items()))
+    soil = r["soil_on_forbidden_cells"]
     md = f"""## Local planner: a whole plan in simulation (`sitemap excavate`)
 
 `python -m bench excavation` ({name}; `--site DIR` for a site directory such as the shipped
@@ -110,19 +111,19 @@ against the site's own layers. Seed {seed}. Machine shared with other jobs (load
 
 | | this run | paper (real machine, §V-B) |
 |---|---:|---:|
-| base poses; how they ended | {r['poses']}; {reasons} | |
-| scoops | {r['scoops']} | 380 |
-| mean scoop volume (σ) | {r['scoop_volume_mean_m3']:.2f} m³ ({r['scoop_volume_std_m3']:.2f}) | 0.45 m³ (0.16) |
-| refinement sweeps | {r['refinement_sweeps']} | |
-| mean cycle time | {r['cycle_time_mean_s']:.1f} s | ≈ 32 s |
-| estimated time | {r['estimated_time_s'] / 3600:.2f} h | 4 h 25 min |
-| design cut / cut / fill | {r['design_cut_m3']:.1f} / {r['volume_cut_m3']:.1f} / {r['volume_filled_m3']:.1f} m³ | |
-| dig cells above target + 3 cm | {r['residual_above_tolerance_fraction']:.2%} (goal ≤ 2 %) | |
-| grade RMSE | {r['grade_rmse_m'] * 100:.1f} cm (goal ≤ 5 cm) | 7.2 cm |
-| soil on no-go / boundary / no-dump / dig cells | {r['soil_on_forbidden_cells']['no_go']} / {r['soil_on_forbidden_cells']['boundary']} / {r['soil_on_forbidden_cells']['no_dump']} / {r['soil_on_forbidden_cells']['dig']} cells | |
-| stands on a pile / on dug ground | {len(r['poses_on_pile'])} / {len(r['poses_on_dug_ground'])} | |
-| re-handled from neutral ground | {r['rehandled_m3']:.1f} m³ | |
-| simulation wall / CPU time | {r['wall_s']:.0f} s / {r['cpu_s']:.0f} s (goal ≤ 60 s) | |
+| base poses; how they ended | {r["poses"]}; {reasons} | |
+| scoops | {r["scoops"]} | 380 |
+| mean scoop volume (σ) | {r["scoop_volume_mean_m3"]:.2f} m³ ({r["scoop_volume_std_m3"]:.2f}) | 0.45 m³ (0.16) |
+| refinement sweeps | {r["refinement_sweeps"]} | |
+| mean cycle time | {r["cycle_time_mean_s"]:.1f} s | ≈ 32 s |
+| estimated time | {r["estimated_time_s"] / 3600:.2f} h | 4 h 25 min |
+| design cut / cut / fill | {r["design_cut_m3"]:.1f} / {r["volume_cut_m3"]:.1f} / {r["volume_filled_m3"]:.1f} m³ | |
+| dig cells above target + 3 cm | {r["residual_above_tolerance_fraction"]:.2%} (goal ≤ 2 %) | |
+| grade RMSE | {r["grade_rmse_m"] * 100:.1f} cm (goal ≤ 5 cm) | 7.2 cm |
+| soil on no-go / boundary / no-dump / dig cells | {soil["no_go"]} / {soil["boundary"]} / {soil["no_dump"]} / {soil["dig"]} cells | |
+| stands on a pile / on dug ground | {len(r["poses_on_pile"])} / {len(r["poses_on_dug_ground"])} | |
+| re-handled from neutral ground | {r["rehandled_m3"]:.1f} m³ | |
+| simulation wall / CPU time | {r["wall_s"]:.0f} s / {r["cpu_s"]:.0f} s (goal ≤ 60 s) | |
 
 Results: `bench/results/excavation.json`.
 """

@@ -134,25 +134,26 @@ def deskew_cost(repeats: int = 20) -> dict:
 def _section(r: dict) -> str:
     c, v, k = r["cog"], r["voxel_map"], r["deskew"]
     a0, a2 = v["attributes_0"], v["attributes_2"]
+    cog_valid = "valid" if c["cog_valid"] else "INVALID"
     return f"""## Outputs (`python -m bench.bench_outputs`)
 
 Side by side in one run (medians of alternating repeats; the machine was shared with
 other jobs, so compare within a row). Seed {SEED}.
 
-| terrain.tif, {c['cells'] / 1e6:.2f} M cells x {c['bands']} float32 bands | write (s) | size (MB) | `rio cogeo validate` |
+| terrain.tif, {c["cells"] / 1e6:.2f} M cells x {c["bands"]} float32 bands | write (s) | size (MB) | `rio cogeo validate` |
 |---|---|---|---|
-| plain tiled GeoTIFF + overviews (`--no-cog`) | {c['plain_s']:.2f} | {c['plain_mb']:.1f} | {'valid' if c['plain_valid_as_cog'] else 'not a COG'} |
-| Cloud-Optimized GeoTIFF (default: GTiff driver, `COPY_SRC_OVERVIEWS`, band-interleaved) | {c['cog_s']:.2f} | {c['cog_mb']:.1f} | {'valid' if c['cog_valid'] else 'INVALID'} |
-| GDAL's COG driver (3.10: pixel-interleaved), not used | {c['cog_driver_s']:.2f} | {c['cog_driver_mb']:.1f} | valid |
-| site_mask.tif (1 byte band, colour table, COG) | {c['mask_cog_s']:.2f} | {c['mask_mb']:.2f} | |
+| plain tiled GeoTIFF + overviews (`--no-cog`) | {c["plain_s"]:.2f} | {c["plain_mb"]:.1f} | {"valid" if c["plain_valid_as_cog"] else "not a COG"} |
+| Cloud-Optimized GeoTIFF (default: GTiff driver, `COPY_SRC_OVERVIEWS`, band-interleaved) | {c["cog_s"]:.2f} | {c["cog_mb"]:.1f} | {cog_valid} |
+| GDAL's COG driver (3.10: pixel-interleaved), not used | {c["cog_driver_s"]:.2f} | {c["cog_driver_mb"]:.1f} | valid |
+| site_mask.tif (1 byte band, colour table, COG) | {c["mask_cog_s"]:.2f} | {c["mask_mb"]:.2f} | |
 
-| voxel map, {a0['voxels'] / 1e6:.2f} M voxels | ns a point | bytes a voxel |
+| voxel map, {a0["voxels"] / 1e6:.2f} M voxels | ns a point | bytes a voxel |
 |---|---|---|
-| x, y, z only | {a0['ns_per_point']:.0f} | {a0['bytes_per_voxel']:.0f} |
-| + intensity and GPS time (map.laz keeps them) | {a2['ns_per_point']:.0f} | {a2['bytes_per_voxel']:.0f} |
+| x, y, z only | {a0["ns_per_point"]:.0f} | {a0["bytes_per_voxel"]:.0f} |
+| + intensity and GPS time (map.laz keeps them) | {a2["ns_per_point"]:.0f} | {a2["bytes_per_voxel"]:.0f} |
 
-Deskew of a {k['points'] // 1024}k-point sweep: KISS-ICP's preprocessor {k['kiss_ms']:.1f} ms, with the
-kept-point index (`RangeKeeper`) {k['range_keeper_ms']:.1f} ms.
+Deskew of a {k["points"] // 1024}k-point sweep: KISS-ICP's preprocessor {k["kiss_ms"]:.1f} ms, with the
+kept-point index (`RangeKeeper`) {k["range_keeper_ms"]:.1f} ms.
 """
 
 

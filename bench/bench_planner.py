@@ -22,9 +22,10 @@ import os
 import platform
 import sys
 import time
-from datetime import datetime, timezone
+from collections.abc import Callable
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from planning.bench.datasets import CROP_DATASETS
 
@@ -112,8 +113,10 @@ def _scaling_lines(runs: list[dict[str, Any]]) -> list[str]:
         skipped = r.get("skipped_dig_area_m2") or []
         if skipped:
             hours = sum(c * a**b for a in skipped) / 3600
-            line += (f"; the {len(skipped)} larger windows not run ({sum(skipped) / 1e6:.1f} M m² dug, up to "
-                     f"{max(skipped) / 1e3:.0f} k m²) would take about {hours:.0f} CPU-hours by that fit")
+            line += (
+                f"; the {len(skipped)} larger windows not run ({sum(skipped) / 1e6:.1f} M m² dug, up to "
+                f"{max(skipped) / 1e3:.0f} k m²) would take about {hours:.0f} CPU-hours by that fit"
+            )
         out.append(line + ".")
     return out
 
@@ -203,8 +206,9 @@ def _ratio_lines(summaries: list[dict[str, Any]], brief: bool = False) -> list[s
     if not ratios:
         return []
     lines = [
-        "Full planner ÷ zig-zag, paired (as above):" if brief else
-        "Full planner ÷ zig-zag, paired: means over the sites both planned, success or not (below 1 is better for "
+        "Full planner ÷ zig-zag, paired (as above):"
+        if brief
+        else "Full planner ÷ zig-zag, paired: means over the sites both planned, success or not (below 1 is better for "
         "S_p, S_w and time, above 1 for coverage; time: ratio of the medians):",
         "",
         "| dataset | paired sites | S_p | S_w | coverage | strict coverage | median time |",
@@ -261,7 +265,9 @@ def _run_line(meta: dict[str, Any]) -> str:
     runs = meta.get("runs") or []
     no_phi = bool(runs) and not any(r["planner"] == "full" and not r["orientation_optimization"] for r in runs)
     cmd = (
-        "python -m bench.bench_planner" + (" --full" if meta["full"] else "") + (" --no-fixed-axis" if no_phi else "")
+        "python -m bench.bench_planner"
+        + (" --full" if meta["full"] else "")
+        + (" --no-fixed-axis" if no_phi else "")
         + (f" --crop-limit {meta['crop_limit']}" if meta["full"] and meta.get("crop_limit") else "")
         + ("" if list(datasets) == list(PAPER) else f" --datasets {','.join(datasets)}")
     )
@@ -273,13 +279,19 @@ def _run_line(meta: dict[str, Any]) -> str:
     if meta["full"] and meta.get("crop_limit"):
         scope = f"Every building site; the {meta['crop_limit']} smallest of the {meta.get('crop_windows_total', '?')} crop windows."
     else:
-        scope = "Every site." if meta["full"] else f"Subset: the first {meta['limit']} buildings of each building dataset, the {meta['crop_limit']} smallest crop windows (`--full` for all)."
-    return f"`{cmd}` — {meta['when']}, {meta['machine_info']}, {meta['workers']} single-threaded dask worker{'s' if meta['workers'] != 1 else ''}, {meta['wall_s']:.0f} s wall. {scope}{scope_note}"
+        scope = (
+            "Every site."
+            if meta["full"]
+            else f"Subset: the first {meta['limit']} buildings of each building dataset, the {meta['crop_limit']} smallest crop windows (`--full` for all)."
+        )
+    workers = f"{meta['workers']} single-threaded dask worker{'s' if meta['workers'] != 1 else ''}"
+    return f"`{cmd}` — {meta['when']}, {meta['machine_info']}, {workers}, {meta['wall_s']:.0f} s wall. {scope}{scope_note}"
 
 
 def _table_lines(summaries: list[dict[str, Any]]) -> list[str]:
     lines = [
-        "| dataset | planner | sites | success | S_p | S_w | S_w (digbench) | coverage | strict coverage | time median / max [s] | paper S_p | paper S_w | paper coverage |",
+        "| dataset | planner | sites | success | S_p | S_w | S_w (digbench) | coverage | strict coverage "
+        "| time median / max [s] | paper S_p | paper S_w | paper coverage |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for s in summaries:
@@ -291,8 +303,7 @@ def _table_lines(summaries: list[dict[str, Any]]) -> list[str]:
         lines.append(
             f"| {TITLES[s['dataset']] if first else ''} | {label} | {s['sites']} | {succ} | "
             f"{_fmt(s['S_p'])} | {_fmt(s['S_w'])} | {_fmt(s['S_w_digbench'])} | {_fmt(s['coverage'], 3)} | {_fmt(s['coverage_strict'], 3)} | "
-            f"{_num(t['median'])} / {_num(t['max'])} | "
-            + (f"{_num(p['S_p'])} | {_num(p['S_w'])} | {_num(p['coverage'], 3)} |" if first else " | | |")
+            f"{_num(t['median'])} / {_num(t['max'])} | " + (f"{_num(p['S_p'])} | {_num(p['S_w'])} | {_num(p['coverage'], 3)} |" if first else " | | |")
         )
     return lines
 
@@ -332,8 +343,7 @@ def _headline_lines(docs: list[dict[str, Any]]) -> list[str]:
     if not recs:
         return []
     lines = [
-        "Largest record of each dataset, full planner with orientation optimisation (mean over successful sites; "
-        "the records themselves follow below):",
+        "Largest record of each dataset, full planner with orientation optimisation (mean over successful sites; the records themselves follow below):",
         "",
         "| dataset | sites | success | coverage | strict coverage | S_p | S_w (digbench) | time median / max [s] | zig-zag success | paper coverage | record |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
@@ -427,15 +437,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--crop-limit", type=int, default=None, help="smallest crop windows per crop dataset (default 2; with --full: all 60 unless given)")
     ap.add_argument("--workers", type=int, default=2, help="dask worker processes (default 2)")
     ap.add_argument("--datasets", default=",".join(PAPER), help="comma-separated subset of the five datasets")
-    ap.add_argument("--out", type=Path, default=None, help="results JSON (default bench/results/planner.json for the default run, planner_full[_DATASETS].json otherwise)")
+    ap.add_argument(
+        "--out", type=Path, default=None, help="results JSON (default bench/results/planner.json for the default run, planner_full[_DATASETS].json otherwise)"
+    )
     ap.add_argument("--md", type=Path, default=SECTION, help="BENCHMARKS section (markdown)")
     ap.add_argument("--no-fixed-axis", action="store_true", help="skip the θ = φ ablation (full runs: it adds about a third)")
-    ap.add_argument("--journal", type=Path, default=None, help="append each finished site here (JSON lines) and skip the sites already in it: a long run resumes where it stopped (default for --full: the results file with .journal.jsonl; delete it when the planner changes)")
-    ap.add_argument("--ceilings", type=Path, nargs="*", default=None, metavar="RESULTS", help="only add the coverage ceilings of the low-coverage sites to these recorded results (no planning), then render")
+    ap.add_argument(
+        "--journal",
+        type=Path,
+        default=None,
+        help="append each finished site here (JSON lines) and skip the sites already in it: a long run resumes where it stopped "
+        "(default for --full: the results file with .journal.jsonl; delete it when the planner changes)",
+    )
+    ap.add_argument(
+        "--ceilings",
+        type=Path,
+        nargs="*",
+        default=None,
+        metavar="RESULTS",
+        help="only add the coverage ceilings of the low-coverage sites to these recorded results (no planning), then render",
+    )
     ap.add_argument("--render", action="store_true", help="only rewrite the markdown section from the recorded results")
     ap.add_argument("--paths", action="store_true", help="also plan and re-check every leg between the full planner's poses (the results gain `navigation`)")
     ap.add_argument("--paths-only", action="store_true", help="with --paths: only the full planner (no θ = φ, no zig-zag)")
-    ap.add_argument("--paths-reference", type=int, default=0, metavar="K", help="with --paths: re-plan K RRT* legs with one 20 s run each and record the length ratios")
+    ap.add_argument(
+        "--paths-reference", type=int, default=0, metavar="K", help="with --paths: re-plan K RRT* legs with one 20 s run each and record the length ratios"
+    )
     args = ap.parse_args(argv)
     if args.ceilings is not None:
         from planning.io.plan_json import json_safe
@@ -500,7 +527,9 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 if args.paths_only and not (planner == "full" and opt):
                     continue
-                spec = RunSpec(planner, machine, PlannerConfig(optimize_orientation=opt) if planner == "full" else None, paths=args.paths and planner == "full" and opt)
+                spec = RunSpec(
+                    planner, machine, PlannerConfig(optimize_orientation=opt) if planner == "full" else None, paths=args.paths and planner == "full" and opt
+                )
                 t0 = time.perf_counter()
                 have = done.get((ds, label), {})
                 todo = [x for x in sites if x.id not in have]
@@ -549,7 +578,7 @@ def main(argv: list[str] | None = None) -> int:
         "crop_windows_total": _n_windows(),
         "workers": args.workers,
         "wall_s": wall,
-        "when": datetime.now(timezone.utc).strftime("%Y-%m-%d"),
+        "when": datetime.now(UTC).strftime("%Y-%m-%d"),
         "machine_info": f"{platform.machine()}, {os.cpu_count()} cores",
         "ratios": ratios,
         "attribution": note,
@@ -635,4 +664,3 @@ def render(md: Path = SECTION, primary: Path | None = None) -> None:
 
 if __name__ == "__main__":
     raise SystemExit(main())
-

@@ -75,7 +75,8 @@ def _measure(cmd: list[str], env: dict | None = None) -> dict:
 
 def make_cloud(path: Path, n_points: int, seed: int = 0) -> None:
     sys.path.insert(0, str(REPO / "tests"))
-    from test_raster_site import BOUNDS, AnalyticSite, make_cloud as site_cloud, write_ecef_laz
+    from test_raster_site import BOUNDS, AnalyticSite, write_ecef_laz
+    from test_raster_site import make_cloud as site_cloud
 
     site = AnalyticSite()
     x0, y0, x1, y1 = BOUNDS
@@ -243,7 +244,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nload average (1, 5, 15 min) before {load_before}, after {load_after}; {os.cpu_count()} CPUs")
         print(f"{'run':46s} {'seconds':>8s} {'CPU s':>7s} {'Mpts/s':>8s} {'peak MiB':>9s} {'vs sitemap':>10s}")
         for name, v in rows.items():
-            print(f"{name:46s} {v['seconds']:8.2f} {v['cpu_seconds']:7.2f} {v['points_per_s'] / 1e6:8.2f} {v['peak_rss_mib']:9.0f} {v['seconds'] / ours_row['seconds']:9.2f}x")
+            print(
+                f"{name:46s} {v['seconds']:8.2f} {v['cpu_seconds']:7.2f} {v['points_per_s'] / 1e6:8.2f} "
+                f"{v['peak_rss_mib']:9.0f} {v['seconds'] / ours_row['seconds']:9.2f}x"
+            )
         summary = {
             "points": n,
             "resolution_m": res,
@@ -260,8 +264,16 @@ def main(argv: list[str] | None = None) -> int:
                 "sitemap_j1_over_decode_cpu": rows["sitemap rasterize (-j 1)"]["cpu_seconds"] / floor["cpu_seconds"],
                 **{f"speedup_vs_{k.split()[-1]}": rows[k]["seconds"] / ours_row["seconds"] for k in rows if k.startswith("gdal_grid")},
                 **{f"cpu_speedup_vs_{k.split()[-1]}": rows[k]["cpu_seconds"] / ours_row["cpu_seconds"] for k in rows if k.startswith("gdal_grid")},
-                **{f"j1_speedup_vs_{k.split()[-1]}": rows[k]["seconds"] / rows["sitemap rasterize (-j 1)"]["seconds"] for k in rows if k.startswith("gdal_grid")},
-                **{f"j1_cpu_speedup_vs_{k.split()[-1]}": rows[k]["cpu_seconds"] / rows["sitemap rasterize (-j 1)"]["cpu_seconds"] for k in rows if k.startswith("gdal_grid")},
+                **{
+                    f"j1_speedup_vs_{k.split()[-1]}": rows[k]["seconds"] / rows["sitemap rasterize (-j 1)"]["seconds"]
+                    for k in rows
+                    if k.startswith("gdal_grid")
+                },
+                **{
+                    f"j1_cpu_speedup_vs_{k.split()[-1]}": rows[k]["cpu_seconds"] / rows["sitemap rasterize (-j 1)"]["cpu_seconds"]
+                    for k in rows
+                    if k.startswith("gdal_grid")
+                },
             },
             "goals": {"speedup_vs_gdal_grid": ">= 5", "sitemap_over_decode_time": "<= 2"},
             "sitemap_phase_timings_s": rep["timings"],
@@ -324,10 +336,7 @@ def main_wide(args: argparse.Namespace) -> int:
         load_before = os.getloadavg()
         rows = _interleaved(runs, args.repeat, stage)
         load_after = os.getloadavg()
-        same = all(
-            np.array_equal(a, b, equal_nan=True)
-            for a, b in zip(_bands(work / "site" / "terrain.tif"), _bands(work / "site1" / "terrain.tif"))
-        )
+        same = all(np.array_equal(a, b, equal_nan=True) for a, b in zip(_bands(work / "site" / "terrain.tif"), _bands(work / "site1" / "terrain.tif")))
         ours, floor, plain = rows[f"sitemap rasterize (-j {j})"], rows["decode (laspy, floor)"], rows["plain chain (decode, pyproj, max per cell)"]
         print(f"\nload average (1, 5, 15 min) before {load_before}, after {load_after}; {os.cpu_count()} CPUs")
         print(f"{'run':46s} {'seconds':>8s} {'CPU s':>7s} {'peak MiB':>9s}")
@@ -358,7 +367,7 @@ def main_wide(args: argparse.Namespace) -> int:
             "goals": {"sitemap_over_plain_time": "<= 1.5", "sitemap_over_decode_time": "<= 3"},
         }
         print("\n" + json.dumps({**ratios, "bands_identical_j1_vs_j": same}, indent=1))
-        print("stage timings (-j %d): %s" % (j, json.dumps(ours["stage_timings_s"])))
+        print(f"stage timings (-j {j}): {json.dumps(ours['stage_timings_s'])}")
         out = HERE / "results" / "rasterize_wide.json"
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(summary, indent=2) + "\n")

@@ -213,7 +213,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--full", action="store_true", help="also the 1,000-sweep x 64k-point memory case")
     ap.add_argument("--sweeps", type=int, default=150, help="sweeps of the throughput case (default 150, 10 Hz; 0 skips it)")
     ap.add_argument("--workdir", type=Path, default=None, help="keep generated surveys here (default: a temp dir)")
-    ap.add_argument("--decimated-sweeps", type=int, default=50, help="sweeps of the decimated throughput case (1.2 s apart, GPS faults; default 50; 0 skips it)")
+    ap.add_argument(
+        "--decimated-sweeps", type=int, default=50, help="sweeps of the decimated throughput case (1.2 s apart, GPS faults; default 50; 0 skips it)"
+    )
     ap.add_argument("--throughput-only", action="store_true", help="only the two side-by-side throughput cases")
     ap.add_argument("--ablation", action="store_true", help="only the ablation of error sources (bench/register_ablation.py)")
     ap.add_argument("--surveys", nargs="*", default=None, help="with --ablation: only these surveys (decimated, 10hz)")
@@ -232,7 +234,9 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     result: dict = {"area": "register", "cpus": os.cpu_count(), "load_avg_at_start": os.getloadavg()[0]}
     result["throughput"] = throughput(work, args.sweeps, columns=768, beams=128) if args.sweeps else None
-    result["throughput_decimated"] = throughput(work, args.decimated_sweeps, columns=512, beams=128, period=1.2, decimated=True, goal=1.2) if args.decimated_sweeps else None
+    result["throughput_decimated"] = (
+        throughput(work, args.decimated_sweeps, columns=512, beams=128, period=1.2, decimated=True, goal=1.2) if args.decimated_sweeps else None
+    )
     result["robust_loss"] = robust_loss(work) if not args.throughput_only else []
     result["full"] = throughput(work, 1000, columns=1536, beams=128, repeat=False) if args.full else None
     result["bench_wall_s"] = time.perf_counter() - t0
@@ -280,7 +284,10 @@ def _print(r: dict) -> None:
             print(row("our odometry loop only", t["odometry_only"]))
         print(row("sitemap register (stage)", t["register"]))
         if t["odometry_only"]:
-            print(f"  wall s of both runs: KISS-ICP {t['kiss_icp']['wall_s_runs']}, odometry {t['odometry_only']['wall_s_runs']}, register {t['register']['wall_s_runs']}")
+            print(
+                f"  wall s of both runs: KISS-ICP {t['kiss_icp']['wall_s_runs']}, odometry {t['odometry_only']['wall_s_runs']}, "
+                f"register {t['register']['wall_s_runs']}"
+            )
         print(f"  ratio register / KISS-ICP: {t['ratio']:.2f} (goal >= {t['goal_ratio']}; by CPU time {t['ratio_cpu']:.2f})")
         if t["ratio_vs_odometry_only"]:
             print(f"  ratio register / odometry only: {t['ratio_vs_odometry_only']:.2f}")

@@ -58,25 +58,48 @@ def run_batch(n_workers: int, sites_yaml: Path, out: Path, env: dict[str, str]) 
     address = f"tcp://127.0.0.1:{port}"
     procs = []
     try:
-        procs.append(subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-                                      env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
+        procs.append(
+            subprocess.Popen(
+                [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                env=env,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                start_new_session=True,
+            )
+        )
         for i in range(n_workers):
-            procs.append(subprocess.Popen([str(DASK), "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-dashboard", "--name", f"w{i}"],
-                                          env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
+            procs.append(
+                subprocess.Popen(
+                    [str(DASK), "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-dashboard", "--name", f"w{i}"],
+                    env=env,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    start_new_session=True,
+                )
+            )
         from distributed import Client
 
         with Client(address, timeout=120) as client:
             while len(client.scheduler_info()["workers"]) < n_workers:
                 time.sleep(0.2)
         t0 = time.perf_counter()
-        r = subprocess.run([sys.executable, "-m", "pipelines.cli", "plan-batch", str(sites_yaml), "--out", str(out), "--scheduler", address, "--quiet"],
-                           env=env, capture_output=True, text=True)
+        r = subprocess.run(
+            [sys.executable, "-m", "pipelines.cli", "plan-batch", str(sites_yaml), "--out", str(out), "--scheduler", address, "--quiet"],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
         wall = time.perf_counter() - t0
         if r.returncode != 0:
             raise RuntimeError(r.stderr)
         summary = json.loads((out / "summary.json").read_text())
-        return {"workers": n_workers, "wall_s": wall, "sites": summary["sites"], "succeeded": summary["succeeded"],
-                "site_time_s_median": statistics.median(x["time_s"] for x in summary["per_site"])}
+        return {
+            "workers": n_workers,
+            "wall_s": wall,
+            "sites": summary["sites"],
+            "succeeded": summary["succeeded"],
+            "site_time_s_median": statistics.median(x["time_s"] for x in summary["per_site"]),
+        }
     finally:
         for p in procs:
             try:
@@ -95,8 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sites", type=int, default=8)
     ap.add_argument("--repeats", type=int, default=2)
     args = ap.parse_args(argv)
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
-           "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0"}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]), "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0"}
     runs = []
     with tempfile.TemporaryDirectory(prefix="sitemap-scaling-") as tmp:
         root = Path(tmp)

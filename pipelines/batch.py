@@ -131,9 +131,7 @@ def _read_tree(root: Path, prefix: str) -> dict[str, bytes]:
 
 def make_job(e: SiteEntry, out_dir: Path, by_value: bool) -> SiteJob:
     if not by_value:
-        return SiteJob(
-            e.name, e.mode, out=str((out_dir / e.name).resolve()), survey=_s(e.survey), design=_s(e.design), site=_s(e.site), config=_s(e.config)
-        )
+        return SiteJob(e.name, e.mode, out=str((out_dir / e.name).resolve()), survey=_s(e.survey), design=_s(e.design), site=_s(e.site), config=_s(e.config))
     # By value, the job's paths are relative to the worker's scratch directory.
     files: dict[str, bytes] = {}
     job = SiteJob(e.name, e.mode, files=files)
@@ -215,9 +213,7 @@ def plan_site_job(job: SiteJob) -> dict[str, Any]:
         else:
             steps = [["plan", "--site", str(site), *cfg]]
         for args in steps:
-            proc = subprocess.run(
-                [sys.executable, "-m", "pipelines.cli", *args, "--quiet"], capture_output=True, text=True, preexec_fn=_die_with_parent
-            )
+            proc = subprocess.run([sys.executable, "-m", "pipelines.cli", *args, "--quiet"], capture_output=True, text=True, preexec_fn=_die_with_parent)
             if proc.returncode != 0:
                 lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
                 errs = [ln for ln in lines if ln.startswith("sitemap ") and ": error:" in ln]
@@ -300,7 +296,10 @@ def command(
         Optional[str], typer.Option("--scheduler", help="Address of a running dask.distributed scheduler (tcp://HOST:PORT).", show_default=False)
     ] = None,
     shared_dir: Annotated[
-        Optional[Path], typer.Option("--shared-dir", help="A directory all workers see at this path; inputs and --out in it are read and written in place.", show_default=False)
+        Optional[Path],
+        typer.Option(
+            "--shared-dir", help="A directory all workers see at this path; inputs and --out in it are read and written in place.", show_default=False
+        ),
     ] = None,
     config: ConfigOpt = None,
     quiet: QuietOpt = False,

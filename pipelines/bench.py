@@ -40,17 +40,28 @@ def command(
     preset: Annotated[Optional[str], typer.Option("--preset", help="Cost weights of eq. 3: bulk or trench.", show_default=False)] = None,
     machine_file: Annotated[Optional[Path], typer.Option("--machine", help="Machine profile YAML.", show_default=False)] = None,
     limit: Annotated[Optional[int], typer.Option("--limit", min=1, metavar="N", help="Only the first N sites (file order).", show_default=False)] = None,
-    workers: Annotated[Optional[int], typer.Option("--workers", min=1, metavar="N", help="Parallel worker processes (default: all cores).", show_default=False)] = None,
+    workers: Annotated[
+        Optional[int], typer.Option("--workers", min=1, metavar="N", help="Parallel worker processes (default: all cores).", show_default=False)
+    ] = None,
     scheduler: Annotated[
-        Optional[str], typer.Option("--scheduler", metavar="ADDRESS", help="A running dask.distributed scheduler (tcp://HOST:PORT) to plan on.", show_default=False)
+        Optional[str],
+        typer.Option("--scheduler", metavar="ADDRESS", help="A running dask.distributed scheduler (tcp://HOST:PORT) to plan on.", show_default=False),
     ] = None,
     out: Annotated[Optional[Path], typer.Option("--out", help="Write the results as JSON (format: docs/plan_files.md).", show_default=False)] = None,
     csv: Annotated[Optional[Path], typer.Option("--csv", help="Write one row a site as CSV.", show_default=False)] = None,
     compare: Annotated[
         bool,
-        typer.Option("--compare/--no-compare", help="With the full planner, also run it with the other orientation setting and the zig-zag baseline, side by side."),
+        typer.Option(
+            "--compare/--no-compare", help="With the full planner, also run it with the other orientation setting and the zig-zag baseline, side by side."
+        ),
     ] = True,
-    paths: Annotated[bool, typer.Option("--paths", help="Also plan every leg between the full planner's poses (navigation, RRT* over Reeds–Shepp) and re-check it; the results gain `navigation`.")] = False,
+    paths: Annotated[
+        bool,
+        typer.Option(
+            "--paths",
+            help="Also plan every leg between the full planner's poses (navigation, RRT* over Reeds–Shepp) and re-check it; the results gain `navigation`.",
+        ),
+    ] = False,
     config: ConfigOpt = None,
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,

@@ -18,9 +18,7 @@ from sitemap.errors import SitemapError
 
 F = TypeVar("F", bound=Callable[..., Any])
 
-ConfigOpt = Annotated[
-    Optional[Path], typer.Option("--config", help="YAML file overriding the defaults (sections per stage).", show_default=False)
-]
+ConfigOpt = Annotated[Optional[Path], typer.Option("--config", help="YAML file overriding the defaults (sections per stage).", show_default=False)]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")]
 VerboseOpt = Annotated[bool, typer.Option("--verbose", "-v", help="Print details and debug logging.")]
 # One rule for every stage command: --site DIR is required (no default directory to guess).
@@ -107,7 +105,16 @@ class LineProgress:
     def advance(self, task_id: int, advance: float = 1) -> None:
         self.update(task_id, advance=advance)
 
-    def update(self, task_id: int, *, total: float | None = None, completed: float | None = None, advance: float | None = None, description: str | None = None, **_: Any) -> None:
+    def update(
+        self,
+        task_id: int,
+        *,
+        total: float | None = None,
+        completed: float | None = None,
+        advance: float | None = None,
+        description: str | None = None,
+        **_: Any,
+    ) -> None:
         t = self._tasks.get(task_id)
         if t is None:
             return

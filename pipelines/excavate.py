@@ -33,7 +33,8 @@ def check_plan_matches(plan, grid, plan_path: Path) -> None:
         raise SitemapError(f"was planned in another CRS ({plan.crs.name}) than site.tif ({grid.crs.name}); run `sitemap plan` again", plan_path)
     if tuple(plan.grid_shape) != tuple(grid.shape) or not plan.grid_transform.almost_equals(grid.transform, precision=1e-6):
         raise SitemapError(
-            f"was planned on another grid ({plan.grid_shape[0]}x{plan.grid_shape[1]} cells) than site.tif ({grid.shape[0]}x{grid.shape[1]}); run `sitemap plan` again",
+            f"was planned on another grid ({plan.grid_shape[0]}x{plan.grid_shape[1]} cells) than site.tif "
+            f"({grid.shape[0]}x{grid.shape[1]}); run `sitemap plan` again",
             plan_path,
         )
 
@@ -41,7 +42,9 @@ def check_plan_matches(plan, grid, plan_path: Path) -> None:
 @user_errors("excavate")
 def command(
     site: SiteOpt,
-    machine_file: Annotated[Optional[Path], typer.Option("--machine", help="Machine profile YAML (default: the one the plan was made for).", show_default=False)] = None,
+    machine_file: Annotated[
+        Optional[Path], typer.Option("--machine", help="Machine profile YAML (default: the one the plan was made for).", show_default=False)
+    ] = None,
     until_pose: Annotated[Optional[int], typer.Option("--until-pose", help="Stop after this base pose (0-based).", show_default=False)] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the digging planner's sampler (recorded in the outputs).")] = 0,
     config: ConfigOpt = None,
@@ -83,13 +86,24 @@ def command(
     step = max(1, int(np.ceil(max(grid.shape) / GIF_MAX_SIDE)))
     with ui.progress() as prog:
         task = prog.add_task("excavating", total=len(plan.base_poses) if until_pose is None else until_pose + 1)
-        result = excavate(inputs_site, inputs, machine, cfg, seed=seed, until_pose=until_pose, progress=lambda k, n: prog.update(task, completed=k), frame_step=step)
+        result = excavate(
+            inputs_site, inputs, machine, cfg, seed=seed, until_pose=until_pose, progress=lambda k, n: prog.update(task, completed=k), frame_step=step
+        )
     rep = report(inputs_site, inputs, result, cfg.dig_tolerance)
     totals = {k: rep[k] for k in ("poses", "scoops", "cycles", "volume_cut_m3", "volume_filled_m3", "rehandled_m3", "estimated_time_s")}
-    doc = to_dict(result, crs=grid.crs, transform=grid.transform, shape=grid.shape, plan_name="plan.json", config=json.loads(cfg.model_dump_json()), totals=totals)
+    doc = to_dict(
+        result, crs=grid.crs, transform=grid.transform, shape=grid.shape, plan_name="plan.json", config=json.loads(cfg.model_dump_json()), totals=totals
+    )
     text = to_json(doc)
     busiest = max(range(len(result.records)), key=lambda k: result.records[k].cycles)
-    png = render_png(inputs_site, result.state.elevation, inputs.poses[: len(result.records)], machine, busiest, f"{site_tif.parent.name}: {rep['scoops']} scoops, {rep['volume_cut_m3']:.1f} m3 cut, {rep['estimated_time_s'] / 3600:.2f} h")
+    png = render_png(
+        inputs_site,
+        result.state.elevation,
+        inputs.poses[: len(result.records)],
+        machine,
+        busiest,
+        f"{site_tif.parent.name}: {rep['scoops']} scoops, {rep['volume_cut_m3']:.1f} m3 cut, {rep['estimated_time_s'] / 3600:.2f} h",
+    )
     gif = render_gif(inputs_site, result.frames, inputs.poses, step)
     asdug = grid.like(asdug_layers(inputs_site, result.state.elevation))
     asdug.tags = {"seed": str(seed)}
@@ -101,7 +115,9 @@ def command(
     from pipelines.provenance import excavate_options
     from sitemap.provenance import record
 
-    rep["provenance"] = record("excavate", {"site": site_tif, "plan": plan_path}, config, {"excavate": cfg, "options": excavate_options(machine_file, until_pose, seed)})
+    rep["provenance"] = record(
+        "excavate", {"site": site_tif, "plan": plan_path}, config, {"excavate": cfg, "options": excavate_options(machine_file, until_pose, seed)}
+    )
     write_report(sd.excavate_report, rep)
     ui.info(
         f"wrote {sd.excavation_json}, {sd.asdug_tif}: {rep['poses']} pose(s), {rep['scoops']} scoops (mean {rep['scoop_volume_mean_m3']:.2f} m3), "

@@ -1,10 +1,17 @@
 """Merge a design drawn in Google Earth (KML/KMZ) or QGIS (GeoJSON) onto the terrain grid.
 
-Reads DIR/terrain.tif and the design; writes DIR/site.tif (bands elevation, target_elevation, excavation_mask, occupancy, dig_area, dump_sdf, plus ground and traversable when the terrain has them), DIR/layers_report.json (areas, cut volumes, dump capacity, warnings), DIR/site.png and DIR/site_layers.kml for review.
+Reads DIR/terrain.tif and the design; writes DIR/site.tif (bands elevation,
+target_elevation, excavation_mask, occupancy, dig_area, dump_sdf, plus ground and
+traversable when the terrain has them), DIR/layers_report.json (areas, cut volumes, dump
+capacity, warnings), DIR/site.png and DIR/site_layers.kml for review.
 
-A polygon's role is a word in its name or its folder's name: dig, dump, neutral (temp dump), nodump, nogo, obstacle (fence). A dig target: depth=<m> or elevation=<m> (EGM96, above sea level, for KML like Google Earth) in the name or description, or absolute vertex altitudes for a sloped floor.
+A polygon's role is a word in its name or its folder's name: dig, dump, neutral (temp
+dump), nodump, nogo, obstacle (fence). A dig target: depth=<m> or elevation=<m> (EGM96,
+above sea level, for KML like Google Earth) in the name or description, or absolute
+vertex altitudes for a sloped floor.
 
-With --template, writes a starting design fitted to the site instead (DESIGN.kml if given, else DIR/layers_template.kml).
+With --template, writes a starting design fitted to the site instead (DESIGN.kml if
+given, else DIR/layers_template.kml).
 
 Example: sitemap layers design.kml --site out/site --boundary-width 0.5
 """
@@ -50,11 +57,10 @@ def command(
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
 ) -> None:
+    from pipelines.site import SiteDir
     from sitemap.config import load_model
     from sitemap.errors import SitemapError
     from sitemap.layers.config import LayersConfig
-
-    from pipelines.site import SiteDir
 
     ui = Ui(quiet, verbose)
     cfg = load_model(
@@ -138,6 +144,8 @@ def check_terrain(terrain: Any, path: Path) -> None:
 def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui, config: Path | None = None) -> dict[str, Any]:
     """The stage: read, resolve, merge, then write every output (nothing is written on error)."""
     import sitemap
+    from pipelines.site import write_report
+    from sitemap.errors import SitemapError
     from sitemap.grid import SiteGrid
     from sitemap.io.atomic import write_bytes_atomic, write_text_atomic
     from sitemap.layers.features import resolve
@@ -146,10 +154,7 @@ def run_layers(design_path: Path, sd: Any, cfg: Any, ui: Ui, config: Path | None
     from sitemap.layers.palette import color_table
     from sitemap.layers.read import read_design
     from sitemap.layers.review import site_kml, site_png
-    from sitemap.errors import SitemapError
     from sitemap.layers.roles import Role
-
-    from pipelines.site import write_report
 
     terrain = SiteGrid.read(sd.require(sd.terrain_tif, "rasterize"))
     check_terrain(terrain, sd.terrain_tif)

@@ -54,5 +54,7 @@ def plan_paths(plan: Any, grid: Any, planner_cfg: Any, config: Path | None, site
     plan.legs = dicts
     plan.paths = {"file": "paths.json", "legs": len(legs), "solved": len(legs) - len(bad), "seed": seed}
     solved = len(legs) - len(bad)
-    ui.info(f"navigation: {solved}/{len(legs)} leg(s) solved, {doc['summary']['length_m']:.1f} m; re-check: {checked.invalid} invalid of {checked.states} states")
+    ui.info(
+        f"navigation: {solved}/{len(legs)} leg(s) solved, {doc['summary']['length_m']:.1f} m; re-check: {checked.invalid} invalid of {checked.states} states"
+    )
     return paths_text(doc)

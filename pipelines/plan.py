@@ -33,13 +33,20 @@ def _prune(kwargs: dict) -> None:
 @user_errors("plan", on_error=_prune)
 def command(
     site: SiteOpt,
-    machine_file: Annotated[Optional[Path], typer.Option("--machine", help="Machine profile YAML (default: the config's machine: section, else the M545-like defaults).", show_default=False)] = None,
+    machine_file: Annotated[
+        Optional[Path],
+        typer.Option("--machine", help="Machine profile YAML (default: the config's machine: section, else the M545-like defaults).", show_default=False),
+    ] = None,
     preset: Annotated[Optional[str], typer.Option("--preset", help="Cost weights of eq. 3: bulk (pits) or trench.", show_default=False)] = None,
     no_orientation_opt: Annotated[bool, typer.Option("--no-orientation-opt", help="Lanes along each area's main axis (no search over θ).")] = False,
     no_zones: Annotated[bool, typer.Option("--no-zones", help="Leave the per-pose workspace zones out of plan.geojson and plan.kml (smaller files).")] = False,
     no_paths: Annotated[bool, typer.Option("--no-paths", help="Skip the navigation paths between base poses (plan/paths.json).")] = False,
-    allow_partial: Annotated[bool, typer.Option("--allow-partial", help="Write the plan even if some legs have no path (they are listed as unsolved in paths.json).")] = False,
-    allow_no_dump: Annotated[bool, typer.Option("--allow-no-dump", help="Warn instead of failing when a dig area has no ground to dump on within reach.")] = False,
+    allow_partial: Annotated[
+        bool, typer.Option("--allow-partial", help="Write the plan even if some legs have no path (they are listed as unsolved in paths.json).")
+    ] = False,
+    allow_no_dump: Annotated[
+        bool, typer.Option("--allow-no-dump", help="Warn instead of failing when a dig area has no ground to dump on within reach.")
+    ] = False,
     config: ConfigOpt = None,
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
@@ -85,7 +92,9 @@ def command(
 
     dump_problems = [p.message for p in dump_room_problems(grid, machine)]
     if dump_problems and not allow_no_dump:
-        raise SitemapError(f"no feasible plan: {dump_problems[0]}" + (f" (and {len(dump_problems) - 1} more area(s))" if len(dump_problems) > 1 else ""), site_tif)
+        raise SitemapError(
+            f"no feasible plan: {dump_problems[0]}" + (f" (and {len(dump_problems) - 1} more area(s))" if len(dump_problems) > 1 else ""), site_tif
+        )
 
     t0 = time.perf_counter()
     with ui.progress() as prog:
@@ -178,5 +187,5 @@ def name_areas_in_warnings(plan, grid) -> list[str]:  # noqa: ANN001 - Plan, Sit
         m = re.match(r"area (\d+)\b", w)
         names = names_under(grid, polygons.get(int(m.group(1)))) if m else []
         quoted = ", ".join(f'"{n}"' for n in names)
-        out.append(f"area {m.group(1)} ({quoted}){w[m.end():]}" if names else w)
+        out.append(f"area {m.group(1)} ({quoted}){w[m.end() :]}" if names else w)
     return out

@@ -61,7 +61,11 @@ def default_settings(name: str, config: Path | None) -> dict[str, Any]:
     if name == "plan":
         from planning.config import PlannerConfig
 
-        return {"plan": load_model(PlannerConfig, config, section="plan"), "machine": load_model(MachineProfile, config, section="machine"), "options": plan_options()}
+        return {
+            "plan": load_model(PlannerConfig, config, section="plan"),
+            "machine": load_model(MachineProfile, config, section="machine"),
+            "options": plan_options(),
+        }
     if name == "excavate":
         from planning.local import LocalPlannerConfig
 
@@ -113,7 +117,7 @@ def prune_after_failure(site: Path | str, failed: str, survey: Path | None = Non
         return []
     sd = SiteDir(root)
     removed: list[Path] = []
-    for name in ORDER[ORDER.index(failed):]:
+    for name in ORDER[ORDER.index(failed) :]:
         sf = stage_files(sd, name, survey if name == "register" else None, design if name == "layers" else None)
         present = [p for p in sf.outputs if p.exists()]
         if not present:

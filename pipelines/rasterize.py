@@ -25,7 +25,6 @@ import typer
 
 from pipelines.common import ConfigOpt, QuietOpt, SiteOpt, Ui, VerboseOpt, user_errors
 
-
 # The library's parameter (as SitemapError.param names it) -> the option that sets it.
 OPTIONS = {"bounds": "--bounds", "scheduler": "--scheduler", "crs": "--crs", "vertical_crs": "--vertical-crs", "resolution": "--resolution"}
 
@@ -71,15 +70,24 @@ def _prune(kwargs: dict) -> None:
 def command(
     site: SiteOpt,
     map_file: Annotated[Optional[Path], typer.Argument(metavar="MAP.laz", help="LAS/LAZ to grid (default: DIR/map.laz).", show_default=False)] = None,
-    resolution: Annotated[Optional[str], typer.Option("--resolution", "-r", help="Cell size in metres on the ground, or auto \\[default: 0.1].", show_default=False)] = None,
-    crs: Annotated[Optional[str], typer.Option("--crs", help="Grid CRS in metres: auto, utm, EPSG:xxxx or WKT; also the CRS of a file that has none.", show_default=False)] = None,
+    resolution: Annotated[
+        Optional[str], typer.Option("--resolution", "-r", help="Cell size in metres on the ground, or auto \\[default: 0.1].", show_default=False)
+    ] = None,
+    crs: Annotated[
+        Optional[str], typer.Option("--crs", help="Grid CRS in metres: auto, utm, EPSG:xxxx or WKT; also the CRS of a file that has none.", show_default=False)
+    ] = None,
     vertical_crs: Annotated[
-        Optional[str], typer.Option("--vertical-crs", help="Datum of the file's heights if it does not say: EPSG:xxxx (e.g. 5773, EGM96) or ellipsoidal.", show_default=False)
+        Optional[str],
+        typer.Option("--vertical-crs", help="Datum of the file's heights if it does not say: EPSG:xxxx (e.g. 5773, EGM96) or ellipsoidal.", show_default=False),
     ] = None,
     bounds: Annotated[Optional[str], typer.Option("--bounds", help="Crop to 'xmin,ymin,xmax,ymax' in the grid CRS.", show_default=False)] = None,
     machine: Annotated[Optional[Path], typer.Option("--machine", help="Machine profile YAML (traversability limits).", show_default=False)] = None,
-    workers: Annotated[Optional[int], typer.Option("--workers", "-j", help="Local workers: reading processes and tile threads \\[default: CPU count].", show_default=False)] = None,
-    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="dask.distributed scheduler address (workers must see --tmp-dir).", show_default=False)] = None,
+    workers: Annotated[
+        Optional[int], typer.Option("--workers", "-j", help="Local workers: reading processes and tile threads \\[default: CPU count].", show_default=False)
+    ] = None,
+    scheduler: Annotated[
+        Optional[str], typer.Option("--scheduler", help="dask.distributed scheduler address (workers must see --tmp-dir).", show_default=False)
+    ] = None,
     chunk_size: Annotated[Optional[int], typer.Option("--chunk-size", help="Points decoded at a time \\[default: 250000].", show_default=False)] = None,
     tmp_dir: Annotated[Optional[Path], typer.Option("--tmp-dir", help="Where tiles spill to disk \\[default: inside DIR].", show_default=False)] = None,
     cog: Annotated[bool, typer.Option("--cog/--no-cog", help="Cloud-Optimized GeoTIFF (--no-cog: plain tiled GeoTIFF).")] = True,
@@ -119,7 +127,16 @@ def command(
         raise SitemapError(f"--workers must be >= 1, got {workers}")
     if chunk_size is not None and chunk_size < 1:
         raise SitemapError(f"--chunk-size must be >= 1, got {chunk_size}")
-    cfg = load_model(RasterConfig, config, section="rasterize", resolution=res_value, crs=crs, vertical_crs=vertical_crs, chunk_points=chunk_size, transform_tolerance=0.0 if exact_transform else None)
+    cfg = load_model(
+        RasterConfig,
+        config,
+        section="rasterize",
+        resolution=res_value,
+        crs=crs,
+        vertical_crs=vertical_crs,
+        chunk_points=chunk_size,
+        transform_tolerance=0.0 if exact_transform else None,
+    )
     profile = MachineProfile.load(machine)
     box = parse_bounds(bounds) if bounds is not None else None
     sd = SiteDir.open(site)

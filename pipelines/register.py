@@ -88,8 +88,8 @@ def command(
     from pipelines.site import SiteDir, write_report
     from sitemap.config import load_model
     from sitemap.errors import SitemapError
-    from sitemap.io.map_laz import write_map_laz
     from sitemap.io import open_survey
+    from sitemap.io.map_laz import write_map_laz
     from sitemap.io.trajectory_csv import write_trajectory_csv
     from sitemap.registration.config import RegisterConfig
     from sitemap.registration.pipeline import register

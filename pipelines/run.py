@@ -81,7 +81,7 @@ def command(
         raise SitemapError(f"--until must be one of {', '.join(names)}, got '{until}'")
     common = ["--site", str(site)] + (["--config", str(config)] if config else []) + (["--quiet"] if quiet else []) + (["--verbose"] if verbose else [])
     stale = force
-    for name, args, inputs, outputs in stages:
+    for name, args, _inputs, _outputs in stages:
         why = [] if stale else stale_reasons(sd, name, survey, design, config)
         stale = stale or bool(why)
         if not stale:

@@ -61,7 +61,13 @@ STAGES: tuple[Stage, ...] = (
     Stage(
         "layers",
         "pipelines.layers",
-        {"site_tif": "site.tif", "site_mask_tif": "site_mask.tif", "site_png": "site.png", "site_layers_kml": "site_layers.kml", "layers_report": "layers_report.json"},
+        {
+            "site_tif": "site.tif",
+            "site_mask_tif": "site_mask.tif",
+            "site_png": "site.png",
+            "site_layers_kml": "site_layers.kml",
+            "layers_report": "layers_report.json",
+        },
         in_run=True,
         run_args=("design",),
         run_inputs=("design", "terrain_tif"),
@@ -72,7 +78,14 @@ STAGES: tuple[Stage, ...] = (
     Stage(
         "plan",
         "pipelines.plan",
-        {"plan_dir": "plan", "plan_json": "plan/plan.json", "plan_geojson": "plan/plan.geojson", "plan_kml": "plan/plan.kml", "plan_png": "plan/plan.png", "plan_paths": "plan/paths.json"},
+        {
+            "plan_dir": "plan",
+            "plan_json": "plan/plan.json",
+            "plan_geojson": "plan/plan.geojson",
+            "plan_kml": "plan/plan.kml",
+            "plan_png": "plan/plan.png",
+            "plan_paths": "plan/paths.json",
+        },
         in_run=True,
         run_inputs=("site_tif",),
         run_outputs=("plan_json",),

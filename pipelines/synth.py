@@ -1,6 +1,8 @@
 """Simulate a LiDAR + RTK-GPS survey of the known sample site (with its ground truth).
 
-Writes a survey directory (scans/, gps.csv, survey.yaml), the sample design.kml and truth/ (true trajectory, true antenna positions, world.json). Deterministic for a seed. The shipped sample_scans/ is `sitemap synth sample_scans --force`.
+Writes a survey directory (scans/, gps.csv, survey.yaml), the sample design.kml and
+truth/ (true trajectory, true antenna positions, world.json). Deterministic for a seed.
+The shipped sample_scans/ is `sitemap synth sample_scans --force`.
 
 Example: sitemap synth /tmp/survey --faults paper --format pcd --columns 1024 --sweep-period 0.5
 """

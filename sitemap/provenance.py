@@ -93,8 +93,14 @@ def record(stage: str, inputs: Mapping[str, str | Path | None], config: str | Pa
     }
 
 
-def changes(recorded: Mapping[str, Any] | None, inputs: Mapping[str, str | Path | None], config: str | Path | None = None,
-            config_hash: str | None = None, check_config: bool = True, partial: bool = False) -> list[str]:
+def changes(
+    recorded: Mapping[str, Any] | None,
+    inputs: Mapping[str, str | Path | None],
+    config: str | Path | None = None,
+    config_hash: str | None = None,
+    check_config: bool = True,
+    partial: bool = False,
+) -> list[str]:
     """Why outputs made under ``recorded`` are stale for these inputs now; [] when current.
 
     Inputs are compared by content (sha256), not by path or mtime. ``partial``: only

@@ -140,15 +140,24 @@ def test_planner_ratios_are_paired_over_the_sites_both_planned():
     from bench.bench_planner import paired_ratios
 
     def run(planner, rows):
-        return {"dataset": "crops", "planner": planner, "orientation_optimization": planner == "full",
-                "plan_time_s": {"median": 2.0 if planner == "full" else 0.5}, "per_site": rows}
+        return {
+            "dataset": "crops",
+            "planner": planner,
+            "orientation_optimization": planner == "full",
+            "plan_time_s": {"median": 2.0 if planner == "full" else 0.5},
+            "per_site": rows,
+        }
 
-    full = [{"id": "small", "S_p": 10.0, "S_w": 4.0, "coverage": 1.0, "coverage_strict": 1.0},
-            {"id": "large", "S_p": 90.0, "S_w": 4.0, "coverage": 1.0, "coverage_strict": 1.0},
-            {"id": "crashed", "S_p": None, "error": "planner error"}]
-    zz = [{"id": "small", "S_p": 10.0, "S_w": 5.0, "coverage": 0.9, "coverage_strict": 0.8, "success": True},
-          {"id": "large", "S_p": 60.0, "S_w": 5.0, "coverage": 0.9, "coverage_strict": 0.8, "success": False, "error": "on dug ground"},
-          {"id": "crashed", "S_p": 5.0, "S_w": 5.0, "coverage": 0.9, "coverage_strict": 0.8}]
+    full = [
+        {"id": "small", "S_p": 10.0, "S_w": 4.0, "coverage": 1.0, "coverage_strict": 1.0},
+        {"id": "large", "S_p": 90.0, "S_w": 4.0, "coverage": 1.0, "coverage_strict": 1.0},
+        {"id": "crashed", "S_p": None, "error": "planner error"},
+    ]
+    zz = [
+        {"id": "small", "S_p": 10.0, "S_w": 5.0, "coverage": 0.9, "coverage_strict": 0.8, "success": True},
+        {"id": "large", "S_p": 60.0, "S_w": 5.0, "coverage": 0.9, "coverage_strict": 0.8, "success": False, "error": "on dug ground"},
+        {"id": "crashed", "S_p": 5.0, "S_w": 5.0, "coverage": 0.9, "coverage_strict": 0.8},
+    ]
     r = paired_ratios([run("full", full), run("zigzag", zz)])["crops"]
     assert r["paired_sites"] == 2
     assert r["S_p"] == pytest.approx(100.0 / 70.0) and r["S_w"] == pytest.approx(0.8)

@@ -129,11 +129,15 @@ def test_footprints_in_a_legacy_crs_member_are_reprojected(tmp_path: Path):
     sq = square(10, 20, 30)
     lv95 = Polygon(np.array(to_lv95.transform(*np.asarray(sq.exterior.coords).T)).T)
     p = tmp_path / "lv95.geojson"
-    p.write_text(json.dumps({
-        "type": "FeatureCollection",
-        "crs": {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::2056"}},
-        "features": [{"type": "Feature", "properties": {}, "geometry": mapping(lv95)}],
-    }))
+    p.write_text(
+        json.dumps(
+            {
+                "type": "FeatureCollection",
+                "crs": {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::2056"}},
+                "features": [{"type": "Feature", "properties": {}, "geometry": mapping(lv95)}],
+            }
+        )
+    )
     (site,) = build_sites("foundations", read_footprints(p))
     (ref,) = build_sites("foundations", read_footprints(write_fc(tmp_path / "wgs84.geojson", [sq])))
     assert site.crs == ref.crs and abs(site.dig.area - 900.0) < 0.01

@@ -317,10 +317,9 @@ def test_prefix_reach_and_appended_verdicts_equal_marking_the_stands_in_turn(mar
             prefix = check.reach(poses[:n0])
             assert np.array_equal(check.reach(poses[n0:], prefix, n0), ref)
             appended = _marked_in_turn(check, poses[n0:], prefix, _AFTER)
-            want = np.array([
-                bool(((appended[u] != UNREACHED) & (appended[u] < _AFTER + k)).any())
-                for k, u in enumerate(check.under(*p) for p in poses[n0:])
-            ], dtype=bool)
+            want = np.array(
+                [bool(((appended[u] != UNREACHED) & (appended[u] < _AFTER + k)).any()) for k, u in enumerate(check.under(*p) for p in poses[n0:])], dtype=bool
+            )
             assert check.appended_violations(prefix, poses[n0:]).tolist() == want.tolist()
         bad, who = check.stands_on_dug(poses, ref)
         for i, p in enumerate(poses):

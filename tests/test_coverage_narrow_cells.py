@@ -37,7 +37,9 @@ def test_narrow_passages_of_exterior_crops_window_52_do_not_make_the_area_infeas
     win.ids, win.polygons = [win.ids[k]], [win.polygons[k]]
     (full,) = build_sites("exterior-crops", fp, win)
     cut = box(465635.0, 5246155.0, 465695.0, 5246215.0)
-    site = BenchSite("52-cut", "exterior-crops", full.crs, full.dig.intersection(cut), full.obstacles, full.map_extent.intersection(cut.buffer(10, join_style=2)))
+    site = BenchSite(
+        "52-cut", "exterior-crops", full.crs, full.dig.intersection(cut), full.obstacles, full.map_extent.intersection(cut.buffer(10, join_style=2))
+    )
     plan = plan_areas(site.dig, M, PlannerConfig(), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
     poses = np.array([[p.x, p.y, p.yaw] for p in plan.base_poses])
     m = evaluate(site, poses, M)

@@ -53,8 +53,7 @@ def assert_never_on_dug_cells(plan):
         earlier = [
             c.polygon
             for c in plan.cells
-            if (area_order.index(c.area_id) < area_order.index(own.area_id))
-            or (c.area_id == own.area_id and c.visit_order < own.visit_order)
+            if (area_order.index(c.area_id) < area_order.index(own.area_id)) or (c.area_id == own.area_id and c.visit_order < own.visit_order)
         ]
         if not earlier:
             continue

@@ -142,7 +142,11 @@ def test_batch_on_a_cluster_survives_killed_workers(cluster, site_tif: Path, tmp
     out = tmp_path / "out"
     cli = subprocess.Popen(
         [sys.executable, "-m", "pipelines.cli", "plan-batch", str(sites), "--out", str(out), "--scheduler", address],
-        env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env=env,
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         deadline = time.monotonic() + 300
@@ -156,9 +160,7 @@ def test_batch_on_a_cluster_survives_killed_workers(cluster, site_tif: Path, tmp
         once = site_of(key)
         killed |= _kill_worker(client, addr, deadline)
         # 2. Kill the worker of another site's first attempt, then of its retry: it must fail.
-        addr, key = _wait_for_task(
-            client, lambda k, held: k.endswith("-1") and site_of(k) != once and not any(site_of(h) == once for h in held), deadline, cli
-        )
+        addr, key = _wait_for_task(client, lambda k, held: k.endswith("-1") and site_of(k) != once and not any(site_of(h) == once for h in held), deadline, cli)
         twice = site_of(key)
         killed |= _kill_worker(client, addr, deadline)
         addr, key = _wait_for_task(client, lambda k, _: k.startswith(f"plan-batch-{twice}-") and k.endswith("-2"), deadline, cli)
@@ -218,7 +220,11 @@ def test_bench_on_a_cluster_matches_local(cluster, tmp_path: Path) -> None:
         out = tmp_path / f"{label}.json"
         r = subprocess.run(
             [sys.executable, "-m", "pipelines.cli", "bench", str(fp), "--dataset", "foundations", "--no-compare", "--out", str(out), "--quiet", *extra],
-            env=env, cwd=REPO, capture_output=True, text=True, timeout=600,
+            env=env,
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=600,
         )
         assert r.returncode == 0, r.stderr
         runs[label] = {s["id"]: s for s in json.loads(out.read_text())["per_site"]}

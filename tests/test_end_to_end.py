@@ -38,7 +38,17 @@ def truth():
 
 
 def test_every_stage_wrote_its_files(site: Path) -> None:
-    for name in ["map.laz", "trajectory.csv", "register_report.json", "terrain.tif", "site.tif", "plan/plan.json", "plan/plan.geojson", "plan/plan.kml", "plan/plan.png"]:
+    for name in [
+        "map.laz",
+        "trajectory.csv",
+        "register_report.json",
+        "terrain.tif",
+        "site.tif",
+        "plan/plan.json",
+        "plan/plan.geojson",
+        "plan/plan.kml",
+        "plan/plan.png",
+    ]:
         assert (site / name).stat().st_size > 0, name
 
 

@@ -115,4 +115,4 @@ def test_passage_narrower_than_the_footprint_gets_no_stand_inside():
     assert any("undug" in w or "reach" in w for w in plan.warnings) or _reached(passage, np.array([[p.x, p.y, p.yaw] for p in plan.base_poses])) > 0
 
 
-Polygon  # re-exported for readers of the fixtures
+__all__ = ["Polygon"]  # re-exported for readers of the fixtures

@@ -39,9 +39,7 @@ def test_pcd_encodings_round_trip(tmp_path: Path, encoding: str) -> None:
     from pypcd4 import Encoding, PointCloud
 
     xyz, t = known_cloud(1000)
-    pc = PointCloud.from_points(
-        [xyz[:, 0], xyz[:, 1], xyz[:, 2], t.astype(np.float32)], ("x", "y", "z", "time"), (np.float32,) * 4
-    )
+    pc = PointCloud.from_points([xyz[:, 0], xyz[:, 1], xyz[:, 2], t.astype(np.float32)], ("x", "y", "z", "time"), (np.float32,) * 4)
     path = tmp_path / f"scan.{encoding}.pcd"
     pc.save(path, encoding=Encoding(encoding))
     assert f"DATA {encoding}".encode() in path.read_bytes()[:300]
@@ -139,10 +137,7 @@ def test_ply_round_trip(tmp_path: Path, byte_order: str) -> None:
 
 
 def test_ply_big_endian_by_hand(tmp_path: Path) -> None:
-    header = (
-        "ply\nformat binary_big_endian 1.0\nelement vertex 3\n"
-        "property double x\nproperty double y\nproperty double z\nproperty float t\nend_header\n"
-    )
+    header = "ply\nformat binary_big_endian 1.0\nelement vertex 3\nproperty double x\nproperty double y\nproperty double z\nproperty float t\nend_header\n"
     pts = [(1.5, -2.25, 3.0, 0.01), (10.125, 0.0, -4.0, 0.02), (0.0, 0.0, 0.0, 0.03)]
     body = b"".join(struct.pack(">dddf", *p) for p in pts)
     path = tmp_path / "be.ply"

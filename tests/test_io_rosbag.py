@@ -15,9 +15,9 @@ except ImportError:  # tests/ imported as a package
     from tests.test_io_survey_dir import T0, write_survey_dir
 
 from sitemap.errors import SitemapError
+from sitemap.io import open_survey
 from sitemap.io.bagwrite import write_bag
 from sitemap.io.rosbag import decode_pointcloud2, navsatfix_columns
-from sitemap.io import open_survey
 from sitemap.io.survey import SurveyConfig, check_time_overlap
 
 KINDS = {"ros1": "survey.bag", "ros2-sqlite3": "survey_sqlite3", "ros2-mcap": "survey_mcap"}
@@ -35,14 +35,20 @@ def header(ts, t: float):
     return cls(seq=0, stamp=stamp, frame_id="l") if "seq" in cls.__dataclass_fields__ else cls(stamp=stamp, frame_id="l")
 
 
-def cloud_msg(ts, t: float, data: bytes, fields: list[tuple[str, int, int]], point_step: int, width: int,
-              height: int = 1, row_step: int | None = None, big: bool = False):
+def cloud_msg(
+    ts, t: float, data: bytes, fields: list[tuple[str, int, int]], point_step: int, width: int, height: int = 1, row_step: int | None = None, big: bool = False
+):
     pf = ts.types["sensor_msgs/msg/PointField"]
     return ts.types["sensor_msgs/msg/PointCloud2"](
-        header=header(ts, t), height=height, width=width,
+        header=header(ts, t),
+        height=height,
+        width=width,
         fields=[pf(name=n, offset=o, datatype=d, count=1) for n, o, d in fields],
-        is_bigendian=big, point_step=point_step, row_step=row_step or point_step * width,
-        data=np.frombuffer(data, dtype=np.uint8), is_dense=False,
+        is_bigendian=big,
+        point_step=point_step,
+        row_step=row_step or point_step * width,
+        data=np.frombuffer(data, dtype=np.uint8),
+        is_dense=False,
     )
 
 
@@ -52,8 +58,13 @@ def fix_msg(ts, t: float, status: int, std: tuple[float, float, float] | None, l
     if std is not None:
         cov[[0, 4, 8]] = np.square(std)
     return ts.types["sensor_msgs/msg/NavSatFix"](
-        header=header(ts, t), status=st(status=status, service=1), latitude=lat, longitude=lon, altitude=alt,
-        position_covariance=cov, position_covariance_type=0 if std is None else 2,
+        header=header(ts, t),
+        status=st(status=status, service=1),
+        latitude=lat,
+        longitude=lon,
+        altitude=alt,
+        position_covariance=cov,
+        position_covariance_type=0 if std is None else 2,
     )
 
 
@@ -239,11 +250,15 @@ def test_topic_detection_and_errors(tmp_path: Path, kind: str) -> None:
         open_survey(only_clouds)
     assert str(err.value).startswith(str(only_clouds))
 
-    two = custom_bag(tmp_path / name, kind, {
-        "/a/points": ("sensor_msgs/msg/PointCloud2", clouds),
-        "/b/points": ("sensor_msgs/msg/PointCloud2", other),
-        "/fix": ("sensor_msgs/msg/NavSatFix", fixes),
-    })
+    two = custom_bag(
+        tmp_path / name,
+        kind,
+        {
+            "/a/points": ("sensor_msgs/msg/PointCloud2", clouds),
+            "/b/points": ("sensor_msgs/msg/PointCloud2", other),
+            "/fix": ("sensor_msgs/msg/NavSatFix", fixes),
+        },
+    )
     with pytest.raises(SitemapError, match=r"several PointCloud2 topics \(/a/points, /b/points\): choose one with cloud_topic$") as several:
         open_survey(two)
     # the library names its parameter; `sitemap register` words it as its option
@@ -270,8 +285,7 @@ def test_corrupt_message_skipped_and_bad_stamps(tmp_path: Path) -> None:
     good[2] = cloud_msg(ts, 10.2, b"\0" * 7, [("x", 0, 7), ("y", 4, 7), ("z", 8, 7)], 12, 5)  # data too short
     good[3] = cloud_msg(ts, 10.3, b"", [("x", 0, 7), ("y", 4, 7), ("z", 8, 7)], 12, 0)  # empty cloud
     fixes = [fix_msg(ts, 10.0 + 0.2 * i, 0, (1, 1, 2)) for i in range(3)]
-    bag = open_survey(custom_bag(tmp_path / "c", "ros2-sqlite3", {
-        "/p": ("sensor_msgs/msg/PointCloud2", good), "/f": ("sensor_msgs/msg/NavSatFix", fixes)}))
+    bag = open_survey(custom_bag(tmp_path / "c", "ros2-sqlite3", {"/p": ("sensor_msgs/msg/PointCloud2", good), "/f": ("sensor_msgs/msg/NavSatFix", fixes)}))
     assert [s.index for s in bag.sweeps()] == [0, 1]
     reasons = dict(bag.skipped)
     assert "corrupt PointCloud2" in reasons[f"{tmp_path / 'c'}:/p#2"]

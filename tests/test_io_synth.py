@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sitemap.io.bagwrite import write_bag
 from sitemap.io import open_survey
+from sitemap.io.bagwrite import write_bag
 from sitemap.io.survey import check_time_overlap
 
 FORMATS = ("pcd", "pcd-ascii", "ply", "las", "laz", "bin")
@@ -25,8 +25,14 @@ def synth(tmp_path_factory):
     truths = {}
     for fmt in FORMATS:
         cfg = SynthConfig(
-            duration_s=2.0, beams=16, columns=256, sweep_period_s=0.5, scan_format=fmt,
-            design_kml=False, timestamps_txt=fmt == "ply", time_offset_s=0.02,
+            duration_s=2.0,
+            beams=16,
+            columns=256,
+            sweep_period_s=0.5,
+            scan_format=fmt,
+            design_kml=False,
+            timestamps_txt=fmt == "ply",
+            time_offset_s=0.02,
             faults=FAULTS if fmt == "laz" else None,
         )
         truths[fmt] = make_survey(root / fmt, cfg, world=world)

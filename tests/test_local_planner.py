@@ -156,8 +156,22 @@ def test_eq6_prefers_the_zone_by_the_permanent_dump_and_eq8_the_lowest_ground():
     dirt = np.zeros((n, n))
     dirt[(X > 4.0) & (Y > 3.0)] = 0.8  # a pile on the upper right
     cfg = LocalPlannerConfig(deposit_clearance=0.0)
-    opts = dump_options(X=X, Y=Y, zones=zones, names=["a", "b"], allowed=allowed, dirt=dirt, sdf=sdf, x_dig=(3.0, 1.0),
-                        resolution=0.1, bucket_width=1.0, r_max=7.5, repose_deg=35.0, config=cfg, n_points=3)
+    opts = dump_options(
+        X=X,
+        Y=Y,
+        zones=zones,
+        names=["a", "b"],
+        allowed=allowed,
+        dirt=dirt,
+        sdf=sdf,
+        x_dig=(3.0, 1.0),
+        resolution=0.1,
+        bucket_width=1.0,
+        r_max=7.5,
+        repose_deg=35.0,
+        config=cfg,
+        n_points=3,
+    )
     assert [o.zone for o in opts] == ["b", "a"]
     x, y = opts[0].points[0]
     assert x >= 3.0 and not (x > 3.5 and y > 2.5)  # on the dump, off the pile's filtered footprint
@@ -169,9 +183,22 @@ def test_eq8_points_keep_the_clearance_from_forbidden_cells():
     X, Y = xx + 0.05, yy + 0.05
     allowed = X > 2.0  # forbidden strip on the left
     cfg = LocalPlannerConfig(deposit_clearance=1.5)
-    opts = dump_options(X=X, Y=Y, zones={"z": np.ones((n, n), bool)}, names=["z"], allowed=allowed, dirt=np.zeros((n, n)),
-                        sdf=np.full((n, n), np.inf), x_dig=(0.0, 4.0), resolution=0.1, bucket_width=1.0, r_max=7.5,
-                        repose_deg=35.0, config=cfg, n_points=4)
+    opts = dump_options(
+        X=X,
+        Y=Y,
+        zones={"z": np.ones((n, n), bool)},
+        names=["z"],
+        allowed=allowed,
+        dirt=np.zeros((n, n)),
+        sdf=np.full((n, n), np.inf),
+        x_dig=(0.0, 4.0),
+        resolution=0.1,
+        bucket_width=1.0,
+        r_max=7.5,
+        repose_deg=35.0,
+        config=cfg,
+        n_points=4,
+    )
     assert all(x - 2.0 >= 1.5 - 0.1 for x, _ in opts[0].points)
 
 
@@ -305,8 +332,11 @@ def test_far_permanent_dump_soil_waits_on_neutral_ground():
     # is no-dump. Stands out of the dump's reach put their soil on the neutral ground, and what
     # the surface shows there is what the actions put there minus what was re-handled.
     grid, dig = make_site(
-        [(0, 0, 16, 3)], 0.2, bounds=(-14, -14, 42, 18),
-        codes=[((-8, -9, 22, 13), 3), ((24, -8, 33, 12), 2)], fill_code=6,
+        [(0, 0, 16, 3)],
+        0.2,
+        bounds=(-14, -14, 42, 18),
+        codes=[((-8, -9, 22, 13), 3), ((24, -8, 33, 12), 2)],
+        fill_code=6,
     )
     plan, site, inputs, res, rep = run(grid)
     assert_truth(grid, dig, plan, res, rep, 16 * 3 * 0.2)
@@ -342,10 +372,26 @@ def test_neutral_soil_goes_on_to_a_permanent_dump_in_reach():
 def test_excavation_schema_refuses_a_pose_without_its_reason(tmp_path):
     from planning.local.io import EXCAVATION_SCHEMA_VERSION, from_json, validate
 
-    pose = {"index": 0, "pose": {"x_m": 1.0, "y_m": 2.0, "yaw_rad": 0.0}, "zones": [], "actions": [{"type": "dump", "zone": "back_left", "point_xy": [1.0, 2.0], "volume_m3": 0.5, "duration_s": 9.0}],
-            "volume_dug_m3": 0.5, "volume_dumped_m3": {"back_left": 0.5}, "cycles": 1, "estimated_time_s": 30.0, "reason": "complete"}
-    doc = {"schema_version": EXCAVATION_SCHEMA_VERSION, "generator": {}, "seed": 0, "config": {}, "totals": {},
-           "site": {"crs": {"wkt": "x"}, "grid": {"transform": [0.1, 0, 0, 0, -0.1, 0], "rows": 1, "cols": 1}, "plan": "plan.json"}, "poses": [pose]}
+    pose = {
+        "index": 0,
+        "pose": {"x_m": 1.0, "y_m": 2.0, "yaw_rad": 0.0},
+        "zones": [],
+        "actions": [{"type": "dump", "zone": "back_left", "point_xy": [1.0, 2.0], "volume_m3": 0.5, "duration_s": 9.0}],
+        "volume_dug_m3": 0.5,
+        "volume_dumped_m3": {"back_left": 0.5},
+        "cycles": 1,
+        "estimated_time_s": 30.0,
+        "reason": "complete",
+    }
+    doc = {
+        "schema_version": EXCAVATION_SCHEMA_VERSION,
+        "generator": {},
+        "seed": 0,
+        "config": {},
+        "totals": {},
+        "site": {"crs": {"wkt": "x"}, "grid": {"transform": [0.1, 0, 0, 0, -0.1, 0], "rows": 1, "cols": 1}, "plan": "plan.json"},
+        "poses": [pose],
+    }
     validate(doc)
     del pose["reason"]
     p = tmp_path / "excavation.json"

@@ -41,7 +41,9 @@ def design_kml(side: float, dx: float = 0.0) -> str:
     for name, (a, b, c, d) in (("dig depth=0.5", (x0, y0, x0 + side, y0 + side)), ("dump", (x0, y0 + side + 3, x0 + side, y0 + 2 * side + 3))):
         ring = [(a, b), (c, b), (c, d), (a, d), (a, b)]
         coords = " ".join("{:.9f},{:.9f},0".format(*T.transform(x, y)) for x, y in ring)
-        marks.append(f"<Placemark><name>{name}</name><Polygon><outerBoundaryIs><LinearRing><coordinates>{coords}</coordinates></LinearRing></outerBoundaryIs></Polygon></Placemark>")
+        marks.append(
+            f"<Placemark><name>{name}</name><Polygon><outerBoundaryIs><LinearRing><coordinates>{coords}</coordinates></LinearRing></outerBoundaryIs></Polygon></Placemark>"
+        )
     return '<?xml version="1.0" encoding="UTF-8"?><kml xmlns="http://www.opengis.net/kml/2.2"><Document>' + "".join(marks) + "</Document></kml>\n"
 
 
@@ -62,7 +64,9 @@ def sites(tmp_path_factory) -> Path:
     # both sites, as the convention allows; each site is registered and planned on its own.
     r = subprocess.run(
         [sys.executable, "-m", "pipelines.cli", "synth", str(tmp / "survey"), "--config", str(tmp / "synth.yaml"), "--seed", "2", "--quiet"],
-        cwd=REPO, capture_output=True, text=True,
+        cwd=REPO,
+        capture_output=True,
+        text=True,
     )
     assert r.returncode == 0, r.stderr
     for name, side in (("alpha", 4.0), ("beta", 3.0)):

@@ -5,7 +5,6 @@ registered synthetic survey's map has the intensities and times the survey had."
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
-from shapely.geometry import Point, box
+from shapely.geometry import box
 
 from planning.navigation import NavigationConfig, dug_before, map_from_geometry, plan_leg, plan_leg_on_grid
-from planning.navigation.check import recheck_states, rectangles, resample
+from planning.navigation.check import recheck_states, resample
 from planning.navigation.footprint import FootprintChecker
 from planning.plan import Area, BasePose, Plan
 from planning.workspace import footprint_half_extents, footprint_polygon, points_in_dig_zones
@@ -37,7 +37,9 @@ def _footprints_hit(states: np.ndarray, geom, margin: bool = True) -> np.ndarray
 
 def test_checker_never_accepts_a_footprint_shapely_sees_overlapping_a_blocked_cell():
     rng = np.random.default_rng(7)
-    obstacles = shapely.union_all([box(x, y, x + w, y + h) for x, y, w, h in zip(rng.uniform(-15, 12, 12), rng.uniform(-15, 12, 12), rng.uniform(0.1, 3, 12), rng.uniform(0.1, 3, 12))])
+    obstacles = shapely.union_all(
+        [box(x, y, x + w, y + h) for x, y, w, h in zip(rng.uniform(-15, 12, 12), rng.uniform(-15, 12, 12), rng.uniform(0.1, 3, 12), rng.uniform(0.1, 3, 12))]
+    )
     nav = map_from_geometry((-20, -20, 20, 20), 0.1, obstacles=obstacles)
     check = FootprintChecker(nav, (HL, HW), footprint_half_extents(M, margin=False))
     states = np.column_stack([rng.uniform(-16, 16, 1500), rng.uniform(-16, 16, 1500), rng.uniform(-math.pi, math.pi, 1500)])
@@ -119,8 +121,8 @@ def test_live_grid_call_avoids_a_pile_and_marks_dug_ground():
 
 
 def test_dug_before_is_what_earlier_stands_reach_and_later_ones_do_not():
-    from pyproj import CRS
     from affine import Affine
+    from pyproj import CRS
 
     area = box(0, -6, 30, 6)
     plan = Plan(CRS.from_epsg(32632), Affine(0.1, 0, 0, 0, -0.1, 10), (200, 300), M, areas=[Area(0, area, 0.0, 0.0)])
@@ -276,12 +278,11 @@ def test_an_unsolved_leg_is_named_exit_2_and_nothing_is_written_unless_allow_par
 
 
 def test_old_plan_json_without_paths_still_reads(tmp_path: Path):
-    from planning.io.plan_json import from_json, plan_to_dict
-
-    from tests.test_plan_io import pit_site  # noqa: F401 - same fixtures module
-
-    from pyproj import CRS
     from affine import Affine
+    from pyproj import CRS
+
+    from planning.io.plan_json import from_json, plan_to_dict
+    from tests.test_plan_io import pit_site  # noqa: F401 - same fixtures module
 
     plan = Plan(CRS.from_epsg(32632), Affine(0.1, 0, 0, 0, -0.1, 10), (200, 300), M, areas=[Area(0, box(0, 0, 5, 5), 0.0, 0.0)])
     doc = plan_to_dict(plan)

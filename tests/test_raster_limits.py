@@ -110,7 +110,9 @@ def test_resolution_auto_rasterizes_every_shared_aerial_tile(name, crs):
     assert r.report["crs"]["units"]["horizontal"] == "metre"
     assert 1.0 <= est["points_per_cell"] <= 8.0
     assert r.report["coverage"]["measured_cells"] > 0
-    print(f"{name}: auto {r.report['resolution']['metres']} m, {est['points_per_cell']:.2f} points a cell, covered {r.report['coverage']['covered_fraction']:.2f}")
+    print(
+        f"{name}: auto {r.report['resolution']['metres']} m, {est['points_per_cell']:.2f} points a cell, covered {r.report['coverage']['covered_fraction']:.2f}"
+    )
 
 
 def _bad_files(tmp: Path) -> dict[str, Path]:
@@ -131,7 +133,9 @@ def _bad_files(tmp: Path) -> dict[str, Path]:
     struct.pack_into("<I", z, 107, struct.unpack_from("<I", z, 107)[0] * 10)
     out["more_points.laz"] = bytes(z)
     rng = np.random.default_rng(SEED)  # a metric tile whose header claims max x 1000 km away (byte 179, float64)
-    small = write_las(tmp / "small.las", CRS.from_epsg(32632), 466000 + rng.uniform(0, 20, 500), 5251000 + rng.uniform(0, 20, 500), 540 + rng.uniform(0, 1, 500))
+    small = write_las(
+        tmp / "small.las", CRS.from_epsg(32632), 466000 + rng.uniform(0, 20, 500), 5251000 + rng.uniform(0, 20, 500), 540 + rng.uniform(0, 1, 500)
+    )
     b = bytearray(small.read_bytes())
     struct.pack_into("<d", b, 179, 1466000.0)
     out["huge_bounds.las"] = bytes(b)
@@ -185,7 +189,20 @@ def test_sigterm_removes_the_spill_folder(tmp_path):
     """A read long enough to catch: Autzen at 0.2 m with one worker."""
     site = tmp_path / "site"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "pipelines.cli", "rasterize", str(AERIAL / "autzen_trim.laz"), "--site", str(site), "--resolution", "0.2", "-j", "1", "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pipelines.cli",
+        "rasterize",
+        str(AERIAL / "autzen_trim.laz"),
+        "--site",
+        str(site),
+        "--resolution",
+        "0.2",
+        "-j",
+        "1",
+        "--quiet",
+    ]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120

@@ -9,12 +9,12 @@ import laspy
 import numpy as np
 import pytest
 from pyproj import CRS
+from test_raster_site import AnalyticSite, make_cloud, write_ecef_laz
 from typer.testing import CliRunner
 
 from pipelines.cli import app
 from sitemap.raster.config import RasterConfig
 from sitemap.raster.rasterize import BANDS, rasterize
-from test_raster_site import AnalyticSite, make_cloud, write_ecef_laz
 
 DATA = Path(__file__).parent / "data" / "aerial"
 
@@ -60,7 +60,7 @@ def test_tile_bands_cut_whole_rows_within_the_budget(tmp_path):
     # uneven rows: a dense band of rows in the middle, sparse elsewhere
     rows = np.concatenate([rng.integers(0, T, 3_000), rng.integers(20, 24, 6_000)])
     cells = rows * T + rng.integers(0, T, rows.size)
-    keys = encode(cells, rng.integers(-10**6, 10**6, rows.size))
+    keys = encode(cells, rng.integers(-(10**6), 10**6, rows.size))
     parts = [tmp_path / f"pts_0_0_{k}.bin" for k in range(3)]
     for k, chunk in enumerate(np.array_split(keys, 3)):
         chunk.tofile(parts[k])

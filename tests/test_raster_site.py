@@ -373,7 +373,9 @@ class BlocksSite:
             m = int(density * 0.3 * 2 * (bl + bw) * bh)
             s, v = rng.uniform(0, 2 * (bl + bw), m), rng.uniform(0, 1, m)
             wx = np.where(s < bl, bx - bl / 2 + s, np.where(s < bl + bw, bx + bl / 2, np.where(s < 2 * bl + bw, bx + bl / 2 - (s - bl - bw), bx - bl / 2)))
-            wy = np.where(s < bl, by - bw / 2, np.where(s < bl + bw, by - bw / 2 + (s - bl), np.where(s < 2 * bl + bw, by + bw / 2, by + bw / 2 - (s - 2 * bl - bw))))
+            wy = np.where(
+                s < bl, by - bw / 2, np.where(s < bl + bw, by - bw / 2 + (s - bl), np.where(s < 2 * bl + bw, by + bw / 2, by + bw / 2 - (s - 2 * bl - bw)))
+            )
             walls.append(np.column_stack([wx, wy, self.ground_height(wx, wy) + v * bh]))
         pts = np.vstack([pts, *walls])
         pts += rng.normal(0.0, NOISE, pts.shape)

@@ -28,7 +28,6 @@ import numpy as np
 import pytest
 import shapely
 from pyproj import CRS, Transformer
-
 from test_raster_site import cells_to_enu, top_surface_error, write_ecef_laz
 
 pytestmark = pytest.mark.slow  # ~20-30 s a seed: world, ray casting, rasterize, truth

@@ -168,8 +168,8 @@ def test_bag_without_the_topics(tmp_path):
 
 
 def test_bag_named_topic_missing(tiny_survey, tmp_path):
-    from sitemap.io.bagwrite import write_bag
     from sitemap.io import open_survey
+    from sitemap.io.bagwrite import write_bag
 
     bag = write_bag(open_survey(tiny_survey), tmp_path / "s.bag", "ros1")
     site = tmp_path / "site"

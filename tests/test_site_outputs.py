@@ -114,7 +114,7 @@ def test_site_tif_cog_mask_colour_table_and_one_palette(tmp_path):
     # plan.png and site_layers.kml draw the mask in the same colours.
     from planning.io.plan_png import MASK_COLOURS
 
-    assert {c: MASK_COLOURS[c][1].lower() for c in FIG4} == {c: "#%02x%02x%02x" % rgb for c, rgb in FIG4.items()}
+    assert {c: MASK_COLOURS[c][1].lower() for c in FIG4} == {c: "#{:02x}{:02x}{:02x}".format(*rgb) for c, rgb in FIG4.items()}
     ns = "{http://www.opengis.net/kml/2.2}"
     root = safe_parse(str(site / "site_layers.kml")).getroot()
     folder_colour = {}

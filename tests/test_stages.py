@@ -19,11 +19,27 @@ def test_site_files_are_the_contract_names():
     sd = SiteDir(Path("S"))
     # the site-directory contract (README's file table)
     expected = {
-        "map_laz": "map.laz", "trajectory_csv": "trajectory.csv", "register_report": "register_report.json",
-        "terrain_tif": "terrain.tif", "terrain_png": "terrain.png", "rasterize_report": "rasterize_report.json",
-        "site_tif": "site.tif", "site_png": "site.png", "site_layers_kml": "site_layers.kml", "layers_report": "layers_report.json",
-        "plan_dir": "plan", "plan_json": "plan/plan.json", "plan_geojson": "plan/plan.geojson", "plan_kml": "plan/plan.kml", "plan_png": "plan/plan.png", "plan_paths": "plan/paths.json",
-        "asdug_tif": "asdug.tif", "excavation_json": "plan/excavation.json", "excavation_png": "plan/excavation.png", "excavation_gif": "plan/excavation.gif", "excavate_report": "excavate_report.json",
+        "map_laz": "map.laz",
+        "trajectory_csv": "trajectory.csv",
+        "register_report": "register_report.json",
+        "terrain_tif": "terrain.tif",
+        "terrain_png": "terrain.png",
+        "rasterize_report": "rasterize_report.json",
+        "site_tif": "site.tif",
+        "site_png": "site.png",
+        "site_layers_kml": "site_layers.kml",
+        "layers_report": "layers_report.json",
+        "plan_dir": "plan",
+        "plan_json": "plan/plan.json",
+        "plan_geojson": "plan/plan.geojson",
+        "plan_kml": "plan/plan.kml",
+        "plan_png": "plan/plan.png",
+        "plan_paths": "plan/paths.json",
+        "asdug_tif": "asdug.tif",
+        "excavation_json": "plan/excavation.json",
+        "excavation_png": "plan/excavation.png",
+        "excavation_gif": "plan/excavation.gif",
+        "excavate_report": "excavate_report.json",
         "site_mask_tif": "site_mask.tif",
     }
     assert set(expected) <= set(SITE_FILES)  # stages may add files; these are the contract's

@@ -68,7 +68,9 @@ def test_spacings_come_from_the_profile():
     w = math.sqrt(7.5**2 - 1.25**2)
     assert 2 * w - 0.15 <= lane_spacing(m) <= 2 * w
     # No literals: a smaller machine gets smaller spacings.
-    small = MachineProfile(zones=[z.model_copy(update={"r_min": z.r_min / 2, "r_max": z.r_max / 2}) for z in m.zones], footprint=Footprint(length=2.5, width=1.5))
+    small = MachineProfile(
+        zones=[z.model_copy(update={"r_min": z.r_min / 2, "r_max": z.r_max / 2}) for z in m.zones], footprint=Footprint(length=2.5, width=1.5)
+    )
     assert pose_spacing(small) == pytest.approx(1.25)
     assert lane_spacing(small) == pytest.approx(lane_spacing(m) / 2, abs=0.1)
 

@@ -243,9 +243,7 @@ class _BuildingIndex:
         return [self.polys[i] for i in self.tree.query(region, predicate="intersects")]
 
 
-def crop_site(
-    dataset: str, site_id: str, window_lonlat: BaseGeometry, index: _BuildingIndex, crs: CRS, cfg: DatasetConfig | None = None
-) -> BenchSite:
+def crop_site(dataset: str, site_id: str, window_lonlat: BaseGeometry, index: _BuildingIndex, crs: CRS, cfg: DatasetConfig | None = None) -> BenchSite:
     """A crops / exterior-crops site from one crop window."""
     cfg = cfg or DatasetConfig()
     window = project(window_lonlat, crs)

@@ -238,7 +238,9 @@ def evaluate(site: BenchSite, poses: np.ndarray, machine: MachineProfile, cfg: M
     )
 
 
-def coverage_ceiling(site: BenchSite, machine: MachineProfile, resolution: float = 0.1, headings: int = 16, margin: bool = True, max_cells: int = 16_000_000) -> float:
+def coverage_ceiling(
+    site: BenchSite, machine: MachineProfile, resolution: float = 0.1, headings: int = 16, margin: bool = True, max_cells: int = 16_000_000
+) -> float:
     """The most the paper's coverage can be on ``site``: the fraction of dig cells within
     ``R_max`` of some stand whose footprint (with the safety margin if ``margin``) lies
     on the map, clear of obstacles, at one of ``headings`` headings. Ground no such stand

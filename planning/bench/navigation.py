@@ -8,7 +8,6 @@ solved leg is re-checked independently with shapely footprints at 0.05 m steps
 
 from __future__ import annotations
 
-import math
 import statistics
 from collections.abc import Callable
 from typing import Any
@@ -89,7 +88,12 @@ def summarize_navigation(results: list[dict[str, Any]]) -> dict[str, Any] | None
     times = [leg["time_s"] for leg in legs]
     ratios = [leg["length_m"] / leg["reeds_shepp_m"] for leg in legs if leg["solved"] and leg["reeds_shepp_m"]]
     rrt = [leg for leg in legs if leg["method"] == "rrtstar"]
-    failures = [{"site": r["id"], "from": leg["from"], "to": leg["to"], "reason": leg["reason"]} for r in results for leg in (r.get("navigation") or {}).get("per_leg", []) if not leg["solved"]]
+    failures = [
+        {"site": r["id"], "from": leg["from"], "to": leg["to"], "reason": leg["reason"]}
+        for r in results
+        for leg in (r.get("navigation") or {}).get("per_leg", [])
+        if not leg["solved"]
+    ]
     return {
         "sites": sum("navigation" in r for r in results),
         "legs": len(legs),
@@ -101,7 +105,9 @@ def summarize_navigation(results: list[dict[str, Any]]) -> dict[str, Any] | None
         "direct_legs": sum(leg["method"] == "direct" for leg in legs),
         "rrtstar_legs": len(rrt),
         "rrtstar_plan_time_s": {"median": statistics.median([x["time_s"] for x in rrt]) if rrt else None},
-        "rrtstar_length_over_reeds_shepp": {"median": statistics.median([x["length_m"] / x["reeds_shepp_m"] for x in rrt if x["solved"]]) if any(x["solved"] for x in rrt) else None},
+        "rrtstar_length_over_reeds_shepp": {
+            "median": statistics.median([x["length_m"] / x["reeds_shepp_m"] for x in rrt if x["solved"]]) if any(x["solved"] for x in rrt) else None
+        },
         "failures": failures,
     }
 
@@ -118,8 +124,6 @@ def reference_run(site: BenchSite, poses: np.ndarray, machine: MachineProfile, i
     leg_nav = nav.crop(leg_bounds(start, goal, machine, cfg)).with_dug(dug_before(plan, i + 1, leg_bounds(start, goal, machine, cfg)), cfg.dug_tolerance_m)
     r = plan_leg(leg_nav, start, goal, machine, cfg)
     return {"solved": r.solved, "length_m": r.length_m, "cost": r.cost, "time_s": r.time_s}
-
-
 
 
 def reference_ratios(

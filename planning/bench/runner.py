@@ -175,9 +175,7 @@ def _mean_std(values: list[float]) -> dict[str, float | None]:
     return {"mean": float(np.mean(v)), "std": float(np.std(v))}
 
 
-def summarize(
-    results: list[dict[str, Any]], dataset: str, spec: RunSpec, attribution: str | None = None, source: str | None = None
-) -> dict[str, Any]:
+def summarize(results: list[dict[str, Any]], dataset: str, spec: RunSpec, attribution: str | None = None, source: str | None = None) -> dict[str, Any]:
     """The benchmark result of one dataset (CONTRACTS.md §5 keys first).
 
     Means and standard deviations are over the successful sites, as digbench

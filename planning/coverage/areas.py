@@ -153,10 +153,7 @@ def regions_from_grid(
     warnings: list[str] = []
     n_unknown = int((unknown & (mask == DIG)).sum())
     if n_unknown:
-        warnings.append(
-            f"{n_unknown * res * res:.1f} m² of the dig area has no elevation data; it is planned as dug "
-            "but no base pose stands on it"
-        )
+        warnings.append(f"{n_unknown * res * res:.1f} m² of the dig area has no elevation data; it is planned as dug but no base pose stands on it")
     parts = []
     for p in shapely.get_parts(dig):
         if not isinstance(p, Polygon) or p.is_empty:

@@ -35,7 +35,17 @@ from planning.workspace import footprint_half_extents, lane_spacing, points_in_d
 from sitemap.machine import MachineProfile
 
 
-def assemble_plan(site: LocalSite, machine: MachineProfile, config: PlannerConfig, final: FinalSequence, stands: list, order: list[int], crs, grid_transform: Affine | None, grid_shape: tuple[int, int] | None) -> Plan:  # noqa: ANN001 - crs: anything pyproj reads
+def assemble_plan(
+    site: LocalSite,
+    machine: MachineProfile,
+    config: PlannerConfig,
+    final: FinalSequence,
+    stands: list,
+    order: list[int],
+    crs,
+    grid_transform: Affine | None,
+    grid_shape: tuple[int, int] | None,
+) -> Plan:  # noqa: ANN001 - crs: anything pyproj reads
     """The Plan: areas, cells, lanes and base poses in the CRS's coordinates (execution
     order), each pose's dig patch, the warnings of every stage and the metrics."""
     plans, areas, ox, oy = final.plans, site.areas, site.ox, site.oy
@@ -86,7 +96,9 @@ def _assemble(plan: Plan, areas, plans: list[ThetaPlan], stands, order, ox, oy, 
             )
         for c in tp.skipped:  # too narrow for the footprint: no lanes, not visited
             cell_id[c] = len(plan.cells)
-            plan.cells.append(Cell(id=cell_id[c], area_id=aid, polygon=affinity.translate(tp.cells[c], ox, oy), corners=[_pt(q, ox, oy) for q in tp.corners[c]]))
+            plan.cells.append(
+                Cell(id=cell_id[c], area_id=aid, polygon=affinity.translate(tp.cells[c], ox, oy), corners=[_pt(q, ox, oy) for q in tp.corners[c]])
+            )
         first = tp.patterns[0]
         corners0 = tp.corners[first.cell]
         area = Area(

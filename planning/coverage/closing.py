@@ -183,7 +183,7 @@ def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, dire
             cands = []
             for yo in yaw_offsets:
                 for d in np.arange(directions) * (2 * math.pi / directions):
-                    for r in (radii if abs(yo) < fz.angle_max else side_radii):
+                    for r in radii if abs(yo) < fz.angle_max else side_radii:
                         cx, cy = gx + r * math.cos(d), gy + r * math.sin(d)
                         cands.append((cx, cy, math.atan2(gy - cy, gx - cx) + yo))
             cands = np.asarray(cands)

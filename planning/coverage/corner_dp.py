@@ -132,7 +132,9 @@ def evaluate_run(run: LaneRun, *args, **kwargs) -> RunEval:  # noqa: ANN002, ANN
     return evaluate_runs([run], *args, **kwargs)[0]
 
 
-def _blocked(run: LaneRun, alpha: float, truncate: bool, hit_static: np.ndarray, hit_dug: np.ndarray) -> tuple[RunEval, slice | None, list[tuple[str, float, float]]]:
+def _blocked(
+    run: LaneRun, alpha: float, truncate: bool, hit_static: np.ndarray, hit_dug: np.ndarray
+) -> tuple[RunEval, slice | None, list[tuple[str, float, float]]]:
     """The run after its footprint tests: infeasible when blocked mid-lane, else the
     span of free stands kept and the blocked ends to pull in (end, inner, outer)."""
     ev = RunEval(run=run, alpha=alpha, u=run.u)

@@ -29,7 +29,9 @@ from planning.workspace import footprint_half_extents
 from sitemap.machine import MachineProfile
 
 
-def replan_on_earlier_areas(site: LocalSite, machine: MachineProfile, config: PlannerConfig, objective: CoverageObjective, plans: list, stands: list, order: list[int]) -> tuple[list, list]:
+def replan_on_earlier_areas(
+    site: LocalSite, machine: MachineProfile, config: PlannerConfig, objective: CoverageObjective, plans: list, stands: list, order: list[int]
+) -> tuple[list, list]:
     """Re-plan every area (in execution order) whose stands' footprints overlap an area
     dug before it, with that ground as a blocker, at its best orientations found before.
     An area whose re-plan is infeasible for collisions keeps its plan (the metrics count
@@ -56,7 +58,9 @@ def replan_on_earlier_areas(site: LocalSite, machine: MachineProfile, config: Pl
     return plans, stands
 
 
-def repair_cross_area(site: LocalSite, machine: MachineProfile, config: PlannerConfig, objective: CoverageObjective, plans: list, stands: list, order: list[int]) -> tuple[list, list]:
+def repair_cross_area(
+    site: LocalSite, machine: MachineProfile, config: PlannerConfig, objective: CoverageObjective, plans: list, stands: list, order: list[int]
+) -> tuple[list, list]:
     """Re-plan areas whose stands are on their own ground that an earlier *area's* stand
     reaches (and no later stand reaches again): close buildings' dig zones overlap.
 
@@ -81,7 +85,9 @@ def repair_cross_area(site: LocalSite, machine: MachineProfile, config: PlannerC
             x0, y0, x1, y1 = areas[a].bounds
             near = (prior[:, 0] > x0 - reach) & (prior[:, 0] < x1 + reach) & (prior[:, 1] > y0 - reach) & (prior[:, 1] < y1 + reach)
             prior = prior[near]
-            check = DigOrderCheck(machine, areas[a], config.coverage_sample_m, config.dug_check_shrink_m, config.dug_check_margin_m, config.dug_check_sure_margin_m)
+            check = DigOrderCheck(
+                machine, areas[a], config.coverage_sample_m, config.dug_check_shrink_m, config.dug_check_margin_m, config.dug_check_sure_margin_m
+            )
             check.set_prior(prior)
             if check.base is not None and check.stands_on_dug(own, check.reach(own))[0].any():
                 before = unary_union([areas[b] for b in order[:n]])

@@ -22,7 +22,6 @@ import numpy as np
 import shapely
 from shapely import affinity
 from shapely.geometry import MultiPolygon, Polygon
-from shapely.ops import unary_union
 
 from planning.coverage.geometry import robust, union_all
 

@@ -153,7 +153,7 @@ def add_gap_stands(
         iy, ix = np.nonzero(labels[win] == k + 1)
         phi = _principal_axis(ix, iy)
         w_yaws = np.concatenate([yaws, phi + np.arange(4) * (math.pi / 2)])
-        w_kernels, w_fp, w_under = _kernels(machine, cfg.sample_m, w_yaws[len(yaws):], audit.shrink)
+        w_kernels, w_fp, w_under = _kernels(machine, cfg.sample_m, w_yaws[len(yaws) :], audit.shrink)
         w_kernels, w_fp, w_under = kernels + w_kernels, fp_kernels + w_fp, under_kernels + w_under
         # Positions within reach of the patch: its bounding box grown by the kernel.
         r0, r1 = max(0, win[0].start - half), min(ras.shape[0], win[0].stop + half)

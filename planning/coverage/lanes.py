@@ -194,7 +194,9 @@ def cell_lanes(cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: f
                 a = float(np.min(-xh[sel] + hi)) if sel.any() else 0.0
                 b = float(np.max(-xl[sel] + lo)) if sel.any() else 0.0
                 u = -_poses(a, b, profile.spacing)
-            pair.append(LaneRun(lane=k, direction=d, v=v, u=u, xl=xl[sel], xh=xh[sel], fill=fill[sel], lo=lo, hi=hi, dv=dv, band=(ymin + sp * k, ymin + sp * (k + 1))))
+            pair.append(
+                LaneRun(lane=k, direction=d, v=v, u=u, xl=xl[sel], xh=xh[sel], fill=fill[sel], lo=lo, hi=hi, dv=dv, band=(ymin + sp * k, ymin + sp * (k + 1)))
+            )
         runs.append((pair[0], pair[1]))
     return CellLanes(alpha=alpha, cell_lane=p, spacing=sp, runs=runs, shift=shift)
 

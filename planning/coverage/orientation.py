@@ -119,8 +119,7 @@ def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = N
             fallback = (n_bad, tp)
     n_bad, best = fallback
     best.warnings.append(
-        f"area {ctx.area_id}: {n_bad} base pose(s) may stand on ground an earlier pose can dig; "
-        "the local planner must leave that ground to later poses"
+        f"area {ctx.area_id}: {n_bad} base pose(s) may stand on ground an earlier pose can dig; the local planner must leave that ground to later poses"
     )
     return best
 
@@ -133,7 +132,7 @@ def _infeasible(ctx: AreaContext, tried: list[ThetaPlan]) -> PlanningInfeasible:
     for c, _, _ in fails:
         counts[c] = counts.get(c, 0) + 1
     constraint = max(counts, key=lambda k: (counts[k], k == "dumping"))
-    ex = next((t for t in tried if t.dp.failure and t.dp.failure[0] == constraint))
+    ex = next(t for t in tried if t.dp.failure and t.dp.failure[0] == constraint)
     _, cell, lane = ex.dp.failure
     what = {
         "dumping": f"no pose of the lane reaches a permanent dump area, even with the lane extended by up to {ctx.config.max_lane_extension_m:g} m",

@@ -134,7 +134,9 @@ def plan_site(site: SiteGrid, machine: MachineProfile, config: PlannerConfig) ->
         if e.constraint != "collision" or not regions.unknown_share:
             raise
         wrapped = PlanningInfeasible(
-            e.area_id, e.lane_id, e.constraint,
+            e.area_id,
+            e.lane_id,
+            e.constraint,
             f"{e.message}; {100 * regions.unknown_share:.0f} % of the ground within reach of the dig areas has no "
             f"elevation data and is not stood on (scan gaps up to plan.bridge_scan_gaps_m = {config.bridge_scan_gaps_m:g} m "
             "are bridged): survey the site more densely",

@@ -325,7 +325,9 @@ def _passing(
     return ok
 
 
-def _trim_ends(ctx: AreaContext, p: Pattern, last: np.ndarray, offset: int, dug_before: Blocker, max_drops: int = 12, drop_lanes: bool = False) -> Pattern | None:
+def _trim_ends(
+    ctx: AreaContext, p: Pattern, last: np.ndarray, offset: int, dug_before: Blocker, max_drops: int = 12, drop_lanes: bool = False
+) -> Pattern | None:
     """``p`` with the end stands of its lanes that stand on ground only earlier stands
     reach dropped (first or last stand of a lane, repeatedly), or None if a stand in
     the middle of a lane does, a lane would lose every stand or dumping fails."""

@@ -127,7 +127,7 @@ class StandSequence:
         pat = pats[k]
         g0 = int(self.ends[p - 1]) if p > 0 else 0
         p0, j = g0, i - g0
-        for ri, r in enumerate(pat.runs):
+        for r in pat.runs:
             if j < len(r.u):
                 break
             j -= len(r.u)

@@ -74,7 +74,9 @@ class AreaContext:
         if self.objective is None:
             self.objective = CoverageObjective.of(self.machine, cfg)
         self.phi = main_axis(self.polygon)
-        self.dig_check = DigOrderCheck(self.machine, self.polygon, cfg.coverage_sample_m, cfg.dug_check_shrink_m, cfg.dug_check_margin_m, cfg.dug_check_sure_margin_m)
+        self.dig_check = DigOrderCheck(
+            self.machine, self.polygon, cfg.coverage_sample_m, cfg.dug_check_shrink_m, cfg.dug_check_margin_m, cfg.dug_check_sure_margin_m
+        )
         self.dig_check.set_prior(self.prior)
 
     @property
@@ -191,8 +193,15 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
     else:  # nothing fits anywhere in the area: a true collision infeasibility
         dp = DPResult([], math.inf, 0.0, 0, [], ("collision", skipped[0] if skipped else 0, 0))
     tp = ThetaPlan(
-        theta=theta, cells=cells, corners=corners, order=order, branch_vertices=branch_vertices(tree), dp=dp,
-        candidates=candidates, blockers_after=blockers_after, left=left,
+        theta=theta,
+        cells=cells,
+        corners=corners,
+        order=order,
+        branch_vertices=branch_vertices(tree),
+        dp=dp,
+        candidates=candidates,
+        blockers_after=blockers_after,
+        left=left,
     )
     score_plan(ctx, tp)
     return tp

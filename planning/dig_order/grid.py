@@ -60,7 +60,9 @@ class DigOrderCheck:
     surely reaches it, or else the first that maybe does (:meth:`mark`).
     """
 
-    def __init__(self, machine: MachineProfile, area: BaseGeometry, sample: float = 0.25, shrink: float = 0.1, margin: float = 0.0, sure_margin: float | None = None) -> None:
+    def __init__(
+        self, machine: MachineProfile, area: BaseGeometry, sample: float = 0.25, shrink: float = 0.1, margin: float = 0.0, sure_margin: float | None = None
+    ) -> None:
         from scipy.spatial import cKDTree
 
         self.machine = machine

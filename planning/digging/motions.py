@@ -141,8 +141,12 @@ def grading_sweeps(state: SoilState, pose: tuple[float, float, float], machine: 
     e = 0.5 * dp.grading_expansion
     dr, da = base.r_max - base.r_min, base.angle_max - base.angle_min
     grown = Zone(
-        name=f"{base.name}_grading", angle_min=base.angle_min - e * da, angle_max=base.angle_max + e * da,
-        r_min=max(base.r_min - e * dr, 0.0), r_max=base.r_max + e * dr, dig=True,
+        name=f"{base.name}_grading",
+        angle_min=base.angle_min - e * da,
+        angle_max=base.angle_max + e * da,
+        r_min=max(base.r_min - e * dr, 0.0),
+        r_max=base.r_max + e * dr,
+        dig=True,
     )
     obj = ScoopObjective(state, pose, grown, machine)
     obj.r_stop = max(grown.r_min, dp.r_self_collision)

@@ -83,8 +83,14 @@ class ScoopObjective:
         bx, by, yaw = self.pose
         phi = yaw + theta
         return Sweep(
-            bx + r * math.cos(phi), by + r * math.sin(phi), phi + math.pi, max(r - self.r_stop, 0.0),
-            self.width, self.h_max, self.v_max, self.tan_pen,
+            bx + r * math.cos(phi),
+            by + r * math.sin(phi),
+            phi + math.pi,
+            max(r - self.r_stop, 0.0),
+            self.width,
+            self.h_max,
+            self.v_max,
+            self.tan_pen,
         )
 
     def _band_slice(self, theta: float) -> slice:
@@ -105,8 +111,18 @@ class ScoopObjective:
         yaw = self.pose[2]
         x0, y0 = r * math.cos(phi + yaw), r * math.sin(phi + yaw)
         return sweep_volume(
-            self._px[b], self._py[b], self._avail[b], x0, y0, phi + yaw + math.pi, length,
-            self.width, self.h_max, self.tan_pen, self.v_max, self.res,
+            self._px[b],
+            self._py[b],
+            self._avail[b],
+            x0,
+            y0,
+            phi + yaw + math.pi,
+            length,
+            self.width,
+            self.h_max,
+            self.tan_pen,
+            self.v_max,
+            self.res,
         )
 
     def many(self, r: np.ndarray, theta: np.ndarray) -> np.ndarray:

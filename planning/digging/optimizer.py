@@ -109,7 +109,9 @@ MAXITER = 20
 N_CANDIDATES = 512  # uniform EI candidates; a quarter as many near the incumbent and on the edges each
 
 
-def bayesian_search(obj: ScoopObjective, rng: np.random.Generator, n_init: int = 20, n_iter: int = 10, noise: float = 0.25, n_candidates: int = N_CANDIDATES) -> SearchResult:
+def bayesian_search(
+    obj: ScoopObjective, rng: np.random.Generator, n_init: int = 20, n_iter: int = 10, noise: float = 0.25, n_candidates: int = N_CANDIDATES
+) -> SearchResult:
     """Eq. 7 by GP + expected improvement: ``n_init + n_iter`` objective calls."""
     # 30x30 matrices: BLAS threads only add contention.
     with _blas().limit(limits=1):

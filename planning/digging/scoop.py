@@ -95,7 +95,18 @@ def build_scoop(obj: ScoopObjective, r: float, theta: float, volume: float, *, s
     seg = np.linalg.norm(np.diff(wp, axis=0), axis=1)
     times = np.concatenate([[0.0], np.cumsum(seg)]) / dp.velocity
     return Scoop(
-        zone=obj.zone.name, r=float(r), theta=float(theta), start=(float(sw.x0), float(sw.y0), float(z[0])),
-        waypoints=wp, attitude=att, times=times, expected_volume_m3=float(volume), duration_s=float(times[-1]),
-        sweep=sw, loose_soil=loose, seed=seed, evaluations=int(evaluations), method=method,
+        zone=obj.zone.name,
+        r=float(r),
+        theta=float(theta),
+        start=(float(sw.x0), float(sw.y0), float(z[0])),
+        waypoints=wp,
+        attitude=att,
+        times=times,
+        expected_volume_m3=float(volume),
+        duration_s=float(times[-1]),
+        sweep=sw,
+        loose_soil=loose,
+        seed=seed,
+        evaluations=int(evaluations),
+        method=method,
     )

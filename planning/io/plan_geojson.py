@@ -138,4 +138,3 @@ def write_plan_geojson(plan: Plan, path: str | Path, zones: bool = True) -> Path
     path = Path(path)
     write_text_atomic(path, json.dumps(json_safe(plan_to_geojson(plan, zones)), allow_nan=False) + "\n")
     return path
-

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import math
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -146,7 +146,7 @@ def _generator() -> dict[str, str]:
         ver = version("sitemap")
     except PackageNotFoundError:  # running from a source tree without install
         ver = "0+unknown"
-    return {"name": "sitemap", "version": ver, "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+    return {"name": "sitemap", "version": ver, "created_utc": datetime.now(UTC).isoformat(timespec="seconds")}
 
 
 def _poses(plan: Plan) -> list[dict[str, Any]]:
@@ -187,10 +187,7 @@ def _poses(plan: Plan) -> list[dict[str, Any]]:
                 "cell_id": int(p.cell_id),
                 "lane_id": int(p.lane_id),
                 "drive_direction": DriveDirection(p.drive_direction).value,
-                "zones": [
-                    {"name": name, "dig": bool(flags[name][0]), "dump": bool(flags[name][1]), "polygon": _geom(poly, 3)}
-                    for name, poly in zones.items()
-                ],
+                "zones": [{"name": name, "dig": bool(flags[name][0]), "dump": bool(flags[name][1]), "polygon": _geom(poly, 3)} for name, poly in zones.items()],
                 **_patch(p),
             }
         )

@@ -60,7 +60,15 @@ def plan_to_kml(plan: Plan, zones: bool = True) -> simplekml.Kml:
 
     f_areas = kml.newfolder(name="Dig areas")
     for a in plan.areas:
-        _polygon(f_areas, plan, a.polygon, f"area {a.id}", _kml_colour((120, 80, 40), 50), _kml_colour((90, 50, 20), 255), f"{a.polygon.area:.1f} m², θ = {a.theta:.3f} rad")
+        _polygon(
+            f_areas,
+            plan,
+            a.polygon,
+            f"area {a.id}",
+            _kml_colour((120, 80, 40), 50),
+            _kml_colour((90, 50, 20), 255),
+            f"{a.polygon.area:.1f} m², θ = {a.theta:.3f} rad",
+        )
 
     f_cells = kml.newfolder(name="Cells")
     cmap = colormaps["tab20"]
@@ -72,7 +80,11 @@ def plan_to_kml(plan: Plan, zones: bool = True) -> simplekml.Kml:
     for ln in plan.lanes:
         lon, lat = lonlat(plan.crs, np.array([ln.start[0], ln.end[0]]), np.array([ln.start[1], ln.end[1]]))
         ls = f_lanes.newlinestring(name=f"lane {ln.id}", coords=list(zip(lon.tolist(), lat.tolist())))
-        ls.description = f"cell {ln.cell_id}, {len(ln.pose_ids)} poses" + (", flipped" if ln.flipped else "") + (f", extended {ln.extended_m:.1f} m" if ln.extended_m else "")
+        ls.description = (
+            f"cell {ln.cell_id}, {len(ln.pose_ids)} poses"
+            + (", flipped" if ln.flipped else "")
+            + (f", extended {ln.extended_m:.1f} m" if ln.extended_m else "")
+        )
         ls.altitudemode = simplekml.AltitudeMode.clamptoground
         ls.style.linestyle.color = _kml_colour((255, 255, 255), 255)
         ls.style.linestyle.width = 3
@@ -97,7 +109,9 @@ def plan_to_kml(plan: Plan, zones: bool = True) -> simplekml.Kml:
             pt.style.iconstyle.heading = float(hd)
             pt.style.labelstyle.scale = 0.6
             h = "unknown" if p.height is None else f"{p.height:.2f} m"
-            pt.description = f"lane {p.lane_id}, cell {p.cell_id}, area {p.area_id}; heading {hd:.1f}° true; ground height {h} (ellipsoidal); next: {p.drive_direction}"
+            pt.description = (
+                f"lane {p.lane_id}, cell {p.cell_id}, area {p.area_id}; heading {hd:.1f}° true; ground height {h} (ellipsoidal); next: {p.drive_direction}"
+            )
         if zones:
             f_zones = kml.newfolder(name="Workspace zones")
             f_zones.visibility = 0

@@ -116,15 +116,29 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
             for i, c in enumerate(codes):
                 img[mask == c] = i
             b = site.bounds
-            ax.imshow(img, cmap=ListedColormap([MASK_COLOURS[c][1] for c in codes]), vmin=-0.5, vmax=len(codes) - 0.5,
-                      extent=(b[0] - ox, b[2] - ox, b[1] - oy, b[3] - oy), origin="upper", interpolation="nearest", zorder=0)
+            ax.imshow(
+                img,
+                cmap=ListedColormap([MASK_COLOURS[c][1] for c in codes]),
+                vmin=-0.5,
+                vmax=len(codes) - 0.5,
+                extent=(b[0] - ox, b[2] - ox, b[1] - oy, b[3] - oy),
+                origin="upper",
+                interpolation="nearest",
+                zorder=0,
+            )
             handles += [Patch(color=MASK_COLOURS[c][1], label=MASK_COLOURS[c][0]) for c in codes]
         if "occupancy" in site:
             occ = np.asarray(site["occupancy"], dtype=float)
             if np.nanmax(occ, initial=0) > 0:
                 b = site.bounds
-                ax.imshow(np.where(occ > 0, 1.0, np.nan), cmap=ListedColormap(["#555555"]), extent=(b[0] - ox, b[2] - ox, b[1] - oy, b[3] - oy),
-                          origin="upper", interpolation="nearest", zorder=0.5)
+                ax.imshow(
+                    np.where(occ > 0, 1.0, np.nan),
+                    cmap=ListedColormap(["#555555"]),
+                    extent=(b[0] - ox, b[2] - ox, b[1] - oy, b[3] - oy),
+                    origin="upper",
+                    interpolation="nearest",
+                    zorder=0.5,
+                )
                 handles.append(Patch(color="#555555", label="occupied"))
 
     if obstacles is not None and not obstacles.is_empty:
@@ -148,14 +162,23 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
         front = plan.machine.zone("front") if any(z.name == "front" for z in plan.machine.zones) else None
         if front is not None:
             for p in poses:
-                ax.add_patch(PathPatch(_path(zone_polygon(front, p.x, p.y, p.yaw, 16), ox, oy), facecolor=(0.84, 0.15, 0.16, 0.06), edgecolor="none", zorder=3.5))
+                ax.add_patch(
+                    PathPatch(_path(zone_polygon(front, p.x, p.y, p.yaw, 16), ox, oy), facecolor=(0.84, 0.15, 0.16, 0.06), edgecolor="none", zorder=3.5)
+                )
     for ln in plan.lanes:
         first = by_index.get(ln.pose_ids[0]) if ln.pose_ids else None
         if first is not None:
             for name, poly in workspace_polygons(plan.machine, first.x, first.y, first.yaw, 24).items():
                 ax.add_patch(PathPatch(_path(poly, ox, oy), facecolor="none", edgecolor=ZONE_COLOURS.get(name, "grey"), lw=0.9, ls="--", zorder=4))
-        ax.plot([ln.start[0] - ox, ln.end[0] - ox], [ln.start[1] - oy, ln.end[1] - oy], color=LANE_COLOUR if not ln.flipped else FLIPPED_COLOUR,
-                lw=2.0, alpha=0.6, solid_capstyle="butt", zorder=4.5)
+        ax.plot(
+            [ln.start[0] - ox, ln.end[0] - ox],
+            [ln.start[1] - oy, ln.end[1] - oy],
+            color=LANE_COLOUR if not ln.flipped else FLIPPED_COLOUR,
+            lw=2.0,
+            alpha=0.6,
+            solid_capstyle="butt",
+            zorder=4.5,
+        )
         if ln.dump_point is not None:
             ax.plot([ln.dump_point[0] - ox], [ln.dump_point[1] - oy], marker="v", color="#1f3f9f", ms=7, zorder=7)
     if poses:
@@ -164,13 +187,32 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
         ax.plot(xs, ys, color=DRIVE_COLOUR, lw=0.6, zorder=5)
         if len(poses) <= MAX_FRONT_ZONES and not plan.legs:  # the drive from stand to stand (the legs' paths replace it)
             for a, b in zip(poses, poses[1:]):
-                ax.annotate("", xy=(b.x - ox, b.y - oy), xytext=(a.x - ox, a.y - oy),
-                            arrowprops=dict(arrowstyle="-|>", color=DRIVE_COLOUR, lw=1.0, shrinkA=1, shrinkB=1, mutation_scale=9), zorder=6.5)
+                ax.annotate(
+                    "",
+                    xy=(b.x - ox, b.y - oy),
+                    xytext=(a.x - ox, a.y - oy),
+                    arrowprops=dict(arrowstyle="-|>", color=DRIVE_COLOUR, lw=1.0, shrinkA=1, shrinkB=1, mutation_scale=9),
+                    zorder=6.5,
+                )
         for p in poses:
-            ax.add_patch(PathPatch(_path(footprint_polygon(plan.machine, p.x, p.y, p.yaw, margin=False), ox, oy), facecolor="none", edgecolor="#333333", lw=0.4, zorder=5))
+            ax.add_patch(
+                PathPatch(
+                    _path(footprint_polygon(plan.machine, p.x, p.y, p.yaw, margin=False), ox, oy), facecolor="none", edgecolor="#333333", lw=0.4, zorder=5
+                )
+            )
         L = 0.4 * plan.machine.footprint.length
-        ax.quiver(xs, ys, np.cos([p.yaw for p in poses]) * L, np.sin([p.yaw for p in poses]) * L, angles="xy", scale_units="xy", scale=1,
-                  color="black", width=0.0025, zorder=6)
+        ax.quiver(
+            xs,
+            ys,
+            np.cos([p.yaw for p in poses]) * L,
+            np.sin([p.yaw for p in poses]) * L,
+            angles="xy",
+            scale_units="xy",
+            scale=1,
+            color="black",
+            width=0.0025,
+            zorder=6,
+        )
         ax.plot(xs[:1], ys[:1], "o", color="#2ca02c", ms=6, zorder=7)
     if plan.legs:
         from planning.io.paths_json import runs
@@ -201,7 +243,9 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
     # Axes are offsets from (ox, oy); the labels print it, whatever the title says.
     ax.set_xlabel(f"x [m] from {ox:.1f} ({crs})")
     ax.set_ylabel(f"y [m] from {oy:.1f}")
-    ax.set_title(title or f"{len(plan.base_poses)} base poses, {len(plan.lanes)} lanes, {len(plan.cells)} cells  (origin {ox:.1f}, {oy:.1f} in {crs})", fontsize=9)
+    ax.set_title(
+        title or f"{len(plan.base_poses)} base poses, {len(plan.lanes)} lanes, {len(plan.cells)} cells  (origin {ox:.1f}, {oy:.1f} in {crs})", fontsize=9
+    )
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
     fig.tight_layout()
     return fig

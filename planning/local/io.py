@@ -8,7 +8,7 @@ major version).
 from __future__ import annotations
 
 import json
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -62,7 +62,7 @@ def to_dict(result: ExcavationResult, *, crs, transform, shape, plan_name: str, 
     epsg = crs.to_epsg()
     return {
         "schema_version": EXCAVATION_SCHEMA_VERSION,
-        "generator": {"name": "sitemap", "version": version, "created": datetime.now(timezone.utc).isoformat(timespec="seconds")},
+        "generator": {"name": "sitemap", "version": version, "created": datetime.now(UTC).isoformat(timespec="seconds")},
         "site": {
             "crs": {"wkt": crs.to_wkt(), "epsg": int(epsg) if epsg is not None else None},
             "grid": {"transform": [float(v) for v in tuple(transform)[:6]], "rows": int(shape[0]), "cols": int(shape[1])},

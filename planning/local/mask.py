@@ -21,7 +21,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from planning.local.config import LocalPlannerConfig
 from planning.local.plan_inputs import PoseInputs
 from planning.workspace import points_in_zone
 from sitemap.errors import SitemapError
@@ -53,7 +52,11 @@ class SiteInputs:
         dig = (mask == DIG) & np.isfinite(h0)
         if "target_elevation" not in grid:
             if dig.any():
-                raise SitemapError("has dig cells but no band 'target_elevation' (a dig area with no target); run `sitemap layers` with a depth or elevation on every dig polygon", source)
+                raise SitemapError(
+                    "has dig cells but no band 'target_elevation' (a dig area with no target); "
+                    "run `sitemap layers` with a depth or elevation on every dig polygon",
+                    source,
+                )
             target = h0.copy()
         else:
             target = np.asarray(grid["target_elevation"], dtype=np.float64)

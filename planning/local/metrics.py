@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from planning.local.mask import BOUNDARY, NOGO, NODUMP, SiteInputs
+from planning.local.mask import BOUNDARY, NODUMP, NOGO, SiteInputs
 from planning.local.plan_inputs import PoseInputs
 from planning.local.simulate import ExcavationResult
 

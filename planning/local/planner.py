@@ -230,11 +230,22 @@ class LocalPlanner:
         rs, cs = ws.window
         names = [n for n in self._dump_zone_names() if n not in p.zones or self._zone_done_for_dump(n)]
         return dump_options(
-            X=self.site.X[rs, cs], Y=self.site.Y[rs, cs], zones=ws.zones, names=names, allowed=ws.soil_allowed,
-            dirt=dirt_height(elevation[rs, cs], self.site.elevation0[rs, cs]), sdf=self.site.sdf[rs, cs], x_dig=x_dig,
-            resolution=self.site.grid.resolution, bucket_width=self.machine.digging.bucket_width, r_max=self.machine.r_max,
-            repose_deg=self.config.soil.repose_angle_deg, config=self.config, only=ws.permanent if permanent_only else None,
-            n_points=self.config.dump_attempts if points else 0, clear=self._clear,
+            X=self.site.X[rs, cs],
+            Y=self.site.Y[rs, cs],
+            zones=ws.zones,
+            names=names,
+            allowed=ws.soil_allowed,
+            dirt=dirt_height(elevation[rs, cs], self.site.elevation0[rs, cs]),
+            sdf=self.site.sdf[rs, cs],
+            x_dig=x_dig,
+            resolution=self.site.grid.resolution,
+            bucket_width=self.machine.digging.bucket_width,
+            r_max=self.machine.r_max,
+            repose_deg=self.config.soil.repose_angle_deg,
+            config=self.config,
+            only=ws.permanent if permanent_only else None,
+            n_points=self.config.dump_attempts if points else 0,
+            clear=self._clear,
         )
 
     def _dump_zone_names(self) -> list[str]:
@@ -414,7 +425,17 @@ class LocalPlanner:
             p.bucket = tuple(float(v) for v in motion.waypoints[-1])
         p.loaded = 0.0
         dur = (motion.duration_s if motion else 0.0) + self.config.dump_time_s
-        return Action("dump", p.ws.index, zone, point=(float(pt[0]), float(pt[1])), heading=float(heading), volume_m3=float(vol), motion=motion, duration_s=dur, rehandle=p.loaded_rehandle)
+        return Action(
+            "dump",
+            p.ws.index,
+            zone,
+            point=(float(pt[0]), float(pt[1])),
+            heading=float(heading),
+            volume_m3=float(vol),
+            motion=motion,
+            duration_s=dur,
+            rehandle=p.loaded_rehandle,
+        )
 
     def _trial_dump_ok(self, elevation: np.ndarray, x: float, y: float, heading: float, vol: float) -> bool:
         """Simulate the dump on a copy of its neighbourhood: no soil may reach a forbidden cell."""

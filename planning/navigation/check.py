@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
-from shapely.geometry import box
 from shapely.geometry.base import BaseGeometry
 
 from planning.navigation.occupancy import NavigationMap
@@ -127,5 +126,3 @@ def recheck_states(
     out.collision = int((hit & ~off).sum())
     out.dug = int((on_dug & ~off & ~hit).sum())
     return out
-
-

@@ -22,7 +22,6 @@ from planning.navigation.planner import DIRECT_BLOCKED, LegResult, leg_bounds, p
 from planning.plan import Plan
 from planning.workspace import dig_zone_polygon
 
-
 _ZONES: dict[int, tuple[Plan, list[BaseGeometry], BaseGeometry | None, shapely.STRtree]] = {}
 
 

@@ -62,9 +62,7 @@ class LegResult:
     def as_dict(self) -> dict[str, Any]:
         return {
             "solved": bool(self.solved),
-            "states": [
-                {"x_m": float(s[0]), "y_m": float(s[1]), "yaw_rad": float(s[2]), "reverse": bool(r)} for s, r in zip(self.states, self.reverse)
-            ],
+            "states": [{"x_m": float(s[0]), "y_m": float(s[1]), "yaw_rad": float(s[2]), "reverse": bool(r)} for s, r in zip(self.states, self.reverse)],
             "length_m": None if self.length_m is None else float(self.length_m),
             "cost": None if self.cost is None else float(self.cost),
             "time_s": float(self.time_s),
@@ -236,7 +234,8 @@ def plan_leg(
     (start or goal invalid and on which layer, or no path within the trials).
     ``rrt=False`` tries the direct Reeds–Shepp curve only.
     """
-    from ompl import base as ob, geometric as og
+    from ompl import base as ob
+    from ompl import geometric as og
 
     machine = machine or MachineProfile()
     cfg = cfg or NavigationConfig()
@@ -288,7 +287,8 @@ def plan_leg(
         t_trial = time.perf_counter()
         history: list[tuple[int, float]] = []
 
-        def stop() -> bool:
+        # OMPL calls this with no arguments; the defaults bind this trial's objects.
+        def stop(planner: Any = planner, pdef: Any = pdef, t_trial: float = t_trial, history: list = history) -> bool:
             it = planner.numIterations()
             if it >= cfg.max_iterations or time.perf_counter() - t_trial > cfg.time_budget_s:
                 return True

@@ -42,7 +42,6 @@ def open_survey(
 
         return RosBagSurvey(path, cloud_topic=cloud_topic, gps_topic=gps_topic, config=config)
     raise SitemapError(
-        "unknown survey type: expected a survey directory (scans/, gps.csv), "
-        "a ROS 1 .bag, or a ROS 2 bag (directory, .db3 or .mcap)",
+        "unknown survey type: expected a survey directory (scans/, gps.csv), a ROS 1 .bag, or a ROS 2 bag (directory, .db3 or .mcap)",
         path,
     )

@@ -131,7 +131,8 @@ def _writer(kind: BagKind, path: Path) -> Iterator[tuple[object, object, object]
         with Writer1(path) as w:
             yield w, ts, ts.serialize_ros1
     else:
-        from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
+        from rosbags.rosbag2 import StoragePlugin
+        from rosbags.rosbag2 import Writer as Writer2
 
         ts = get_typestore(Stores.ROS2_HUMBLE)
         plugin = StoragePlugin.MCAP if kind == "ros2-mcap" else StoragePlugin.SQLITE3

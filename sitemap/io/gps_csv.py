@@ -55,9 +55,7 @@ def read_gps_csv(path: str | Path) -> GpsFixes:
     header = [h.strip().lower() for h in next(rows)]
     missing = [c for c in REQUIRED if c not in header]
     if missing:
-        raise SitemapError(
-            f"missing column(s) {', '.join(missing)} (header: {','.join(header)}; need time,lat,lon,alt)", path
-        )
+        raise SitemapError(f"missing column(s) {', '.join(missing)} (header: {','.join(header)}; need time,lat,lon,alt)", path)
     col = {name: header.index(name) for name in (*REQUIRED, *OPTIONAL_STD, "fix") if name in header}
 
     time, lat, lon, h, std, fix = [], [], [], [], [], []

@@ -59,9 +59,7 @@ def decode_pointcloud2(msg: object) -> RawCloud:
             raise ValueError(f"field {name} has unknown datatype {fields[name].datatype}")
         formats.append(order + code)
     step, width, height = int(msg.point_step), int(msg.width), int(msg.height)  # type: ignore[attr-defined]
-    dtype = np.dtype(
-        {"names": wanted, "formats": formats, "offsets": [int(fields[n].offset) for n in wanted], "itemsize": step}
-    )
+    dtype = np.dtype({"names": wanted, "formats": formats, "offsets": [int(fields[n].offset) for n in wanted], "itemsize": step})
     row_step = int(msg.row_step)  # type: ignore[attr-defined]
     data = np.asarray(msg.data, dtype=np.uint8).reshape(-1)  # type: ignore[attr-defined]
     if width * height == 0:

@@ -93,9 +93,7 @@ class SurveyDir(Survey):
         else:
             no_time = [p.name[: -len(p.suffix)] for p in self.files if _stem_time(p) is None]
             if no_time:
-                raise SitemapError(
-                    f"no timestamps.txt and file stem {no_time[0]!r} is not a time in seconds", scans
-                )
+                raise SitemapError(f"no timestamps.txt and file stem {no_time[0]!r} is not a time in seconds", scans)
             self._times = np.array([_stem_time(p) for p in self.files], dtype=np.float64)
             check_strictly_increasing(self._times, "sweep time", scans)
         self.gps = read_gps_csv(self.source / "gps.csv")

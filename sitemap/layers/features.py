@@ -105,9 +105,7 @@ def resolve(design: Design, grid: SiteGrid, cfg: LayersConfig, geoid_factory: Ca
             out.features.append(SiteFeature(role, label, geom, target, name=_bare_name(item)))
     if not any(not f.is_line for f in out.features):
         found = sum(len(i.points) for i in design.items), sum(len(i.lines) for i in design.items)
-        raise SitemapError(
-            f"no polygon in the design (found {found[0]} point(s), {found[1]} line(s)); draw at least one dig polygon", design.path
-        )
+        raise SitemapError(f"no polygon in the design (found {found[0]} point(s), {found[1]} line(s)); draw at least one dig polygon", design.path)
     if not any(f.role is Role.DIG for f in out.features):
         out.warnings.append("the design has no dig area")
     if out.ignored:
@@ -215,8 +213,7 @@ def _target(drawn, written, geom, label, design, cfg, datum, to_grid, to_wgs84, 
         return SurfaceTarget(np.asarray(x), np.asarray(y), h, poly3d, cfg.sloped_surface, cfg.coplanar_tolerance, datum)
     hint = " (its altitudes are relativeToGround; only absolute altitudes give a target)" if drawn.altitude_mode == "relativeToGround" else ""
     raise SitemapError(
-        f"{label}: dig area without a target; write depth=<m> or elevation=<m> in its name or description, "
-        f"or give its vertices absolute altitudes{hint}",
+        f"{label}: dig area without a target; write depth=<m> or elevation=<m> in its name or description, or give its vertices absolute altitudes{hint}",
         design.path,
     )
 
@@ -258,9 +255,7 @@ def _polygon(drawn: DrawnPolygon, to_grid, label: str, design: Design, warnings:
         fixed = shapely.make_valid(poly)
         parts = [g for g in shapely.get_parts(fixed) if g.geom_type in ("Polygon", "MultiPolygon")]
         fixed = shapely.union_all(parts) if parts else Polygon()
-        warnings.append(
-            f"{label}: invalid ring ({reason}) repaired with shapely.make_valid, area {poly.buffer(0).area:.1f} -> {fixed.area:.1f} m²"
-        )
+        warnings.append(f"{label}: invalid ring ({reason}) repaired with shapely.make_valid, area {poly.buffer(0).area:.1f} -> {fixed.area:.1f} m²")
         poly = fixed
     if poly.is_empty or poly.area <= 0:
         raise SitemapError(f"{label}: polygon has no area", design.path)

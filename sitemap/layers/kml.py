@@ -49,7 +49,9 @@ def read_kmz(path: str | Path) -> Design:
                 raise SitemapError("KMZ holds no .kml file", path)
             info = next((i for i in infos if i.filename.lower() == "doc.kml"), infos[0])
             if info.file_size > MAX_KML_BYTES:
-                raise SitemapError(f"{info.filename} in the KMZ is {info.file_size / 1e6:.0f} MB uncompressed; refusing more than {MAX_KML_BYTES / 1e6:.0f} MB", path)
+                raise SitemapError(
+                    f"{info.filename} in the KMZ is {info.file_size / 1e6:.0f} MB uncompressed; refusing more than {MAX_KML_BYTES / 1e6:.0f} MB", path
+                )
             with zf.open(info) as fh:
                 data = fh.read(MAX_KML_BYTES + 1)
     except zipfile.BadZipFile as exc:
@@ -200,9 +202,7 @@ class _Reader:
             if ring is None:
                 raise SitemapError(f"{item.label}: polygon without outerBoundaryIs/LinearRing", self.path)
             inners = [r for ib in _children(el, "innerBoundaryIs") for r in _children(ib, "LinearRing")]
-            item.polygons.append(
-                DrawnPolygon(self.coords(ring, item), [self.coords(r, item) for r in inners], mode)
-            )
+            item.polygons.append(DrawnPolygon(self.coords(ring, item), [self.coords(r, item) for r in inners], mode))
         elif local == "LinearRing":  # a bare ring in a placemark: an area without holes
             item.polygons.append(DrawnPolygon(self.coords(el, item), [], mode))
         elif local == "LineString":

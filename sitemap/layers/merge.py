@@ -175,7 +175,14 @@ def dump_areas(grid: SiteGrid, resolved: Resolved, painted: MaskProduct, cfg: La
     for f, c in zip(resolved.features, painted.cells):
         if f.role in (Role.DUMP, Role.NEUTRAL):
             n = int(np.count_nonzero(flat_mask[c] == ROLE_CODE[f.role]))
-            out.append({"name": f.label, "role": str(f.role), "area_m2": round(n * res_area, 3), "fill_capacity_m3": round(fill_capacity(n, res_area, cfg.pile_height), 3)})
+            out.append(
+                {
+                    "name": f.label,
+                    "role": str(f.role),
+                    "area_m2": round(n * res_area, 3),
+                    "fill_capacity_m3": round(fill_capacity(n, res_area, cfg.pile_height), 3),
+                }
+            )
     return out
 
 

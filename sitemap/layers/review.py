@@ -50,7 +50,9 @@ def site_png(site: SiteGrid, labels: list[tuple[str, float, float]] | None = Non
     for text, x, y in labels or []:
         ax.annotate(text, (x - x0, y - y0), ha="center", va="center", fontsize=8, color="white", fontweight="bold")
     present = [c for c in COLORS if (mask == c).any()]
-    ax.legend(handles=[Patch(color=COLORS[c], label=LABELS[c]) for c in present], loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=3, fontsize=8, frameon=False)
+    ax.legend(
+        handles=[Patch(color=COLORS[c], label=LABELS[c]) for c in present], loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=3, fontsize=8, frameon=False
+    )
     ax.set_xlabel(f"east (m) from {x0:.1f}")
     ax.set_ylabel(f"north (m) from {y0:.1f}")
     ax.set_title(title or f"site layers — {site.crs.name}", fontsize=10)
@@ -96,9 +98,7 @@ def site_kml(site: SiteGrid, dig: list[dict], dig_geometries: list, name: str = 
             for part in shapely.get_parts(poly):
                 if part.geom_type != "Polygon" or part.is_empty:
                     continue
-                pm = folder.newpolygon(
-                    name=LABELS[code], outerboundaryis=lonlat(part.exterior), innerboundaryis=[lonlat(i) for i in part.interiors]
-                )
+                pm = folder.newpolygon(name=LABELS[code], outerboundaryis=lonlat(part.exterior), innerboundaryis=[lonlat(i) for i in part.interiors])
                 pm.altitudemode = simplekml.AltitudeMode.clamptoground
                 pm.style = style
     if dig:

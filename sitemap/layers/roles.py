@@ -70,34 +70,77 @@ BOUNDARY_OVERRIDES: frozenset[MaskCode] = frozenset({MaskCode.OUTSIDE, MaskCode.
 # Spellings, after normalisation (lower case, '-', '_', '.' -> space, spaces collapsed).
 SPELLINGS: dict[Role, tuple[str, ...]] = {
     Role.DIG: (
-        "dig", "digging", "excavate", "excavation", "excavation area", "cut", "pit", "trench",
-        "aushub", "abtrag",  # de
-        "fouille", "déblai", "deblai",  # fr
+        "dig",
+        "digging",
+        "excavate",
+        "excavation",
+        "excavation area",
+        "cut",
+        "pit",
+        "trench",
+        "aushub",
+        "abtrag",  # de
+        "fouille",
+        "déblai",
+        "deblai",  # fr
         "scavo",  # it
     ),
     Role.DUMP: (
-        "dump", "permanent dump", "dump area", "spoil", "fill",
-        "deponie", "schüttung",  # de
-        "dépôt", "remblai",  # fr
+        "dump",
+        "permanent dump",
+        "dump area",
+        "spoil",
+        "fill",
+        "deponie",
+        "schüttung",  # de
+        "dépôt",
+        "remblai",  # fr
         "deposito",  # it
     ),
     Role.NEUTRAL: (
-        "neutral", "temp dump", "temporary dump", "temp storage", "temporary storage", "stockpile",
+        "neutral",
+        "temp dump",
+        "temporary dump",
+        "temp storage",
+        "temporary storage",
+        "stockpile",
         "zwischenlager",  # de
         "dépôt temporaire",  # fr
     ),
     Role.NODUMP: (
-        "nodump", "no dump", "no dumping", "do not dump", "dont dump",
-        "keine deponie", "schüttverbot",  # de
+        "nodump",
+        "no dump",
+        "no dumping",
+        "do not dump",
+        "dont dump",
+        "keine deponie",
+        "schüttverbot",  # de
     ),
     Role.NOGO: (
-        "nogo", "no go", "no go zone", "keep out", "exclusion", "forbidden",
-        "sperrzone", "sperrfläche", "sperrflaeche", "sperrbereich",  # de
-        "interdit", "zone interdite",  # fr
+        "nogo",
+        "no go",
+        "no go zone",
+        "keep out",
+        "exclusion",
+        "forbidden",
+        "sperrzone",
+        "sperrfläche",
+        "sperrflaeche",
+        "sperrbereich",  # de
+        "interdit",
+        "zone interdite",  # fr
     ),
     Role.OBSTACLE: (
-        "obstacle", "fence", "wall", "building", "tree", "pole",
-        "hindernis", "zaun", "mauer", "gebäude",  # de
+        "obstacle",
+        "fence",
+        "wall",
+        "building",
+        "tree",
+        "pole",
+        "hindernis",
+        "zaun",
+        "mauer",
+        "gebäude",  # de
     ),
 }
 

@@ -69,7 +69,10 @@ def _rim_is_plane(labels: np.ndarray, covered: np.ndarray, values: np.ndarray, n
     z = values.ravel()[cell].astype(np.float64)
     first = np.searchsorted(lab, lab)  # pairs are sorted by label: each label's first rim cell
     u, v, w = (rr - rr[first]).astype(np.float64), (cc - cc[first]).astype(np.float64), z - z[first]
-    S = {k: np.bincount(lab, weights=t, minlength=n + 1) for k, t in (("1", np.ones_like(u)), ("u", u), ("v", v), ("uu", u * u), ("vv", v * v), ("uv", u * v), ("w", w), ("uw", u * w), ("vw", v * w))}
+    S = {
+        k: np.bincount(lab, weights=t, minlength=n + 1)
+        for k, t in (("1", np.ones_like(u)), ("u", u), ("v", v), ("uu", u * u), ("vv", v * v), ("uv", u * v), ("w", w), ("uw", u * w), ("vw", v * w))
+    }
     A = np.empty((n + 1, 3, 3))
     A[:, 0, 0], A[:, 0, 1], A[:, 0, 2] = S["1"], S["u"], S["v"]
     A[:, 1, 0], A[:, 1, 1], A[:, 1, 2] = S["u"], S["uu"], S["uv"]
@@ -96,7 +99,12 @@ def fill_holes(values: np.ndarray, holes: np.ndarray, max_cells: int, smoothing_
     known = np.isfinite(values)
     with warnings.catch_warnings():  # a bare array has no georeferencing, and needs none here
         warnings.simplefilter("ignore", NotGeoreferencedWarning)
-        filled = fillnodata(values.astype(np.float64, copy=True), mask=known.astype(np.uint8), max_search_distance=float(max_cells + 1), smoothing_iterations=smoothing_iterations)
+        filled = fillnodata(
+            values.astype(np.float64, copy=True),
+            mask=known.astype(np.uint8),
+            max_search_distance=float(max_cells + 1),
+            smoothing_iterations=smoothing_iterations,
+        )
     return np.where(holes, filled, values)
 
 
@@ -117,7 +125,5 @@ def gaps(covered: np.ndarray, resolution: float) -> dict:
         "count": len(found),
         "cells": int(sum(f[0] for f in found)),
         "area": float(sum(f[0] for f in found) * area),
-        "largest": [
-            {"cells": f[0], "area": f[0] * area, "rows": [int(f[1]), int(f[2])], "cols": [int(f[3]), int(f[4])]} for f in found[:10]
-        ],
+        "largest": [{"cells": f[0], "area": f[0] * area, "rows": [int(f[1]), int(f[2])], "cols": [int(f[3]), int(f[4])]} for f in found[:10]],
     }

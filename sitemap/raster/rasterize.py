@@ -34,11 +34,10 @@ from pyproj import CRS
 from sitemap.errors import SitemapError
 from sitemap.grid import SiteGrid
 from sitemap.machine import MachineProfile
-from sitemap.raster import fill, ground, traversability
+from sitemap.raster import fill, ground, readpass, traversability
+from sitemap.raster.bandunits import terrain_units
 from sitemap.raster.config import RasterConfig
 from sitemap.raster.gridding import CELL_BANDS, cell_statistics, empty_statistics
-from sitemap.raster import readpass
-from sitemap.raster.bandunits import terrain_units
 from sitemap.raster.readpass import ReadJob
 from sitemap.raster.source import APPROX_CUBE_M, CloudSource, Heights, Reprojector, Units, area_of_use_warnings, choose_grid_crs, crs_units, open_cloud
 from sitemap.raster.tiles import Z_BIAS, Z_STEPS, CellBounds, cell_slices, tile_bands
@@ -298,7 +297,7 @@ def _tile_bands(tile, lead, p: TileParams, W, k, elev, ground_, objects, lone, s
         for n in ("count", "strays", "sparse"):
             core[CELL_BANDS.index(n)] = 0.0
     out = np.full((len(BANDS), T, T), np.nan, dtype=np.float32)
-    for k, n in enumerate(("elevation_min", "elevation_max", "count", "stddev")):
+    for n in ("elevation_min", "elevation_max", "count", "stddev"):
         out[BANDS.index(n)] = core[CELL_BANDS.index(n)]
     out[BANDS.index("traversable")] = 0.0
     out[BANDS.index("filled")] = 0.0
@@ -400,7 +399,10 @@ def _run(func: Callable, tiles: list, params: TileParams, workers: int, schedule
 def _bounds_cells(bounds: tuple[float, float, float, float], res: float) -> CellBounds:
     xmin, ymin, xmax, ymax = bounds
     return CellBounds(
-        math.floor(xmin / res), max(math.floor(xmin / res), math.ceil(xmax / res) - 1), math.floor(ymin / res), max(math.floor(ymin / res), math.ceil(ymax / res) - 1)
+        math.floor(xmin / res),
+        max(math.floor(xmin / res), math.ceil(xmax / res) - 1),
+        math.floor(ymin / res),
+        max(math.floor(ymin / res), math.ceil(ymax / res) - 1),
     )
 
 
@@ -547,10 +549,22 @@ def _connect(scheduler: Any) -> Any:
         raise SitemapError(f"scheduler {scheduler}: cannot connect ({exc})", param="scheduler") from None
 
 
-def read_points(inp: RasterInput, cfg: RasterConfig, bounds: tuple[float, float, float, float] | None, work: Path, workers: int, client: Any, progress: Progress | None) -> readpass.ReadSummary:
+def read_points(
+    inp: RasterInput, cfg: RasterConfig, bounds: tuple[float, float, float, float] | None, work: Path, workers: int, client: Any, progress: Progress | None
+) -> readpass.ReadSummary:
     """Step 1: decode, reproject and bin the points into tile files under ``work``, in parallel parts."""
     source = inp.source
-    job = ReadJob(str(source.path), inp.src_crs, inp.grid_crs, inp.res, cfg.tile_cells, cfg.chunk_points, str(work), bounds, inp.reproject.tolerance * inp.units.vertical_m)
+    job = ReadJob(
+        str(source.path),
+        inp.src_crs,
+        inp.grid_crs,
+        inp.res,
+        cfg.tile_cells,
+        cfg.chunk_points,
+        str(work),
+        bounds,
+        inp.reproject.tolerance * inp.units.vertical_m,
+    )
     try:
         spill = readpass.read_all(job, source.point_count, workers, client, (lambda n: progress("read", n, source.point_count)) if progress else None)
     except SitemapError:
@@ -564,12 +578,16 @@ def read_points(inp: RasterInput, cfg: RasterConfig, bounds: tuple[float, float,
         if bounds is not None and spill.outside:
             raise SitemapError(f"all {spill.read} points lie outside bounds {list(bounds)} (grid CRS {inp.grid_crs.name})", source.path, param="bounds")
         if spill.height_out_of_range:
-            raise SitemapError(f"heights beyond +-{Z_BIAS / Z_STEPS:.0f} {inp.units.vertical_name}s after reprojection; is the CRS right?", source.path, param="crs")
+            raise SitemapError(
+                f"heights beyond +-{Z_BIAS / Z_STEPS:.0f} {inp.units.vertical_name}s after reprojection; is the CRS right?", source.path, param="crs"
+            )
         raise SitemapError("no point has finite coordinates after reprojection", source.path)
     return spill
 
 
-def compute_bands(spill: readpass.ReadSummary, params: TileParams, workers: int, client: Any, progress: Progress | None, timings: dict[str, float]) -> BandsProduct:
+def compute_bands(
+    spill: readpass.ReadSummary, params: TileParams, workers: int, client: Any, progress: Progress | None, timings: dict[str, float]
+) -> BandsProduct:
     """Steps 2 and 3: the cells of every tile holding points, then the bands of every grid
     tile within reach of data (hole filling can reach one tile over)."""
     T = params.tile_cells
@@ -656,7 +674,16 @@ def rasterize(
         cb = _bounds_cells(bounds, inp.res) if bounds is not None else spill.bounds
         assert cb is not None
         params = TileParams(
-            str(work), T, max(1, math.ceil(halo / T)), halo, cfg.resolution, inp.units.vertical_m, cfg, machine, (cb.i_min, cb.i_max, cb.j_min, cb.j_max), group_tiles(halo, T)
+            str(work),
+            T,
+            max(1, math.ceil(halo / T)),
+            halo,
+            cfg.resolution,
+            inp.units.vertical_m,
+            cfg,
+            machine,
+            (cb.i_min, cb.i_max, cb.j_min, cb.j_max),
+            group_tiles(halo, T),
         )
         bands = compute_bands(spill, params, workers, client, progress, timings)
         t2 = time.perf_counter()
@@ -688,7 +715,9 @@ def _scheduler_name(scheduler: Any, workers: int) -> str:
 
 
 # -- the report, from the products --------------------------------------------------------
-def build_report(inp: RasterInput, cfg: RasterConfig, spill: readpass.ReadSummary, bands: BandsProduct, grid: SiteGrid, run: dict[str, Any], timings: dict[str, float]) -> dict[str, Any]:
+def build_report(
+    inp: RasterInput, cfg: RasterConfig, spill: readpass.ReadSummary, bands: BandsProduct, grid: SiteGrid, run: dict[str, Any], timings: dict[str, float]
+) -> dict[str, Any]:
     """rasterize_report.json's content (the CLI adds outputs and write timings)."""
     rows, cols = grid.shape
     report: dict[str, Any] = {

@@ -69,7 +69,19 @@ class ReadSummary:
     approx_cubes_failed: int = 0
     approx_max_check_error: float = 0.0
 
-    _SUMS = ("read", "non_finite", "outside", "height_out_of_range", "points", "chunks", "parts", "approx_points", "approx_exact_points", "approx_cubes", "approx_cubes_failed")
+    _SUMS = (
+        "read",
+        "non_finite",
+        "outside",
+        "height_out_of_range",
+        "points",
+        "chunks",
+        "parts",
+        "approx_points",
+        "approx_exact_points",
+        "approx_cubes",
+        "approx_cubes_failed",
+    )
 
     def merge(self, other: ReadSummary) -> None:
         for name in self._SUMS:

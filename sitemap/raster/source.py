@@ -270,7 +270,9 @@ def choose_grid_crs(source: CloudSource, requested: str | None, vertical: str | 
         try:
             grid = utm_crs_for(lat, lon)
         except ValueError:
-            raise SitemapError(f"the cloud's centre (lon {lon:.4f}, lat {lat:.4f}) has no UTM zone; is its CRS right? else set crs", source.path, param="crs") from None
+            raise SitemapError(
+                f"the cloud's centre (lon {lon:.4f}, lat {lat:.4f}) has no UTM zone; is its CRS right? else set crs", source.path, param="crs"
+            ) from None
         reason = f"UTM zone of the cloud's centroid ({why})"
     src3d, heights = source_heights(source, src, vertical)
     return src3d, grid, reason, heights
@@ -289,14 +291,20 @@ def source_heights(source: CloudSource, src: CRS, vertical: str | None) -> tuple
         z_unit = ("metre", 1.0)  # degrees say nothing about z; LAS practice for lon/lat files is metres
     if vertical is not None and vertical.strip():
         if three_d:
-            raise SitemapError(f"vertical_crs: the file's CRS '{src.name}' is 3-D (its heights are ellipsoidal already); leave vertical_crs unset", source.path, param="vertical_crs")
+            raise SitemapError(
+                f"vertical_crs: the file's CRS '{src.name}' is 3-D (its heights are ellipsoidal already); leave vertical_crs unset",
+                source.path,
+                param="vertical_crs",
+            )
         if vertical.strip().lower() == "ellipsoidal":
             return horizontal, Heights(ELLIPSOIDAL, f"ellipsoidal ({z_unit[0]})", "vertical_crs", z_unit[1])
         vcs = parse_user_crs(vertical, "vertical_crs")
         if vcs.is_compound:
             vcs = vcs.sub_crs_list[1]
         if not vcs.is_vertical:
-            raise SitemapError(f"vertical_crs: '{vcs.name}' is not a vertical CRS (give e.g. EPSG:5773 for EGM96 heights, or 'ellipsoidal')", param="vertical_crs")
+            raise SitemapError(
+                f"vertical_crs: '{vcs.name}' is not a vertical CRS (give e.g. EPSG:5773 for EGM96 heights, or 'ellipsoidal')", param="vertical_crs"
+            )
         return compound(horizontal, vcs), Heights(ELLIPSOIDAL, vcs.name, "vertical_crs")
     if src.is_geocentric:
         return src, Heights(ELLIPSOIDAL, "ellipsoidal (geocentric)", source.crs_record)
@@ -440,7 +448,10 @@ class Reprojector:
         if self.two_step:
             text += f"; then {self._horizontal_step().description}"
         if self.approximate:
-            text += f"; interpolated linearly (an affine map per {APPROX_CUBE_M:g} m cube of control points), checked against it at each cube's corners and centre to {self.tolerance:g} {crs_units(self.grid).vertical_name} per cube (exact where exceeded)"
+            text += (
+                f"; interpolated linearly (an affine map per {APPROX_CUBE_M:g} m cube of control points), checked against it at each cube's "
+                f"corners and centre to {self.tolerance:g} {crs_units(self.grid).vertical_name} per cube (exact where exceeded)"
+            )
         return text
 
     def _approx(self):

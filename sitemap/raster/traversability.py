@@ -84,9 +84,7 @@ def step(elevation: np.ndarray, w: int) -> np.ndarray:
     return np.where(valid, hi - lo, np.nan)
 
 
-def traversable(
-    slope: np.ndarray, step_: np.ndarray, rough: np.ndarray, hag: np.ndarray, limits: TraversabilityLimits, unit_m: float = 1.0
-) -> np.ndarray:
+def traversable(slope: np.ndarray, step_: np.ndarray, rough: np.ndarray, hag: np.ndarray, limits: TraversabilityLimits, unit_m: float = 1.0) -> np.ndarray:
     """1 where every limit holds, 0 elsewhere (unknown cells are not traversable)."""
     with np.errstate(invalid="ignore"):
         ok = (

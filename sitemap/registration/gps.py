@@ -44,7 +44,9 @@ def fix_sigmas(std: np.ndarray, fix: np.ndarray, cfg: GpsConfig) -> np.ndarray:
     std = np.array(std, dtype=np.float64).reshape(-1, 3)
     fix = np.asarray(fix)
     default = np.where(
-        (fix == FIXED)[:, None], np.array(cfg.default_std_fixed), np.where((fix == FLOAT)[:, None], np.array(cfg.default_std_float), np.array(cfg.default_std_single))
+        (fix == FIXED)[:, None],
+        np.array(cfg.default_std_fixed),
+        np.where((fix == FLOAT)[:, None], np.array(cfg.default_std_float), np.array(cfg.default_std_single)),
     )
     floor = np.where(fix == FIXED, cfg.floor_fixed_m, np.where(fix == FLOAT, cfg.floor_float_m, cfg.floor_single_m))
     std = np.where(np.isfinite(std) & (std > 0.0), std, default)
@@ -124,9 +126,7 @@ class GpsAttachment:
     """The two bracketing fixes (indices into GpsMeasurements)."""
 
 
-def interpolate(
-    meas: GpsMeasurements, active: np.ndarray, times: np.ndarray, max_gap_s: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def interpolate(meas: GpsMeasurements, active: np.ndarray, times: np.ndarray, max_gap_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """GPS at ``times`` between the two active fixes around each: (enu, sigma, ok, bracketing fix indices)."""
     times = np.atleast_1d(np.asarray(times, dtype=np.float64))
     n = times.size

@@ -156,9 +156,7 @@ class KeyframeGraph:
         return np.stack([result.atPose3(X(k)).matrix() for k in range(len(self.odom))])
 
 
-def odometry_breaks(
-    odom: np.ndarray, gps: list[GpsAttachment], A: np.ndarray, lever_arm: np.ndarray, cfg: GraphConfig
-) -> list[tuple[int, float]]:
+def odometry_breaks(odom: np.ndarray, gps: list[GpsAttachment], A: np.ndarray, lever_arm: np.ndarray, cfg: GraphConfig) -> list[tuple[int, float]]:
     """Odometry steps between consecutive keyframes that GPS contradicts: (k, mismatch m).
 
     With the rough alignment ``A``, the offset between the odometry's antenna and GPS

@@ -59,15 +59,7 @@ def deskew(preprocessor, sweep: Sweep, motion: np.ndarray | None, dt: float | No
     """
     empty = np.empty(0, dtype=np.float64)
     times = sweep.times
-    if (
-        not enabled
-        or motion is None
-        or not dt
-        or dt <= 0.0
-        or times is None
-        or times.shape[0] != sweep.points.shape[0]
-        or sweep.points.shape[0] == 0
-    ):
+    if not enabled or motion is None or not dt or dt <= 0.0 or times is None or times.shape[0] != sweep.points.shape[0] or sweep.points.shape[0] == 0:
         return preprocessor.preprocess(sweep.points, empty, np.eye(4))
     t0, t1 = float(times.min()), float(times.max())
     if t1 - t0 <= 1e-6:
@@ -91,18 +83,13 @@ class RangeKeeper:
 
         self.min_range, self.max_range = float(kiss_config.data.min_range), float(kiss_config.data.max_range)
         # -1 and 1e30: every point passes, so output row k is input row k.
-        self.unlimited = Preprocessor(
-            max_range=1e30, min_range=-1.0, deskew=kiss_config.data.deskew, max_num_threads=kiss_config.registration.max_num_threads
-        )
+        self.unlimited = Preprocessor(max_range=1e30, min_range=-1.0, deskew=kiss_config.data.deskew, max_num_threads=kiss_config.registration.max_num_threads)
 
     def deskew(self, sweep: Sweep, motion: np.ndarray | None, dt: float | None, enabled: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(points as :func:`deskew` returns them, boolean index of the kept input points)."""
         empty = np.empty(0, dtype=np.float64)
         times = sweep.times
-        plain = (
-            not enabled or motion is None or not dt or dt <= 0.0 or times is None
-            or times.shape[0] != sweep.points.shape[0] or sweep.points.shape[0] == 0
-        )
+        plain = not enabled or motion is None or not dt or dt <= 0.0 or times is None or times.shape[0] != sweep.points.shape[0] or sweep.points.shape[0] == 0
         t0, t1 = (0.0, 0.0) if plain else (float(times.min()), float(times.max()))
         if plain or t1 - t0 <= 1e-6:
             pts = self.unlimited.preprocess(sweep.points, empty, np.eye(4)) if sweep.points.shape[0] else np.empty((0, 3))

@@ -153,8 +153,7 @@ def georeference(
     atts = to_keyframes(meas, active, run.times[kf], cfg.gps.max_gap_s)
     if len(atts) < 3:
         raise SitemapError(
-            f"GPS reaches only {len(atts)} keyframes within the sweeps' times "
-            f"{run.times[0]:.3f}..{run.times[-1]:.3f}; at least 3 are needed to georeference",
+            f"GPS reaches only {len(atts)} keyframes within the sweeps' times {run.times[0]:.3f}..{run.times[-1]:.3f}; at least 3 are needed to georeference",
             survey.gps.source or str(survey.source),
         )
     enu = np.stack([a.enu for a in atts])
@@ -293,7 +292,9 @@ def odometry_pass(
         raise SitemapError(f"fewer than 2 usable sweeps ({len(times)} of {n})", survey.source)
     if keyframes[-1] != len(times) - 1:
         keyframes.append(len(times) - 1)
-    return OdometryRun(np.array(times), np.stack(poses), np.array(sweep_times), np.array(indices), np.array(keyframes), submaps, dropped, path, reseeded, guided)
+    return OdometryRun(
+        np.array(times), np.stack(poses), np.array(sweep_times), np.array(indices), np.array(keyframes), submaps, dropped, path, reseeded, guided
+    )
 
 
 class GpsGuess:
@@ -446,7 +447,9 @@ def _stats(res: np.ndarray) -> dict[str, Any]:
     }
 
 
-def _report(survey: Survey, cfg: RegisterConfig, geo: Georeferenced, run: OdometryRun, n_voxels: int, n_points: int, timings: dict[str, float]) -> dict[str, Any]:
+def _report(
+    survey: Survey, cfg: RegisterConfig, geo: Georeferenced, run: OdometryRun, n_voxels: int, n_points: int, timings: dict[str, float]
+) -> dict[str, Any]:
     frame, meas, active, graph, attempts, breaks, rounds = geo.frame, geo.meas, geo.active, geo.graph, geo.attempts, geo.breaks, geo.rounds
     enu_poses = geo.poses
     span = (float(run.times[0]), float(run.times[-1]))  # reference times (GPS is matched to these)
@@ -484,14 +487,17 @@ def _report(survey: Survey, cfg: RegisterConfig, geo: Georeferenced, run: Odomet
                 "residual_m": np.linalg.norm(res[rejected], axis=1).round(3).tolist(),
             },
             "outages_bridged": [
-                {"start": round(a, 3), "end": round(b, 3), "duration_s": round(b - a, 3)}
-                for a, b in outages(meas.time[used], *span, cfg.gps.outage_min_s)
+                {"start": round(a, 3), "end": round(b, 3), "duration_s": round(b - a, 3)} for a, b in outages(meas.time[used], *span, cfg.gps.outage_min_s)
             ],
             "residuals_used": _stats(res[used]),
             "rejection_rounds": rounds,
         },
         "odometry_breaks": [
-            {"time_from": round(float(run.times[run.keyframes[k]]), 3), "time_to": round(float(run.times[run.keyframes[k + 1]]), 3), "gps_mismatch_m": round(m, 3)}
+            {
+                "time_from": round(float(run.times[run.keyframes[k]]), 3),
+                "time_to": round(float(run.times[run.keyframes[k + 1]]), 3),
+                "gps_mismatch_m": round(m, 3),
+            }
             for k, m in breaks
         ],
         "loops": {
@@ -503,7 +509,14 @@ def _report(survey: Survey, cfg: RegisterConfig, geo: Georeferenced, run: Odomet
                 for lc in graph.loops
             ],
             "rejected": [
-                {"i": a.i, "j": a.j, "fitness": round(a.fitness, 4), "rmse": round(a.rmse, 4), "correction_m": round(a.correction_m, 3), "correction_deg": round(a.correction_deg, 3)}
+                {
+                    "i": a.i,
+                    "j": a.j,
+                    "fitness": round(a.fitness, 4),
+                    "rmse": round(a.rmse, 4),
+                    "correction_m": round(a.correction_m, 3),
+                    "correction_deg": round(a.correction_deg, 3),
+                }
                 for a in attempts
                 if not a.accepted
             ],

@@ -122,7 +122,7 @@ def _line_pm(world: SiteWorld, name: str, role: str, line: LineString, indent: i
 
 def _point_pm(world: SiteWorld, name: str, xy: tuple[float, float], indent: int) -> str:
     t = "\t" * indent
-    (lon, lat), = _lonlat(world, np.array([xy]))
+    ((lon, lat),) = _lonlat(world, np.array([xy]))
     return (
         f"{t}<Placemark>\n"
         f"{t}\t<name>{escape(name)}</name>\n"

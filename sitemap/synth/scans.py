@@ -84,7 +84,7 @@ def write_las(path: Path, points: np.ndarray, intensity: np.ndarray, times: np.n
     header.generating_software = "sitemap synth"
     header.system_identifier = "sitemap synthetic LiDAR"
     # A fixed date (from the sweep time) keeps the files byte-identical for a seed.
-    header.creation_date = dt.datetime.fromtimestamp(sweep_time, tz=dt.timezone.utc).date()
+    header.creation_date = dt.datetime.fromtimestamp(sweep_time, tz=dt.UTC).date()
     if times is not None:
         header.add_extra_dim(laspy.ExtraBytesParams(name="time", type=np.float32, description="s after sweep time"))
     las = laspy.LasData(header)
@@ -105,9 +105,7 @@ def write_bin(path: Path, points: np.ndarray, intensity: np.ndarray) -> None:
         tmp.write_bytes(rec.tobytes())
 
 
-def write_scan(
-    path: Path, fmt: str, points: np.ndarray, intensity: np.ndarray, times: np.ndarray | None, sweep_time: float
-) -> None:
+def write_scan(path: Path, fmt: str, points: np.ndarray, intensity: np.ndarray, times: np.ndarray | None, sweep_time: float) -> None:
     """Write one sweep in ``fmt`` (a key of SCAN_FORMATS)."""
     if fmt == "pcd":
         write_pcd(path, points, intensity, times)

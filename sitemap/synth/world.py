@@ -451,9 +451,7 @@ def build_world(config: WorldConfig | None = None) -> SiteWorld:
     block_info = []
     for b in cfg.blocks:
         yaw = math.radians(b.yaw_deg)
-        fp = translate(
-            rotate(box(-b.length / 2, -b.width / 2, b.length / 2, b.width / 2), yaw, origin=(0, 0), use_radians=True), b.x, b.y
-        )
+        fp = translate(rotate(box(-b.length / 2, -b.width / 2, b.length / 2, b.width / 2), yaw, origin=(0, 0), use_radians=True), b.x, b.y)
         bx, by = np.asarray(fp.exterior.coords).T
         g0 = float(np.min(zg(bx, by)))
         z0 = g0 + b.z_base - (_SINK_M if b.z_base == 0 else 0.0)

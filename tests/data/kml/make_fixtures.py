@@ -64,7 +64,7 @@ def rect(x0, y0, x1, y1):
 
 def coords(ring, alt=None, sep=" ", two=False):
     out = []
-    for i, (x, y) in enumerate(ring):
+    for x, y in ring:
         lon, lat = ll(x, y)
         a = 0 if alt is None else (alt(x, y) if callable(alt) else alt)
         out.append(f"{lon:.8f},{lat:.8f}" if two else f"{lon:.8f},{lat:.8f},{a:g}" if not callable(alt) else f"{lon:.8f},{lat:.8f},{a:.3f}")
@@ -143,11 +143,13 @@ def nested() -> None:
         return 491.0 - 0.1 * (x - 32.03)
 
     def line(pts, ind):
-        return f"{ind}<LineString>\n{ind}\t<tessellate>1</tessellate>\n{ind}\t<coordinates>\n{ind}\t\t{coords(pts)}\n{ind}\t</coordinates>\n{ind}</LineString>\n"
+        return (
+            f"{ind}<LineString>\n{ind}\t<tessellate>1</tessellate>\n{ind}\t<coordinates>\n{ind}\t\t{coords(pts)}\n{ind}\t</coordinates>\n{ind}</LineString>\n"
+        )
 
     gps = ll(1.0, 1.0)
     kml = HEAD + "\t<name>Verschachtelt</name>\n" + STYLE
-    kml += '\t<gx:Tour>\n\t\t<name>Rundflug</name>\n\t\t<gx:Playlist/>\n\t</gx:Tour>\n'
+    kml += "\t<gx:Tour>\n\t\t<name>Rundflug</name>\n\t\t<gx:Playlist/>\n\t</gx:Tour>\n"
     kml += "\t<Folder>\n\t\t<name>Baustelle Nord</name>\n"
     kml += "\t\t<Folder>\n\t\t\t<name>dig</name>\n\t\t\t<Folder>\n\t\t\t\t<name>Etappe 1</name>\n"
     kml += "\t\t\t\t<Placemark>\n\t\t\t\t\t<name>Pit A depth=2</name>\n" + polygon(pit_a, [hole], ind="\t\t\t\t\t") + "\t\t\t\t</Placemark>\n"
@@ -162,7 +164,11 @@ def nested() -> None:
     kml += polygon(heap, gxmode="clampToSeaFloor", ind="\t\t\t\t") + "\t\t\t</Placemark>\n\t\t</Folder>\n"
     kml += "\t\t<Placemark>\n\t\t\t<name>temp dump</name>\n" + polygon(temp, ind="\t\t\t", sep="\n\t\t\t\t\t\t\t", two=True) + "\t\t</Placemark>\n"
     kml += "\t\t<Placemark>\n\t\t\t<name>No_Dump Zufahrt</name>\n" + polygon(nodump, ind="\t\t\t", sep="\t") + "\t\t</Placemark>\n"
-    kml += "\t\t<Folder>\n\t\t\t<name>Sperrzone</name>\n\t\t\t<Placemark>\n\t\t\t\t<name>Trafostation</name>\n" + polygon(trafo, ind="\t\t\t\t") + "\t\t\t</Placemark>\n\t\t</Folder>\n"
+    kml += (
+        "\t\t<Folder>\n\t\t\t<name>Sperrzone</name>\n\t\t\t<Placemark>\n\t\t\t\t<name>Trafostation</name>\n"
+        + polygon(trafo, ind="\t\t\t\t")
+        + "\t\t\t</Placemark>\n\t\t</Folder>\n"
+    )
     kml += "\t\t<Placemark>\n\t\t\t<name><![CDATA[Container & Kran <no-go>]]></name>\n\t\t\t<MultiGeometry>\n" + polygon(container, ind="\t\t\t\t")
     kml += f"\t\t\t\t<Point>\n\t\t\t\t\t<coordinates>{ll(4.0, 32.0)[0]:.8f},{ll(4.0, 32.0)[1]:.8f},0</coordinates>\n\t\t\t\t</Point>\n\t\t\t</MultiGeometry>\n\t\t</Placemark>\n"
     kml += "\t\t<Placemark>\n\t\t\t<name>Zaun Süd</name>\n" + line(fence, "\t\t\t") + "\t\t</Placemark>\n"
@@ -186,7 +192,9 @@ def nested() -> None:
 
 
 def _placemark(name: str, ring, ind: str = "\t\t") -> str:
-    return f"{ind}<Placemark>\n{ind}\t<name>{name}</name>\n{ind}\t<styleUrl>#m_ylw-pushpin</styleUrl>\n" + polygon(ring, ind=ind + "\t") + f"{ind}</Placemark>\n"
+    return (
+        f"{ind}<Placemark>\n{ind}\t<name>{name}</name>\n{ind}\t<styleUrl>#m_ylw-pushpin</styleUrl>\n" + polygon(ring, ind=ind + "\t") + f"{ind}</Placemark>\n"
+    )
 
 
 def _folder(name: str, placemarks: list[str]) -> str:
