@@ -105,7 +105,7 @@ def _truth_map(case: Case, cache, cfg):
 
 def run_variant(case: Case, cfg, mode: str, survey_override: dict | None, odo_cache: dict, work: Path) -> dict:
     """One variant end to end; ``odo_cache`` keeps odometry passes by their settings."""
-    from sitemap.io.survey import open_survey
+    from sitemap.io import open_survey
     from sitemap.registration.gps import anchor_frame, measurements
     from sitemap.registration.odometry import Odometry, to_sweep_times
     from sitemap.registration.pipeline import (
@@ -190,7 +190,7 @@ def ablation(work: Path, only: list[str] | None = None, log=print) -> list[dict]
                 cfg = RegisterConfig.model_validate(over)
                 survey_override = None
                 if sv and sv.get("perturb"):
-                    from sitemap.io.survey import open_survey
+                    from sitemap.io import open_survey
 
                     c = open_survey(case.dir).config
                     survey_override = {

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import pytest
 
-from sitemap.io.survey import open_survey
+from sitemap.io import open_survey
 from sitemap.registration import register
 from sitemap.synth import GpsFaults, SynthConfig, make_survey
 from sitemap.synth.score import registration_errors
