@@ -1,6 +1,6 @@
 """Same plans before and after a change: dump the benchmark plans, compare two dumps.
 
-    python -m bench.compare_plans dump OUT.jsonl [--set subset|foundations] [--workers N]
+    python -m bench.compare_plans dump OUT.jsonl [--set subset|foundations] [--workers N] [--milp-time-limit S]
     python -m bench.compare_plans compare BEFORE.jsonl AFTER.jsonl [--common]
 
 ``dump`` plans the sites of the planner benchmark (``subset``: the default run of
@@ -16,7 +16,8 @@ number of poses, the same ids, positions within 1 mm, yaws within 1e-6 rad and t
 same scores (exit status 1 otherwise). Run the ``dump`` of the code before a change
 from a copy of that code (``git worktree add`` or ``git archive``), since plans are
 made lazily as the run goes. The planner is deterministic except for its MILP time
-limit (``milp_time_limit_s``): on a loaded machine a spanning tree can differ.
+limit (``milp_time_limit_s``, 1 s): on a loaded machine HiGHS can stop early and a
+spanning tree differ; ``--milp-time-limit 1000`` takes that out of a comparison.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def _sites(which: str) -> list[Any]:
     return bench_sites("foundations", None, None, True)[0]
 
 
-def plan_row(site: Any, planner: str, opt: bool) -> dict[str, Any]:
+def plan_row(site: Any, planner: str, opt: bool, milp_time_limit_s: float | None = None) -> dict[str, Any]:
     """One site planned and scored, as a JSON-ready row."""
     import numpy as np
 
@@ -50,7 +51,8 @@ def plan_row(site: Any, planner: str, opt: bool) -> dict[str, Any]:
     from planning.config import PlannerConfig
     from sitemap.machine import MachineProfile
 
-    machine, cfg = MachineProfile(), PlannerConfig(optimize_orientation=opt)
+    extra = {} if milp_time_limit_s is None else {"milp_time_limit_s": milp_time_limit_s}
+    machine, cfg = MachineProfile(), PlannerConfig(optimize_orientation=opt, **extra)
     row: dict[str, Any] = {"dataset": site.dataset, "id": site.id, "planner": planner, "opt": opt}
     t0 = time.perf_counter()
     try:
@@ -73,8 +75,8 @@ def plan_row(site: Any, planner: str, opt: bool) -> dict[str, Any]:
     return row
 
 
-def dump(out: str, which: str, workers: int) -> None:
-    jobs = [(s, p, o) for s in _sites(which) for p, o in SPECS[which]]
+def dump(out: str, which: str, workers: int, milp_time_limit_s: float | None = None) -> None:
+    jobs = [(s, p, o, milp_time_limit_s) for s in _sites(which) for p, o in SPECS[which]]
     print(f"{len(jobs)} plans", file=sys.stderr)
     with open(out, "w", encoding="utf-8") as f, ProcessPoolExecutor(workers) as ex:
         for fut in [ex.submit(plan_row, *j) for j in jobs]:  # in the sites' order
@@ -134,13 +136,14 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("out")
     d.add_argument("--set", choices=sorted(SPECS), default="subset")
     d.add_argument("--workers", type=int, default=1)
+    d.add_argument("--milp-time-limit", type=float, default=None, help="the planner's milp_time_limit_s (default: the configuration's)")
     c = sub.add_parser("compare")
     c.add_argument("before")
     c.add_argument("after")
     c.add_argument("--common", action="store_true", help="compare only the plans both dumps hold")
     args = ap.parse_args(argv)
     if args.cmd == "dump":
-        dump(args.out, args.set, args.workers)
+        dump(args.out, args.set, args.workers, args.milp_time_limit)
         return 0
     return compare(args.before, args.after, args.common)
 
