@@ -1,0 +1,134 @@
+"""Where the bucket's soil goes: dump-zone choice (eq. 6), dump points (eq. 8) and the spill check.
+
+:class:`DumpSelection` holds the :class:`planning.local.planner.LocalPlanner` methods
+that pick and check a dump; it uses the planner's site, machine, config and pose state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from affine import Affine
+
+from planning.digging import air_motion
+from planning.local.dumping import DumpOption, dirt_height, dump_options
+from planning.local.state import Action
+from planning.soil import SoilState, apply_dump
+from sitemap.errors import SitemapError
+from sitemap.grid import SiteGrid
+
+SPILL_TOLERANCE = 1e-3  # m: a trial dump raising a forbidden cell above its lowest so far by more is rejected
+
+
+class DumpSelection:
+    """Dump choice for the local planner (mixed into :class:`planning.local.planner.LocalPlanner`)."""
+
+    def _has_room(self, elevation: np.ndarray, x_dig: tuple[float, float], permanent_only: bool = False, points: bool = False) -> list[DumpOption]:
+        p = self.pose
+        ws = p.ws
+        rs, cs = ws.window
+        names = [n for n in self._dump_zone_names() if n not in p.zones or self._zone_done_for_dump(n)]
+        return dump_options(
+            X=self.site.X[rs, cs],
+            Y=self.site.Y[rs, cs],
+            zones=ws.zones,
+            names=names,
+            allowed=ws.soil_allowed,
+            dirt=dirt_height(elevation[rs, cs], self.site.elevation0[rs, cs]),
+            sdf=self.site.sdf[rs, cs],
+            x_dig=x_dig,
+            resolution=self.site.grid.resolution,
+            bucket_width=self.machine.digging.bucket_width,
+            r_max=self.machine.r_max,
+            repose_deg=self.config.soil.repose_angle_deg,
+            config=self.config,
+            only=ws.permanent if permanent_only else None,
+            n_points=self.config.dump_attempts if points else 0,
+            clear=self._clear,
+        )
+
+    def _dump_zone_names(self) -> list[str]:
+        """Dump zones, and dig zones whose digging at this pose is over (the front sides "dig, or
+        dump earlier soil"; a front zone with nothing to dig takes soil the same way)."""
+        extra = [n for n in self.order if n not in self.dump_zones]
+        return [n for n in self.dump_zones + extra if n in self.dump_zones or self._zone_done_for_dump(n)]
+
+    def _zone_done_for_dump(self, name: str) -> bool:
+        """A dig zone takes soil only once its digging at this pose is over."""
+        p = self.pose
+        z = p.zones.get(name)
+        if z is None or z.cells == 0:
+            return True
+        i = self.order.index(name)
+        return z.ended is not None or i < p.zone_i
+
+    def _dump(self, elevation: np.ndarray) -> Action:
+        p = self.pose
+        scoop = p.last_scoop
+        x_dig = scoop.end[:2] if scoop is not None else p.ws.pose[:2]
+        opts = self._has_room(elevation, x_dig, permanent_only=p.loaded_rehandle, points=True)
+        vol = p.loaded
+        for opt in opts:
+            for x, y in opt.points:
+                heading = math.atan2(y - p.ws.pose[1], x - p.ws.pose[0])
+                if self._trial_dump_ok(elevation, x, y, heading, vol):
+                    a = self._dump_action(elevation, opt.zone, (x, y), heading, vol)
+                    a.deposit = self._trial
+                    return a
+        # No point takes the soil without a spill: the pose ends and the bucket's soil goes back
+        # into its own cut (the ground as it was before the dig).
+        p.corner.append("no_dump_zone_with_room")
+        p.phase = "done"
+        pt = scoop.start[:2] if scoop is not None else p.ws.pose[:2]
+        heading = math.atan2(pt[1] - p.ws.pose[1], pt[0] - p.ws.pose[0])
+        a = self._dump_action(elevation, scoop.zone if scoop else None, pt, heading, vol)
+        a.reason = "returned into its cut: no dump zone with room"
+        a.deposit = self._undo
+        return a
+
+    def _dump_action(self, elevation: np.ndarray, zone: str | None, pt: tuple[float, float], heading: float, vol: float) -> Action:
+        p = self.pose
+        motion = None
+        if p.last_scoop is not None:
+            view = SoilState(self.site.grid, elevation, self._tv, self._loose)
+            motion = air_motion(view, p.ws.pose, p.last_scoop.end, pt, self.machine)
+            p.bucket = tuple(float(v) for v in motion.waypoints[-1])
+        p.loaded = 0.0
+        dur = (motion.duration_s if motion else 0.0) + self.config.dump_time_s
+        return Action(
+            "dump",
+            p.ws.index,
+            zone,
+            point=(float(pt[0]), float(pt[1])),
+            heading=float(heading),
+            volume_m3=float(vol),
+            motion=motion,
+            duration_s=dur,
+            rehandle=p.loaded_rehandle,
+        )
+
+    def _trial_dump_ok(self, elevation: np.ndarray, x: float, y: float, heading: float, vol: float) -> bool:
+        """Simulate the dump on a copy of its neighbourhood: no soil may reach a forbidden cell."""
+        cfg = self.config.soil
+        reach = cfg.dump_truncate_sigma * max(cfg.dump_sigma_along, cfg.dump_sigma_across) + 0.5 * self.machine.digging.bucket_width + 2.0
+        g = self.site.grid
+        rows, cols = g.shape
+        (r0,), (c0,) = g.rowcol(np.array([x - reach]), np.array([y + reach]))
+        (r1,), (c1,) = g.rowcol(np.array([x + reach]), np.array([y - reach]))
+        rs = slice(int(np.clip(r0, 0, rows)), int(np.clip(r1 + 1, 0, rows)))
+        cs = slice(int(np.clip(c0, 0, cols)), int(np.clip(c1 + 1, 0, cols)))
+        sub_grid = SiteGrid(g.crs, g.transform @ Affine.translation(cs.start, rs.start), (rs.stop - rs.start, cs.stop - cs.start))
+        h = elevation[rs, cs]
+        sub = SoilState(sub_grid, h.copy(), np.full(h.shape, np.inf), dirt_height(h, self.site.elevation0[rs, cs]))
+        try:
+            apply_dump(sub, x, y, heading, vol, self.machine.digging.bucket_width, cfg)
+        except SitemapError:
+            return False
+        self._trial = (rs, cs, sub.elevation, sub.loose)
+        forbidden = ~self._allowed[rs, cs]
+        # Against each cell's lowest surface so far (the original ground off the dig area), so
+        # Gaussian tails below the tolerance cannot add up over many dumps.
+        with np.errstate(invalid="ignore"):
+            rise = np.where(np.isfinite(h), sub.elevation - self._floor[rs, cs], 0.0)
+        return not np.any((rise > SPILL_TOLERANCE) & forbidden)
