@@ -18,9 +18,9 @@ import numpy as np
 import shapely
 
 from planning.local.config import LocalPlannerConfig
-from planning.local.mask import DUMP, NEUTRAL, OUTSIDE, SiteInputs
+from planning.local.mask import DUMP, NEUTRAL, OUTSIDE, SiteInputs, Workspace
 from planning.local.plan_inputs import PoseInputs
-from planning.local.planner import LocalPlanner
+from planning.local.planner import Action, LocalPlanner
 from planning.soil import SoilState, apply_dump, apply_scoop
 from planning.workspace import footprint_polygon
 from sitemap.machine import MachineProfile
@@ -72,6 +72,96 @@ def _stand_check(site: SiteInputs, state: SoilState, machine: MachineProfile, po
     return bool(np.any(d > STAND_TOLERANCE)), bool(np.any(d < -STAND_TOLERANCE))
 
 
+def _zone_summaries(machine: MachineProfile, ws: Workspace, planner: LocalPlanner) -> list[dict]:
+    """Per machine zone: its cells in the workspace, what it may dig and dump, the volume to dig."""
+    zones = []
+    for z in machine.zones:
+        cells = ws.zones[z.name]
+        zones.append(
+            {
+                "name": z.name,
+                "dig": bool(z.dig),
+                "dump": bool(z.dump),
+                "cells": int(cells.sum()),
+                "dig_cells": int((cells & ws.patch).sum()),
+                "dump_cells": int((cells & ws.soil_allowed).sum()) if z.dump else 0,
+                "volume_to_dig_m3": round(planner.pose.volume0.get(z.name, 0.0), 4),
+            }
+        )
+    return zones
+
+
+def _apply_dig(rec: PoseRecord, a: Action, planner: LocalPlanner, state: SoilState) -> None:
+    """Simulate a scoop or refinement sweep and record it on the pose."""
+    got = apply_scoop(planner.dig_state(state), a.scoop)
+    planner.executed(got.volume_m3)
+    s = a.scoop
+    rec.actions.append(
+        {
+            "type": "scoop" if a.kind == "scoop" else "refinement",
+            "zone": a.zone,
+            "entry_xy": [float(s.start[0]), float(s.start[1])],
+            "r_m": float(s.r),
+            "theta_rad": float(s.theta),
+            "volume_m3": float(got.volume_m3),
+            "duration_s": float(a.duration_s),
+            "rehandle": bool(a.rehandle),
+        }
+    )
+    if a.kind == "scoop":
+        rec.scoops += 1
+    else:
+        rec.refinements += 1
+    rec.cycles += 1
+    if a.rehandle:
+        rec.rehandled_m3 += got.volume_m3
+    else:
+        rec.dug_m3 += got.volume_m3
+
+
+def _apply_dump(rec: PoseRecord, a: Action, site: SiteInputs, state: SoilState, machine: MachineProfile, cfg: LocalPlannerConfig) -> None:
+    """Put a dump's soil on the ground and record where it went."""
+    if a.deposit is not None:  # the planner simulated this very dump to check it spills nowhere
+        rs, cs, h_new, loose_new = a.deposit
+        state.elevation[rs, cs] = h_new
+        state.loose[rs, cs] = loose_new
+    else:
+        apply_dump(state, a.point[0], a.point[1], a.heading, a.volume_m3, machine.digging.bucket_width, cfg.soil)
+    (r,), (c,) = site.grid.rowcol(np.array([a.point[0]]), np.array([a.point[1]]))
+    surface = "returned" if a.reason else SURFACE.get(int(site.mask[r, c]), "other")
+    rec.actions.append(
+        {
+            "type": "dump",
+            "zone": a.zone,
+            "point_xy": [a.point[0], a.point[1]],
+            "volume_m3": float(a.volume_m3),
+            "surface": surface,
+            "duration_s": float(a.duration_s),
+            "rehandle": bool(a.rehandle),
+        }
+    )
+    if a.reason:  # the soil went back into its cut: that dig did not happen
+        rec.actions[-1]["note"] = a.reason
+        rec.dug_m3 = max(rec.dug_m3 - a.volume_m3, 0.0)
+    key = a.zone or "none"
+    rec.dumped_m3[key] = rec.dumped_m3.get(key, 0.0) + a.volume_m3
+    rec.dumped_on_m3[surface] = rec.dumped_on_m3.get(surface, 0.0) + a.volume_m3
+
+
+def _close_pose(
+    rec: PoseRecord, ws: Workspace, planner: LocalPlanner, site: SiteInputs, state: SoilState, cfg: LocalPlannerConfig, area: float, last: bool
+) -> None:
+    """How each zone ended, the volume left above target in the patch, the pose change time."""
+    rec.zone_endings = {k: (v.ended or "not_reached") for k, v in planner.pose.zones.items()}
+    rs, cs = ws.window
+    with np.errstate(invalid="ignore"):
+        d = state.elevation[rs, cs] - site.target[rs, cs]
+    left = planner.pose.patch0 & (d > cfg.dig_tolerance)
+    rec.left_m3 = float(np.where(left, d, 0.0).sum() * area)
+    if not last:
+        rec.time_s += cfg.pose_change_time_s
+
+
 def excavate(
     site: SiteInputs,
     inputs: PoseInputs,
@@ -97,86 +187,18 @@ def excavate(
         pose = tuple(float(v) for v in inputs.poses[i])
         pile, dug = _stand_check(site, state, machine, pose)
         ws = planner.begin_pose(i, state.elevation)
-        zones = []
-        for z in machine.zones:
-            cells = ws.zones[z.name]
-            zones.append(
-                {
-                    "name": z.name,
-                    "dig": bool(z.dig),
-                    "dump": bool(z.dump),
-                    "cells": int(cells.sum()),
-                    "dig_cells": int((cells & ws.patch).sum()),
-                    "dump_cells": int((cells & ws.soil_allowed).sum()) if z.dump else 0,
-                    "volume_to_dig_m3": round(planner.pose.volume0.get(z.name, 0.0), 4),
-                }
-            )
-        rec = PoseRecord(i, pose, zones, stood_on_pile=pile, stood_on_dug=dug)
+        rec = PoseRecord(i, pose, _zone_summaries(machine, ws, planner), stood_on_pile=pile, stood_on_dug=dug)
         while True:
             a = planner.next_action(state.elevation)
             if a.kind == "done":
                 rec.reason = a.reason or "complete"
                 break
             if a.kind in ("scoop", "refine"):
-                got = apply_scoop(planner.dig_state(state), a.scoop)
-                planner.executed(got.volume_m3)
-                s = a.scoop
-                rec.actions.append(
-                    {
-                        "type": "scoop" if a.kind == "scoop" else "refinement",
-                        "zone": a.zone,
-                        "entry_xy": [float(s.start[0]), float(s.start[1])],
-                        "r_m": float(s.r),
-                        "theta_rad": float(s.theta),
-                        "volume_m3": float(got.volume_m3),
-                        "duration_s": float(a.duration_s),
-                        "rehandle": bool(a.rehandle),
-                    }
-                )
-                if a.kind == "scoop":
-                    rec.scoops += 1
-                else:
-                    rec.refinements += 1
-                rec.cycles += 1
-                if a.rehandle:
-                    rec.rehandled_m3 += got.volume_m3
-                else:
-                    rec.dug_m3 += got.volume_m3
+                _apply_dig(rec, a, planner, state)
             else:
-                if a.deposit is not None:  # the planner simulated this very dump to check it spills nowhere
-                    rs, cs, h_new, loose_new = a.deposit
-                    state.elevation[rs, cs] = h_new
-                    state.loose[rs, cs] = loose_new
-                else:
-                    apply_dump(state, a.point[0], a.point[1], a.heading, a.volume_m3, machine.digging.bucket_width, cfg.soil)
-                (r,), (c,) = site.grid.rowcol(np.array([a.point[0]]), np.array([a.point[1]]))
-                surface = "returned" if a.reason else SURFACE.get(int(site.mask[r, c]), "other")
-                rec.actions.append(
-                    {
-                        "type": "dump",
-                        "zone": a.zone,
-                        "point_xy": [a.point[0], a.point[1]],
-                        "volume_m3": float(a.volume_m3),
-                        "surface": surface,
-                        "duration_s": float(a.duration_s),
-                        "rehandle": bool(a.rehandle),
-                    }
-                )
-                if a.reason:  # the soil went back into its cut: that dig did not happen
-                    rec.actions[-1]["note"] = a.reason
-                    rec.dug_m3 = max(rec.dug_m3 - a.volume_m3, 0.0)
-                key = a.zone or "none"
-                rec.dumped_m3[key] = rec.dumped_m3.get(key, 0.0) + a.volume_m3
-                rec.dumped_on_m3[surface] = rec.dumped_on_m3.get(surface, 0.0) + a.volume_m3
+                _apply_dump(rec, a, site, state, machine, cfg)
             rec.time_s += a.duration_s
-        rec.zone_endings = {k: (v.ended or "not_reached") for k, v in planner.pose.zones.items()}
-        rs, cs = ws.window
-        with np.errstate(invalid="ignore"):
-            d = state.elevation[rs, cs] - site.target[rs, cs]
-        left = planner.pose.patch0 & (d > cfg.dig_tolerance)
-        rec.left_m3 = float(np.where(left, d, 0.0).sum() * area)
-        if i + 1 < n:
-            rec.time_s += cfg.pose_change_time_s
+        _close_pose(rec, ws, planner, site, state, cfg, area, last=i + 1 >= n)
         rec.compute_s = time.perf_counter() - t0
         records.append(rec)
         if frame_step > 0:  # decimated elevation after the pose, for the animation
