@@ -220,6 +220,63 @@ def leg_map(nav: NavigationMap, start, goal, machine: MachineProfile, cfg: Navig
     return nav.crop(leg_bounds(start, goal, machine, cfg, margin))
 
 
+def _finish(res: LegResult, setup: _Setup, waypoints: list, method: str, trials: int, cfg: NavigationConfig) -> bool:
+    """Densify ``waypoints``, re-check them, and fill ``res`` if the path is valid."""
+    dense, keep = setup.interpolate(waypoints, cfg.interpolation_m, max(1, math.ceil(cfg.interpolation_m / cfg.recheck_step_m - 1e-9)))
+    if setup.first_invalid(dense) is not None:
+        return False
+    res.states, res.reverse = dense[keep], _reverse_flags(dense)[keep]
+    res.length_m = float(sum(setup.space.distance(a, b) for a, b in zip(waypoints[:-1], waypoints[1:])))
+    res.cost = setup.path_cost(res.states)[1]  # at ≤ interpolation_m: the trapezoid rule is plenty
+    res.solved, res.method, res.trials, res.reason = True, method, trials, None
+    return True
+
+
+def _trial_margin(cfg: NavigationConfig, trial: int) -> float:
+    """The region margin of RRT* trial ``trial`` (1-based): the schedule, capped by ``region_margin_m``."""
+    return min(cfg.region_margins_m[min(trial, len(cfg.region_margins_m)) - 1] if cfg.region_margins_m else cfg.region_margin_m, cfg.region_margin_m)
+
+
+def _rrtstar_trial(setup: _Setup, cfg: NavigationConfig) -> list | None:
+    """One RRT* run under the trial's stop condition; the simplified waypoints, or None without an exact solution."""
+    from ompl import base as ob
+    from ompl import geometric as og
+
+    pdef = ob.ProblemDefinition(setup.si)
+    pdef.setStartAndGoalStates(setup.start, setup.goal)
+    obj = setup.objective()
+    pdef.setOptimizationObjective(obj)
+    planner = og.RRTstar(setup.si)
+    planner.setRange(cfg.range_m)
+    planner.setProblemDefinition(pdef)
+    planner.setup()
+    t_trial = time.perf_counter()
+    history: list[tuple[int, float]] = []
+
+    # OMPL calls this with no arguments; the defaults bind this trial's objects.
+    def stop(planner: Any = planner, pdef: Any = pdef, t_trial: float = t_trial, history: list = history) -> bool:
+        it = planner.numIterations()
+        if it >= cfg.max_iterations or time.perf_counter() - t_trial > cfg.time_budget_s:
+            return True
+        if it % 50 == 0 and pdef.hasExactSolution():
+            c = float(planner.bestCost().value())
+            history.append((it, c))
+            old = [h for h in history if h[0] <= it - cfg.converge_iterations]
+            if old and old[-1][1] - c <= cfg.converge_rel * c:
+                return True
+        return False
+
+    planner.solve(ob.PlannerTerminationCondition(stop))
+    if not pdef.hasExactSolution():
+        return None
+    path = pdef.getSolutionPath()
+    simp = og.PathSimplifier(setup.si, pdef.getGoal(), obj)
+    # reduceVertices only: OMPL's other shortcutters subdivide the path and cost
+    # thousands of Python validity calls for little length.
+    simp.reduceVertices(path)
+    return [setup.space.cloneState(path.getState(i)) for i in range(path.getStateCount())]
+
+
 def plan_leg(
     nav: NavigationMap,
     start: tuple[float, float, float],
@@ -234,9 +291,6 @@ def plan_leg(
     (start or goal invalid and on which layer, or no path within the trials).
     ``rrt=False`` tries the direct Reeds–Shepp curve only.
     """
-    from ompl import base as ob
-    from ompl import geometric as og
-
     machine = machine or MachineProfile()
     cfg = cfg or NavigationConfig()
     seed_ompl(cfg.seed)
@@ -251,17 +305,7 @@ def plan_leg(
             res.time_s = time.perf_counter() - t0
             return res
 
-    def finish(waypoints, method: str, trials: int) -> bool:
-        dense, keep = setup.interpolate(waypoints, cfg.interpolation_m, max(1, math.ceil(cfg.interpolation_m / cfg.recheck_step_m - 1e-9)))
-        if setup.first_invalid(dense) is not None:
-            return False
-        res.states, res.reverse = dense[keep], _reverse_flags(dense)[keep]
-        res.length_m = float(sum(setup.space.distance(a, b) for a, b in zip(waypoints[:-1], waypoints[1:])))
-        res.cost = setup.path_cost(res.states)[1]  # at ≤ interpolation_m: the trapezoid rule is plenty
-        res.solved, res.method, res.trials, res.reason = True, method, trials, None
-        return True
-
-    if cfg.direct_first and setup.si.checkMotion(setup.start, setup.goal) and finish([setup.start, setup.goal], "direct", 0):
+    if cfg.direct_first and setup.si.checkMotion(setup.start, setup.goal) and _finish(res, setup, [setup.start, setup.goal], "direct", 0, cfg):
         res.time_s = time.perf_counter() - t0
         return res
 
@@ -272,45 +316,15 @@ def plan_leg(
     last = "no path found within the iteration and time budget"
     setups: dict[float, _Setup] = {}
     for trial in range(1, cfg.trials + 1):
-        margin = min(cfg.region_margins_m[min(trial, len(cfg.region_margins_m)) - 1] if cfg.region_margins_m else cfg.region_margin_m, cfg.region_margin_m)
+        margin = _trial_margin(cfg, trial)
         if margin not in setups:
             setups[margin] = _Setup(leg_map(nav, start, goal, machine, cfg, margin), machine, cfg, start, goal, margin)
         setup = setups[margin]
-        pdef = ob.ProblemDefinition(setup.si)
-        pdef.setStartAndGoalStates(setup.start, setup.goal)
-        obj = setup.objective()
-        pdef.setOptimizationObjective(obj)
-        planner = og.RRTstar(setup.si)
-        planner.setRange(cfg.range_m)
-        planner.setProblemDefinition(pdef)
-        planner.setup()
-        t_trial = time.perf_counter()
-        history: list[tuple[int, float]] = []
-
-        # OMPL calls this with no arguments; the defaults bind this trial's objects.
-        def stop(planner: Any = planner, pdef: Any = pdef, t_trial: float = t_trial, history: list = history) -> bool:
-            it = planner.numIterations()
-            if it >= cfg.max_iterations or time.perf_counter() - t_trial > cfg.time_budget_s:
-                return True
-            if it % 50 == 0 and pdef.hasExactSolution():
-                c = float(planner.bestCost().value())
-                history.append((it, c))
-                old = [h for h in history if h[0] <= it - cfg.converge_iterations]
-                if old and old[-1][1] - c <= cfg.converge_rel * c:
-                    return True
-            return False
-
-        planner.solve(ob.PlannerTerminationCondition(stop))
-        if not pdef.hasExactSolution():
+        waypoints = _rrtstar_trial(setup, cfg)
+        if waypoints is None:
             last = f"no path found in {trial} trial(s) of {cfg.max_iterations} iterations / {cfg.time_budget_s:g} s"
             continue
-        path = pdef.getSolutionPath()
-        simp = og.PathSimplifier(setup.si, pdef.getGoal(), obj)
-        # reduceVertices only: OMPL's other shortcutters subdivide the path and cost
-        # thousands of Python validity calls for little length.
-        simp.reduceVertices(path)
-        waypoints = [setup.space.cloneState(path.getState(i)) for i in range(path.getStateCount())]
-        if finish(waypoints, "rrtstar", trial):
+        if _finish(res, setup, waypoints, "rrtstar", trial, cfg):
             break
         last = "every path found grazed an obstacle between its checked states"
     else:
