@@ -90,61 +90,48 @@ def _extent(plan: Plan, obstacles: BaseGeometry | None, site: SiteGrid | None = 
     return min(xs), min(ys), max(xs), max(ys)
 
 
-def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometry | None = None, title: str | None = None) -> Figure:
-    """The figure (not yet saved). ``obstacles``: extra geometry drawn hatched (benchmark sites)."""
-    # ~100 lines on purpose: one matplotlib figure drawn layer by layer (site, areas,
-    # cells, lanes, poses, legend), each a few lines on the same axes.
-    from planning.workspace import footprint_polygon, workspace_polygons, zone_polygon
-
-    x0, y0, x1, y1 = _extent(plan, obstacles, site)
-    pad = 2.0
-    x0, y0, x1, y1 = x0 - pad, y0 - pad, x1 + pad, y1 + pad
-    ox, oy = x0, y0
-    w, h = x1 - x0, y1 - y0
-    scale = 10.0 / max(w, h, 1.0)
-    fig = Figure(figsize=(max(4.0, w * scale) + 2.5, max(4.0, h * scale) + 0.8), dpi=150)
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
-    ax.set_aspect("equal")
-    handles: list = []
-
-    if site is not None and "excavation_mask" in site:
-        mask = np.asarray(site["excavation_mask"]).astype(np.int16)
-        codes = sorted(c for c in MASK_COLOURS if (mask == c).any())
-        if codes:
-            img = np.full(mask.shape, np.nan)
-            for i, c in enumerate(codes):
-                img[mask == c] = i
+def _draw_site(ax, site: SiteGrid, ox: float, oy: float, handles: list) -> None:
+    """The site mask's classes and the occupied cells underneath the plan."""
+    mask = np.asarray(site["excavation_mask"]).astype(np.int16)
+    codes = sorted(c for c in MASK_COLOURS if (mask == c).any())
+    if codes:
+        img = np.full(mask.shape, np.nan)
+        for i, c in enumerate(codes):
+            img[mask == c] = i
+        b = site.bounds
+        ax.imshow(
+            img,
+            cmap=ListedColormap([MASK_COLOURS[c][1] for c in codes]),
+            vmin=-0.5,
+            vmax=len(codes) - 0.5,
+            extent=(b[0] - ox, b[2] - ox, b[1] - oy, b[3] - oy),
+            origin="upper",
+            interpolation="nearest",
+            zorder=0,
+        )
+        handles += [Patch(color=MASK_COLOURS[c][1], label=MASK_COLOURS[c][0]) for c in codes]
+    if "occupancy" in site:
+        occ = np.asarray(site["occupancy"], dtype=float)
+        if np.nanmax(occ, initial=0) > 0:
             b = site.bounds
             ax.imshow(
-                img,
-                cmap=ListedColormap([MASK_COLOURS[c][1] for c in codes]),
-                vmin=-0.5,
-                vmax=len(codes) - 0.5,
+                np.where(occ > 0, 1.0, np.nan),
+                cmap=ListedColormap(["#555555"]),
                 extent=(b[0] - ox, b[2] - ox, b[1] - oy, b[3] - oy),
                 origin="upper",
                 interpolation="nearest",
-                zorder=0,
+                zorder=0.5,
             )
-            handles += [Patch(color=MASK_COLOURS[c][1], label=MASK_COLOURS[c][0]) for c in codes]
-        if "occupancy" in site:
-            occ = np.asarray(site["occupancy"], dtype=float)
-            if np.nanmax(occ, initial=0) > 0:
-                b = site.bounds
-                ax.imshow(
-                    np.where(occ > 0, 1.0, np.nan),
-                    cmap=ListedColormap(["#555555"]),
-                    extent=(b[0] - ox, b[2] - ox, b[1] - oy, b[3] - oy),
-                    origin="upper",
-                    interpolation="nearest",
-                    zorder=0.5,
-                )
-                handles.append(Patch(color="#555555", label="occupied"))
+            handles.append(Patch(color="#555555", label="occupied"))
 
-    if obstacles is not None and not obstacles.is_empty:
-        ax.add_patch(PathPatch(_path(obstacles, ox, oy), facecolor="#777777", edgecolor="black", hatch="//", lw=0.8, zorder=1))
-        handles.append(Patch(facecolor="#777777", hatch="//", label="obstacle"))
 
+def _draw_obstacles(ax, obstacles: BaseGeometry, ox: float, oy: float, handles: list) -> None:
+    ax.add_patch(PathPatch(_path(obstacles, ox, oy), facecolor="#777777", edgecolor="black", hatch="//", lw=0.8, zorder=1))
+    handles.append(Patch(facecolor="#777777", hatch="//", label="obstacle"))
+
+
+def _draw_cells_and_areas(ax, plan: Plan, ox: float, oy: float, handles: list) -> None:
+    """Cells coloured and labelled by visit order, dig areas outlined."""
     cmap = colormaps["tab20"]
     for c in plan.cells:
         col = cmap((max(c.visit_order, 0) % 20) / 20)
@@ -156,8 +143,12 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
         ax.add_patch(PathPatch(_path(a.polygon, ox, oy), facecolor="none", edgecolor="black", lw=1.5, zorder=3))
     handles.append(Patch(facecolor="none", edgecolor="black", label="dig area (cells: visit order)"))
 
+
+def _draw_front_zones(ax, plan: Plan, ox: float, oy: float) -> None:
+    """Every pose's front zone, faint (left out above MAX_FRONT_ZONES poses)."""
+    from planning.workspace import zone_polygon
+
     poses = plan.base_poses
-    by_index = {p.index: p for p in poses}
     if len(poses) <= MAX_FRONT_ZONES:
         front = plan.machine.zone("front") if any(z.name == "front" for z in plan.machine.zones) else None
         if front is not None:
@@ -165,6 +156,13 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
                 ax.add_patch(
                     PathPatch(_path(zone_polygon(front, p.x, p.y, p.yaw, 16), ox, oy), facecolor=(0.84, 0.15, 0.16, 0.06), edgecolor="none", zorder=3.5)
                 )
+
+
+def _draw_lanes(ax, plan: Plan, ox: float, oy: float) -> None:
+    """Lanes, the workspace zones of each lane's first pose, dump points."""
+    from planning.workspace import workspace_polygons
+
+    by_index = {p.index: p for p in plan.base_poses}
     for ln in plan.lanes:
         first = by_index.get(ln.pose_ids[0]) if ln.pose_ids else None
         if first is not None:
@@ -181,51 +179,64 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
         )
         if ln.dump_point is not None:
             ax.plot([ln.dump_point[0] - ox], [ln.dump_point[1] - oy], marker="v", color="#1f3f9f", ms=7, zorder=7)
-    if poses:
-        xs = np.array([p.x for p in poses]) - ox
-        ys = np.array([p.y for p in poses]) - oy
-        ax.plot(xs, ys, color=DRIVE_COLOUR, lw=0.6, zorder=5)
-        if len(poses) <= MAX_FRONT_ZONES and not plan.legs:  # the drive from stand to stand (the legs' paths replace it)
-            for a, b in zip(poses, poses[1:]):
-                ax.annotate(
-                    "",
-                    xy=(b.x - ox, b.y - oy),
-                    xytext=(a.x - ox, a.y - oy),
-                    arrowprops=dict(arrowstyle="-|>", color=DRIVE_COLOUR, lw=1.0, shrinkA=1, shrinkB=1, mutation_scale=9),
-                    zorder=6.5,
-                )
-        for p in poses:
-            ax.add_patch(
-                PathPatch(
-                    _path(footprint_polygon(plan.machine, p.x, p.y, p.yaw, margin=False), ox, oy), facecolor="none", edgecolor="#333333", lw=0.4, zorder=5
-                )
-            )
-        L = 0.4 * plan.machine.footprint.length
-        ax.quiver(
-            xs,
-            ys,
-            np.cos([p.yaw for p in poses]) * L,
-            np.sin([p.yaw for p in poses]) * L,
-            angles="xy",
-            scale_units="xy",
-            scale=1,
-            color="black",
-            width=0.0025,
-            zorder=6,
-        )
-        ax.plot(xs[:1], ys[:1], "o", color="#2ca02c", ms=6, zorder=7)
-    if plan.legs:
-        from planning.io.paths_json import runs
 
-        for leg in plan.legs:
-            for rev, pts in runs(leg):
-                a = np.asarray(pts, dtype=np.float64)
-                ax.plot(a[:, 0] - ox, a[:, 1] - oy, color=REVERSE_COLOUR if rev else FORWARD_COLOUR, lw=1.4, zorder=6.8)
-        handles += [
-            Line2D([], [], color=FORWARD_COLOUR, lw=1.1, label="navigation path, forward"),
-            Line2D([], [], color=REVERSE_COLOUR, lw=1.1, label="navigation path, reverse"),
-        ]
+
+def _draw_poses(ax, plan: Plan, ox: float, oy: float) -> None:
+    """The drive from stand to stand, footprints and headings of the base poses, the first pose."""
+    from planning.workspace import footprint_polygon
+
+    poses = plan.base_poses
+    if not poses:
+        return
+    xs = np.array([p.x for p in poses]) - ox
+    ys = np.array([p.y for p in poses]) - oy
+    ax.plot(xs, ys, color=DRIVE_COLOUR, lw=0.6, zorder=5)
+    if len(poses) <= MAX_FRONT_ZONES and not plan.legs:  # the drive from stand to stand (the legs' paths replace it)
+        for a, b in zip(poses, poses[1:]):
+            ax.annotate(
+                "",
+                xy=(b.x - ox, b.y - oy),
+                xytext=(a.x - ox, a.y - oy),
+                arrowprops=dict(arrowstyle="-|>", color=DRIVE_COLOUR, lw=1.0, shrinkA=1, shrinkB=1, mutation_scale=9),
+                zorder=6.5,
+            )
+    for p in poses:
+        ax.add_patch(
+            PathPatch(_path(footprint_polygon(plan.machine, p.x, p.y, p.yaw, margin=False), ox, oy), facecolor="none", edgecolor="#333333", lw=0.4, zorder=5)
+        )
+    L = 0.4 * plan.machine.footprint.length
+    ax.quiver(
+        xs,
+        ys,
+        np.cos([p.yaw for p in poses]) * L,
+        np.sin([p.yaw for p in poses]) * L,
+        angles="xy",
+        scale_units="xy",
+        scale=1,
+        color="black",
+        width=0.0025,
+        zorder=6,
+    )
+    ax.plot(xs[:1], ys[:1], "o", color="#2ca02c", ms=6, zorder=7)
+
+
+def _draw_legs(ax, plan: Plan, ox: float, oy: float, handles: list) -> None:
+    """The navigation paths, forward and reverse runs in their own colours."""
+    from planning.io.paths_json import runs
+
+    for leg in plan.legs:
+        for rev, pts in runs(leg):
+            a = np.asarray(pts, dtype=np.float64)
+            ax.plot(a[:, 0] - ox, a[:, 1] - oy, color=REVERSE_COLOUR if rev else FORWARD_COLOUR, lw=1.4, zorder=6.8)
     handles += [
+        Line2D([], [], color=FORWARD_COLOUR, lw=1.1, label="navigation path, forward"),
+        Line2D([], [], color=REVERSE_COLOUR, lw=1.1, label="navigation path, reverse"),
+    ]
+
+
+def _static_handles() -> list:
+    """Legend entries of the layers every figure has."""
+    return [
         Line2D([], [], color=LANE_COLOUR, lw=2, alpha=0.6, label="lane"),
         Line2D([], [], color=FLIPPED_COLOUR, lw=2, alpha=0.6, label="flipped last lane"),
         Line2D([], [], color=DRIVE_COLOUR, lw=1.0, marker=">", label="drive, stand to stand"),
@@ -236,6 +247,9 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
         Line2D([], [], color=ZONE_COLOURS["back_left"], ls="--", label="back (dump) zones"),
         Line2D([], [], color="#1f3f9f", marker="v", ls="none", label="dump point"),
     ]
+
+
+def _label_axes(ax, plan: Plan, ox: float, oy: float, w: float, h: float, title: str | None, handles: list) -> None:
     ax.set_xlim(0, w)
     ax.set_ylim(0, h)
     epsg = plan.crs.to_epsg() if plan.crs is not None else None
@@ -247,6 +261,34 @@ def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometr
         title or f"{len(plan.base_poses)} base poses, {len(plan.lanes)} lanes, {len(plan.cells)} cells  (origin {ox:.1f}, {oy:.1f} in {crs})", fontsize=9
     )
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
+
+
+def render_plan(plan: Plan, site: SiteGrid | None = None, obstacles: BaseGeometry | None = None, title: str | None = None) -> Figure:
+    """The figure (not yet saved). ``obstacles``: extra geometry drawn hatched (benchmark sites)."""
+    x0, y0, x1, y1 = _extent(plan, obstacles, site)
+    pad = 2.0
+    x0, y0, x1, y1 = x0 - pad, y0 - pad, x1 + pad, y1 + pad
+    ox, oy = x0, y0
+    w, h = x1 - x0, y1 - y0
+    scale = 10.0 / max(w, h, 1.0)
+    fig = Figure(figsize=(max(4.0, w * scale) + 2.5, max(4.0, h * scale) + 0.8), dpi=150)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.set_aspect("equal")
+    handles: list = []
+    # Layers in drawing order (the legend lists them in the same order).
+    if site is not None and "excavation_mask" in site:
+        _draw_site(ax, site, ox, oy, handles)
+    if obstacles is not None and not obstacles.is_empty:
+        _draw_obstacles(ax, obstacles, ox, oy, handles)
+    _draw_cells_and_areas(ax, plan, ox, oy, handles)
+    _draw_front_zones(ax, plan, ox, oy)
+    _draw_lanes(ax, plan, ox, oy)
+    _draw_poses(ax, plan, ox, oy)
+    if plan.legs:
+        _draw_legs(ax, plan, ox, oy, handles)
+    handles += _static_handles()
+    _label_axes(ax, plan, ox, oy, w, h, title, handles)
     fig.tight_layout()
     return fig
 
