@@ -154,32 +154,22 @@ class SiteMetrics:
         return asdict(self)
 
 
-def evaluate(site: BenchSite, poses: np.ndarray, machine: MachineProfile, cfg: MetricsConfig | None = None) -> SiteMetrics:
-    """All metrics of a pose sequence (N x 3: x, y, yaw in the site CRS, execution order)."""
+def _paper_coverage(raster: DigRaster, poses: np.ndarray, r_max: float) -> float:
+    """Paper coverage: dig cells within R_max of some pose (a KD-tree over the poses)."""
+    if not (len(poses) and raster.mask.any()):
+        return 0.0
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(poses[:, :2]).query(raster.dig_centres(), distance_upper_bound=r_max)
+    return float(np.isfinite(d).mean())
+
+
+def _last_reaching(raster: DigRaster, poses: np.ndarray, machine: MachineProfile) -> np.ndarray:
+    """last[r, c]: the last pose whose dig zones reach dig cell (r, c); -1 if none does."""
     from planning.workspace import points_in_dig_zones
 
-    cfg = cfg or MetricsConfig()
-    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-    n = len(poses)
-    area = site.dig_area_m2
-    r_max = machine.r_max
-    length = path_length(poses[:, :2])
-    raster = DigRaster.of(site.dig, 1.0, cfg.resolution_m, cfg.max_cells)
-    n_dig = int(raster.mask.sum())
-    reasons: list[str] = []
-
-    # Paper coverage: dig cells within R_max of some pose (a KD-tree over the poses).
-    if n and n_dig:
-        from scipy.spatial import cKDTree
-
-        d, _ = cKDTree(poses[:, :2]).query(raster.dig_centres(), distance_upper_bound=r_max)
-        coverage = float(np.isfinite(d).mean())
-    else:
-        coverage = 0.0
-
-    # last[r, c]: the last pose whose dig zones reach dig cell (r, c); -1 if none does.
     last = np.full(raster.mask.shape, -1, dtype=np.int64)
-    reach = max((z.r_max for z in machine.zones if z.dig), default=r_max)
+    reach = max((z.r_max for z in machine.zones if z.dig), default=machine.r_max)
     for i, (x, y, yaw) in enumerate(poses):
         rs, cs = raster.window(x, y, reach)
         sub = raster.mask[rs, cs]
@@ -187,11 +177,13 @@ def evaluate(site: BenchSite, poses: np.ndarray, machine: MachineProfile, cfg: M
             px, py = raster.centres(rs, cs)
             hit = sub & points_in_dig_zones(machine, x, y, yaw, px, py)
             last[rs, cs][hit] = i
-    coverage_strict = float((last[raster.mask] >= 0).sum() / n_dig) if n_dig else 0.0
-    # A pose on a dig cell that only earlier poses reach stands on dug ground.
+    return last
+
+
+def _on_dug(raster: DigRaster, last: np.ndarray, poses: np.ndarray, machine: MachineProfile, tol: float) -> np.ndarray:
+    """A pose on a dig cell that only earlier poses reach stands on dug ground."""
     half_diag = math.hypot(machine.footprint.length, machine.footprint.width) / 2
-    on_dug = np.zeros(n, dtype=bool)
-    tol = cfg.dug_tolerance_m
+    on_dug = np.zeros(len(poses), dtype=bool)
     for i, (x, y, yaw) in enumerate(poses):
         rs, cs = raster.window(x, y, half_diag)
         sub = last[rs, cs]
@@ -199,7 +191,12 @@ def evaluate(site: BenchSite, poses: np.ndarray, machine: MachineProfile, cfg: M
         if done.any():
             px, py = raster.centres(rs, cs)
             on_dug[i] = bool((done & in_footprint(machine, x, y, yaw, px, py, tol)).any())
+    return on_dug
 
+
+def _footprint_checks(site: BenchSite, poses: np.ndarray, machine: MachineProfile, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per pose: (footprint collides with an obstacle, footprint leaves the map)."""
+    n = len(poses)
     fps = footprints(machine, poses, tol) if n else np.empty(0, dtype=object)
     collides = np.zeros(n, dtype=bool)
     off_map = np.zeros(n, dtype=bool)
@@ -211,7 +208,11 @@ def evaluate(site: BenchSite, poses: np.ndarray, machine: MachineProfile, cfg: M
         ext = site.map_extent
         shapely.prepare(ext)
         off_map = ~np.asarray(shapely.contains(ext, fps), dtype=bool)
+    return collides, off_map
 
+
+def _failure_reasons(n: int, collides: np.ndarray, off_map: np.ndarray, on_dug: np.ndarray) -> list[str]:
+    reasons: list[str] = []
     if n == 0:
         reasons.append("no base poses")
     if collides.any():
@@ -220,6 +221,25 @@ def evaluate(site: BenchSite, poses: np.ndarray, machine: MachineProfile, cfg: M
         reasons.append(f"{int(off_map.sum())} pose(s) off the map (first: {int(np.argmax(off_map))})")
     if on_dug.any():
         reasons.append(f"{int(on_dug.sum())} pose(s) stand on dug ground (first: {int(np.argmax(on_dug))})")
+    return reasons
+
+
+def evaluate(site: BenchSite, poses: np.ndarray, machine: MachineProfile, cfg: MetricsConfig | None = None) -> SiteMetrics:
+    """All metrics of a pose sequence (N x 3: x, y, yaw in the site CRS, execution order)."""
+    cfg = cfg or MetricsConfig()
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    n = len(poses)
+    area = site.dig_area_m2
+    r_max = machine.r_max
+    length = path_length(poses[:, :2])
+    raster = DigRaster.of(site.dig, 1.0, cfg.resolution_m, cfg.max_cells)
+    n_dig = int(raster.mask.sum())
+    coverage = _paper_coverage(raster, poses, r_max)
+    last = _last_reaching(raster, poses, machine)
+    coverage_strict = float((last[raster.mask] >= 0).sum() / n_dig) if n_dig else 0.0
+    on_dug = _on_dug(raster, last, poses, machine, cfg.dug_tolerance_m)
+    collides, off_map = _footprint_checks(site, poses, machine, cfg.dug_tolerance_m)
+    reasons = _failure_reasons(n, collides, off_map, on_dug)
     return SiteMetrics(
         n_poses=n,
         dig_area_m2=area,
