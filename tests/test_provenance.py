@@ -87,7 +87,9 @@ def site(tmp_path: Path) -> dict[str, Path]:
 
 
 def _run(survey: Path, design: Path, site: Path, *extra: str):
-    return CliRunner().invoke(app, ["run", str(survey), str(design), "--site", str(site), *extra])
+    # Up to plan: what is tested is the record of layers and plan; excavate keeps the same
+    # kind of record and would only add its simulation time.
+    return CliRunner().invoke(app, ["run", str(survey), str(design), "--site", str(site), "--until", "plan", *extra])
 
 
 def _ran(output: str) -> list[str]:
