@@ -13,9 +13,7 @@ import json
 import os
 from pathlib import Path
 
-import numpy as np
 import pytest
-from pyproj import CRS
 from typer.testing import CliRunner
 
 from pipelines.batch import SiteEntry, make_job, plan_site_job, read_sites
@@ -27,17 +25,10 @@ KML = Path(__file__).parent / "data" / "kml" / "ge_pro_testsite.kml"
 
 @pytest.fixture(scope="module")
 def site_dir(tmp_path_factory) -> Path:
-    from sitemap.grid import SiteGrid
+    """A flat 60 x 40 m terrain with the test design merged (the batch benchmark's site)."""
+    from bench.scaling import make_site
 
-    d = tmp_path_factory.mktemp("batch") / "site"
-    g = SiteGrid.from_bounds(CRS.from_epsg(32632), (466000.0, 5251000.0, 466060.0, 5251040.0), 0.2)
-    for band in ("elevation", "ground"):
-        g[band] = np.full(g.shape, 540.0, np.float32)
-    g["traversable"] = np.ones(g.shape, np.float32)
-    g.write(d / "terrain.tif")
-    r = CliRunner().invoke(app, ["layers", str(KML), "--site", str(d), "--quiet"])
-    assert r.exit_code == 0, r.output
-    return d
+    return make_site(tmp_path_factory.mktemp("batch"))
 
 
 def test_site_lists(tmp_path: Path, site_dir: Path) -> None:
