@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from pipelines.batch import SiteEntry, make_job, plan_site_job, read_sites
+from pipelines.batch_job import make_job, plan_site_job
+from pipelines.batch_sites import SiteEntry, read_sites
 from pipelines.cli import app
 from sitemap.errors import SitemapError
 
@@ -111,7 +112,7 @@ def test_stamp_changes_only_with_content(tmp_path: Path) -> None:
 
 
 def test_site_lost_with_its_workers_keeps_no_plan_of_other_inputs(tmp_path: Path) -> None:
-    from pipelines.batch import prune_failed
+    from pipelines.batch_job import prune_failed
     from sitemap.provenance import record
 
     src = tmp_path / "listed"
