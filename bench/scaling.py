@@ -13,8 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -22,15 +20,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench.dask_processes import dask_processes
+
 REPO = Path(__file__).resolve().parents[1]
-DASK = Path(sys.executable).with_name("dask")
 KML = REPO / "tests" / "data" / "kml" / "ge_pro_testsite.kml"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def make_site(root: Path) -> Path:
@@ -54,34 +47,7 @@ def make_site(root: Path) -> Path:
 
 
 def run_batch(n_workers: int, sites_yaml: Path, out: Path, env: dict[str, str]) -> dict:
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    procs = []
-    try:
-        procs.append(
-            subprocess.Popen(
-                [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-                env=env,
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-                start_new_session=True,
-            )
-        )
-        for i in range(n_workers):
-            procs.append(
-                subprocess.Popen(
-                    [str(DASK), "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-dashboard", "--name", f"w{i}"],
-                    env=env,
-                    stdout=subprocess.DEVNULL,
-                    stderr=subprocess.DEVNULL,
-                    start_new_session=True,
-                )
-            )
-        from distributed import Client
-
-        with Client(address, timeout=120) as client:
-            while len(client.scheduler_info()["workers"]) < n_workers:
-                time.sleep(0.2)
+    with dask_processes(n_workers, env) as address:
         t0 = time.perf_counter()
         r = subprocess.run(
             [sys.executable, "-m", "pipelines.cli", "plan-batch", str(sites_yaml), "--out", str(out), "--scheduler", address, "--quiet"],
@@ -90,27 +56,16 @@ def run_batch(n_workers: int, sites_yaml: Path, out: Path, env: dict[str, str]) 
             text=True,
         )
         wall = time.perf_counter() - t0
-        if r.returncode != 0:
-            raise RuntimeError(r.stderr)
-        summary = json.loads((out / "summary.json").read_text())
-        return {
-            "workers": n_workers,
-            "wall_s": wall,
-            "sites": summary["sites"],
-            "succeeded": summary["succeeded"],
-            "site_time_s_median": statistics.median(x["time_s"] for x in summary["per_site"]),
-        }
-    finally:
-        for p in procs:
-            try:
-                os.killpg(p.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
+    if r.returncode != 0:
+        raise RuntimeError(r.stderr)
+    summary = json.loads((out / "summary.json").read_text())
+    return {
+        "workers": n_workers,
+        "wall_s": wall,
+        "sites": summary["sites"],
+        "succeeded": summary["succeeded"],
+        "site_time_s_median": statistics.median(x["time_s"] for x in summary["per_site"]),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:

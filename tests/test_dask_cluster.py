@@ -15,7 +15,6 @@ import hashlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -23,47 +22,31 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pyproj import CRS, Transformer
+from pyproj import Transformer
 from shapely.geometry import Polygon
-from typer.testing import CliRunner
 
 pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[1]
-KML = REPO / "tests" / "data" / "kml" / "ge_pro_testsite.kml"
-E0, N0 = 466000.0, 5251000.0
-DASK = Path(sys.executable).with_name("dask")
 SITES = ("s1", "s2", "s3", "s4")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
 def site_tif(tmp_path_factory) -> Path:
-    from pipelines.cli import app
-    from sitemap.grid import SiteGrid
+    from bench.scaling import make_site  # 60 x 40 m at 0.2 m, the layers test design
 
-    d = tmp_path_factory.mktemp("cluster") / "site"
-    g = SiteGrid.from_bounds(CRS.from_epsg(32632), (E0, N0, E0 + 60.0, N0 + 40.0), 0.2)
-    for band in ("elevation", "ground"):
-        g[band] = np.full(g.shape, 540.0, np.float32)
-    g["traversable"] = np.ones(g.shape, np.float32)
-    g.write(d / "terrain.tif")
-    r = CliRunner().invoke(app, ["layers", str(KML), "--site", str(d), "--quiet"])
-    assert r.exit_code == 0, r.output
-    return d / "site.tif"
+    return make_site(tmp_path_factory.mktemp("cluster")) / "site.tif"
 
 
 @pytest.fixture()
 def cluster(tmp_path: Path):
     """A scheduler and two nanny-managed workers on 127.0.0.1; always torn down."""
+    from distributed import Client
+
+    from bench.dask_processes import DASK, dask_processes
+
     if not DASK.exists():
         pytest.skip("the dask command is not installed beside this python")
-    port = _free_port()
     env = {
         **os.environ,
         "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
@@ -72,42 +55,8 @@ def cluster(tmp_path: Path):
         "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0",
         "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0",
     }
-    procs: list[subprocess.Popen] = []
-    logs = []
-
-    def start(args: list[str], name: str) -> None:
-        log = open(tmp_path / f"{name}.log", "w")
-        logs.append(log)
-        procs.append(subprocess.Popen([str(DASK), *args], env=env, stdout=log, stderr=subprocess.STDOUT, cwd=tmp_path, start_new_session=True))
-
-    address = f"tcp://127.0.0.1:{port}"
-    try:
-        start(["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard", "--no-show"], "scheduler")
-        for i in range(2):
-            start(["worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-dashboard", "--name", f"w{i}", "--death-timeout", "60"], f"worker{i}")
-        from distributed import Client
-
-        client = Client(address, timeout=60)
-        deadline = time.monotonic() + 120
-        while len(client.scheduler_info()["workers"]) < 2:
-            assert time.monotonic() < deadline, "workers did not register"
-            time.sleep(0.2)
+    with dask_processes(2, env, log_dir=tmp_path, worker_args=("--death-timeout", "60")) as address, Client(address, timeout=60) as client:
         yield address, client, env
-        client.close()
-    finally:
-        for p in procs:  # the process groups this fixture started, and nothing else
-            try:
-                os.killpg(p.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(timeout=10)
-        for log in logs:
-            log.close()
 
 
 def _wait_for_task(client, want, deadline: float, cli: subprocess.Popen) -> tuple[str, str]:
