@@ -120,7 +120,9 @@ def gdal_inputs(laz: Path, work: Path, res: float) -> tuple[Path, list[str]]:
     """CSV + VRT of the points in the grid CRS, and gdal_grid's extent/size arguments."""
     import laspy
 
-    from sitemap.raster.source import Reprojector, choose_grid_crs, open_cloud
+    from sitemap.raster.gridcrs import choose_grid_crs
+    from sitemap.raster.reproject import Reprojector
+    from sitemap.raster.source import open_cloud
 
     src = open_cloud(laz)
     s, g, _, heights = choose_grid_crs(src, None)

@@ -15,7 +15,8 @@ import rasterio
 
 from sitemap.raster.config import RasterConfig
 from sitemap.raster.rasterize import BANDS, rasterize
-from sitemap.raster.source import Reprojector, open_cloud
+from sitemap.raster.reproject import Reprojector
+from sitemap.raster.source import open_cloud
 
 DATA = Path(__file__).parent / "data" / "aerial"
 FT, FTUS = 0.3048, 1200.0 / 3937.0

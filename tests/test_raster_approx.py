@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from pyproj import CRS, Transformer
 
-from sitemap.raster.source import Reprojector
+from sitemap.raster.reproject import Reprojector
 
 LAT, LON = 46.2044, 6.1432  # Geneva
 TOL = 1e-4  # m: the default bound, 1/10 of the LAS millimetre

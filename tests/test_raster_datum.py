@@ -25,8 +25,9 @@ from pipelines.cli import app
 from sitemap.errors import SitemapError
 from sitemap.grid import SiteGrid
 from sitemap.raster.config import RasterConfig
+from sitemap.raster.crs import compound, vertical_in_unit
 from sitemap.raster.rasterize import rasterize
-from sitemap.raster.source import compound, use_system_proj_data, vertical_in_unit, vertical_operation
+from sitemap.raster.reproject import use_system_proj_data, vertical_operation
 
 SEED = 17
 FTUS = 1200.0 / 3937.0

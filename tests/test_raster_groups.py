@@ -11,7 +11,7 @@ import random
 
 from sitemap.machine import MachineProfile
 from sitemap.raster.config import RasterConfig
-from sitemap.raster.rasterize import TileParams, _abs_window, band_groups, group_tiles
+from sitemap.raster.layout import TileParams, abs_window, band_groups, group_tiles
 
 T, HALO = 512, 331
 
@@ -45,7 +45,7 @@ def test_wide_grid_blocks():
     random.Random(0).shuffle(shuffled)
     assert sorted(map(sorted, band_groups(shuffled, p))) == sorted(map(sorted, groups))
     # A tile's window: the tile plus the halo, clipped to the grid (exclusive upper ends).
-    i_lo, i_hi, j_lo, j_hi = _abs_window((2, -2), p)
+    i_lo, i_hi, j_lo, j_hi = abs_window((2, -2), p)
     assert i_lo <= cells[0] and i_hi >= 3 * T + HALO
     assert j_lo <= cells[2] and j_hi >= -T + HALO
 

@@ -23,7 +23,8 @@ from typer.testing import CliRunner
 from pipelines.cli import app
 from sitemap.errors import SitemapError
 from sitemap.raster.config import RasterConfig
-from sitemap.raster.rasterize import NICE_STEPS, auto_resolution, rasterize
+from sitemap.raster.inputs import NICE_STEPS, auto_resolution
+from sitemap.raster.rasterize import rasterize
 
 SEED = 5
 ROOT = Path(__file__).resolve().parents[1]

@@ -45,7 +45,7 @@ def cell_statistics(keys: np.ndarray, n_cells: int, cfg: TopSurfaceConfig, unit_
     - ``strays``: points dropped as isolated.
     - ``sparse``: 1 where no cluster reaches ``min_cluster_points``: the cell cannot
       judge its own points and keeps them all; the band pass judges it against its
-      neighbours (:func:`sitemap.raster.rasterize.lone_cells`).
+      neighbours (:func:`sitemap.raster.tasks.lone_cells`).
     Cells without points are NaN (0 for the counts). ``unit_m``: metres per height unit.
     """
     if out is None:

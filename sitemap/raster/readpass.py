@@ -107,7 +107,8 @@ _REPROJECTORS: dict[tuple[str, str], Any] = {}
 
 def read_part(job: ReadJob, part: int, start: int, stop: int, parallel_decode: bool = False) -> ReadSummary:
     """Read points [start, stop) of ``job.path`` into this part's tile files."""
-    from sitemap.raster.source import Reprojector, xyz_reader
+    from sitemap.raster.reproject import Reprojector
+    from sitemap.raster.source import xyz_reader
 
     key = (job.src_crs.to_wkt(), job.grid_crs.to_wkt(), job.transform_tolerance)
     reproject = _REPROJECTORS.get(key)
