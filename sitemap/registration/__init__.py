@@ -8,7 +8,8 @@
     result.report          # what register_report.json holds
 
 Modules: ``odometry`` (KISS-ICP), ``gps`` (time alignment, noise, interpolation),
-``graph`` (GTSAM), ``loops`` (submap ICP), ``mapping`` (voxel map), ``pipeline``.
+``graph`` (GTSAM), ``loops`` (submap ICP), ``mapping`` (voxel map), and the stage's steps ``odometry_pass``,
+``georeference``, ``map_pass``, ``report``, run by ``pipeline``.
 See docs/registration.md.
 """
 

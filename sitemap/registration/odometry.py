@@ -181,7 +181,7 @@ class Odometry:
 
         ``guess``: the initial pose (odometry frame, reference time) to start ICP from
         instead of the constant-velocity prediction, e.g. from GPS (see
-        ``pipeline.GpsGuess``); its motion from the last pose also deskews the sweep.
+        ``odometry_pass.GpsGuess``); its motion from the last pose also deskews the sweep.
         ``threshold``: ICP's correspondence scale for this step (m) in place of KISS-ICP's
         adaptive one, which only learns from steps whose guess was off by more than
         ``min_motion_th`` and so stays at the constant-velocity guesses' decimetres.
