@@ -11,7 +11,7 @@ import random
 
 from sitemap.machine import MachineProfile
 from sitemap.raster.config import RasterConfig
-from sitemap.raster.layout import TileParams, abs_window, band_groups, group_tiles
+from sitemap.raster.layout import MAX_WINDOW_CELLS, TileParams, abs_window, band_groups, choose_group, group_tiles, union
 
 T, HALO = 512, 331
 
@@ -56,3 +56,35 @@ def test_small_grid_one_group():
     p = TileParams("unused", 128, 3, HALO, 0.1, 1.0, RasterConfig(tile_cells=128), MachineProfile(), cells, group_tiles(HALO, 128))
     tiles = [(ti, tj) for ti in range(4) for tj in range(3)]
     assert len(band_groups(tiles, p)) == 1
+
+
+def _window_cells(groups, p):
+    return [(w[1] - w[0]) * (w[3] - w[2]) for w in (union([abs_window(t, p) for t in g]) for g in groups)]
+
+
+def test_wide_grid_filtered_once():
+    # The 1570 x 1570-cell grid fits one window: one run over exactly its cells, not four
+    # overlapping ones (the 2 x 2 blocks filter 5.0 M cells for its 2.46 M).
+    cells = (1500, 3069, -700, 869)
+    p = _params(cells)
+    tiles = [(ti, tj) for ti in range(cells[0] // T, cells[1] // T + 1) for tj in range(cells[2] // T, cells[3] // T + 1)]
+    g = choose_group(tiles, p)
+    groups = band_groups(tiles, TileParams("unused", T, 1, HALO, 0.1, 1.0, RasterConfig(), MachineProfile(), cells, g))
+    assert len(groups) == 1
+    (n,) = _window_cells(groups, p)
+    assert 1570**2 <= n < (1570 + 4) ** 2  # the grid, widened to the filter's 4-cell coarse blocks
+
+
+def test_large_grid_windows_bounded():
+    # 12 x 12 tiles (614 m at 0.1 m): several blocks, each window within the memory bound,
+    # fewer cells filtered than tile by tile.
+    cells = (0, 12 * T - 1, 0, 12 * T - 1)
+    p = _params(cells)
+    tiles = [(ti, tj) for ti in range(12) for tj in range(12)]
+    g = choose_group(tiles, p)
+    q = TileParams("unused", T, 1, HALO, 0.1, 1.0, RasterConfig(), MachineProfile(), cells, g)
+    groups = band_groups(tiles, q)
+    assert g > 1 and len(groups) > 1
+    assert max(_window_cells(groups, q)) <= MAX_WINDOW_CELLS
+    single = TileParams("unused", T, 1, HALO, 0.1, 1.0, RasterConfig(), MachineProfile(), cells, 1)
+    assert sum(_window_cells(groups, q)) < sum(_window_cells(band_groups(tiles, single), single))

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -134,11 +135,13 @@ def _up(a: np.ndarray, b: int) -> np.ndarray:
     return a if b == 1 else np.repeat(np.repeat(a, b, axis=0), b, axis=1)
 
 
-def object_mask(low: np.ndarray, cfg: GroundConfig, resolution_m: float, unit_m: float = 1.0, tile_cells: int = 512) -> np.ndarray:
+def object_mask(low: np.ndarray, cfg: GroundConfig, resolution_m: float, unit_m: float = 1.0, tile_cells: int = 512, map_: Callable = map) -> np.ndarray:
     """True where a measured cell lies on an object rather than the ground.
 
     ``low``'s first row and column must sit on a block boundary of absolute cell
     indices (any multiple of the tile size is), its shape a multiple of the block.
+    Every pass opens ``low`` (or its block maximum) itself, so the openings are
+    independent: ``map_`` (a thread pool's map) computes them side by side.
     """
     win = windows(cfg, resolution_m, tile_cells)
     valid = np.isfinite(low)
@@ -149,25 +152,25 @@ def object_mask(low: np.ndarray, cfg: GroundConfig, resolution_m: float, unit_m:
     def threshold(dw_cells: float, first: bool = False) -> float:
         return dh0 if first else min(cfg.slope * dw_cells * cell + dh0, dh_max)
 
+    coarse_passes = len(win.coarse) > 1
+    b = win.block
+    coarse = _block_max(low, b) if coarse_passes else None
+    jobs = [(low, w) for w in win.fine] + ([(coarse, w) for w in win.coarse] if coarse_passes else [])
+    opened_all = list(map_(lambda job: _opening(*job), jobs))
     prev_w, prev = 1, low
-    for k, w in enumerate(win.fine):
-        opened = _opening(low, w)
+    for k, (w, opened) in enumerate(zip(win.fine, opened_all)):
         with np.errstate(invalid="ignore"):
             nonground |= valid & (prev - opened > threshold(w - prev_w, k == 0))
         prev_w, prev = w, np.where(valid, opened, np.nan)
-    if len(win.coarse) > 1:
-        b = win.block
-        coarse = _block_max(low, b)
+    if coarse_passes:
         c_valid = np.isfinite(coarse)
-        prev_c = np.where(c_valid, _opening(coarse, win.coarse[0]), np.nan)
-        for w_prev, w in zip(win.coarse[:-1], win.coarse[1:]):
-            opened = np.where(c_valid, _opening(coarse, w), np.nan)
+        opened_c = [np.where(c_valid, o, np.nan) for o in opened_all[len(win.fine) :]]
+        for w_prev, w, prev_c, opened in zip(win.coarse[:-1], win.coarse[1:], opened_c[:-1], opened_c[1:]):
             dh = threshold((w - w_prev) * b)
             with np.errstate(invalid="ignore"):
                 flagged = prev_c - opened > dh
                 if flagged.any():
                     nonground |= valid & _up(flagged, b) & (low - _up(opened, b) > dh)
-            prev_c = opened
     return nonground
 
 
@@ -185,9 +188,11 @@ def interpolate_under(values: np.ndarray, known: np.ndarray, target: np.ndarray,
     return np.where(target, out, np.nan)
 
 
-def bare_earth(low: np.ndarray, cfg: GroundConfig, resolution_m: float, unit_m: float = 1.0, tile_cells: int = 512) -> tuple[np.ndarray, np.ndarray]:
+def bare_earth(
+    low: np.ndarray, cfg: GroundConfig, resolution_m: float, unit_m: float = 1.0, tile_cells: int = 512, map_: Callable = map
+) -> tuple[np.ndarray, np.ndarray]:
     """(ground, objects): ground heights at measured cells (objects interpolated) and the object mask."""
-    objects = object_mask(low, cfg, resolution_m, unit_m, tile_cells)
+    objects = object_mask(low, cfg, resolution_m, unit_m, tile_cells, map_)
     measured = np.isfinite(low)
     # The cells round an object hold its foot and its face as well as ground (mixed
     # cells, not always flagged): they are interpolated too, not used as seeds.

@@ -11,7 +11,7 @@ never on the workers, so the bands are bit-identical for any worker count.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from sitemap.machine import MachineProfile
@@ -33,6 +33,7 @@ class TileParams:
     machine: MachineProfile
     cells: tuple[int, int, int, int] = (0, -1, 0, -1)  # grid extent: i_min, i_max, j_min, j_max
     group: int = 1  # tiles a side sharing one ground filter run (band_groups)
+    threads: int = 1  # threads inside one band task (scheduling only: the bands do not depend on it)
 
 
 def halo_for(cfg: RasterConfig, machine: MachineProfile) -> int:
@@ -110,3 +111,24 @@ def band_groups(tiles: list[tuple[int, int]], p: TileParams) -> list[tuple[tuple
     for block in blocks.values():
         groups.setdefault(union([abs_window(t, p) for t in block]), []).extend(block)
     return [tuple(g) for g in groups.values()]
+
+
+MAX_WINDOW_CELLS = 2048 * 2048  # cells of one ground filter window (~10 float64 arrays of it at once)
+
+
+def choose_group(tiles: list[tuple[int, int]], p: TileParams) -> int:
+    """The block size (tiles a side) whose ground filter windows hold the fewest cells in
+    all, each window at most :data:`MAX_WINDOW_CELLS` (ties: the smaller block). On a
+    grid that fits one window (156 m x 156 m at 0.1 m) that is one run over the grid
+    instead of four whose halos overlap (5.0 M cells filtered for 2.5 M); on a larger grid
+    the 2 x 2 blocks of :func:`group_tiles`. Depends on the grid and the config only."""
+    best: tuple[int, int] | None = None
+    for G in range(1, max(1, 2048 // p.tile_cells) + 1):
+        q = replace(p, group=G)
+        windows = [union([abs_window(t, q) for t in g]) for g in band_groups(tiles, q)]
+        sizes = [(w[1] - w[0]) * (w[3] - w[2]) for w in windows]
+        if G > 1 and max(sizes, default=0) > MAX_WINDOW_CELLS:
+            continue
+        if best is None or sum(sizes) < best[0]:
+            best = (sum(sizes), G)
+    return best[1] if best is not None else 1

@@ -27,7 +27,7 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +41,7 @@ from sitemap.raster import readpass
 from sitemap.raster.bandunits import BANDS, terrain_units
 from sitemap.raster.config import RasterConfig
 from sitemap.raster.inputs import RasterInput, open_input
-from sitemap.raster.layout import TileParams, band_groups, bands_path, group_tiles, halo_for
+from sitemap.raster.layout import TileParams, band_groups, bands_path, choose_group, group_tiles, halo_for
 from sitemap.raster.readpass import ReadJob
 from sitemap.raster.report import build_report
 from sitemap.raster.tasks import BandsProduct, bands_task, cells_task
@@ -178,7 +178,14 @@ def compute_bands(
     near = {(a + dx, b + dy) for a, b in a_tiles for dx in (-1, 0, 1) for dy in (-1, 0, 1)}
     b_tiles = sorted(t for t in near if i0 // T <= t[0] <= i1 // T and j0 // T <= t[1] <= j1 // T)
     out = BandsProduct(a_tiles, b_tiles)
+    params = replace(params, group=choose_group(b_tiles, params))
     groups = band_groups(b_tiles, params)
+    # Fewer band tasks than workers (one window over a whole site): threads inside each.
+    total = per_task = workers
+    if client is not None:
+        nthreads = list(client.nthreads().values()) or [1]
+        total, per_task = sum(nthreads), max(nthreads)
+    params = replace(params, threads=max(1, min(per_task, math.ceil(total / max(1, len(groups))))))
     cpu: dict[str, float] = {}
     window = 0
     for group in _run(bands_task, groups, params, workers, client, progress, "bands"):
@@ -194,6 +201,8 @@ def compute_bands(
     # CPU seconds of each band summed over the tasks (their threads overlap in wall time).
     timings["bands_cpu_s"] = {k: round(v, 4) for k, v in cpu.items()}
     timings["bands_groups"] = len(groups)
+    timings["bands_group_tiles"] = params.group
+    timings["bands_threads_per_task"] = params.threads
     timings["bands_ground_window_cells"] = window
     return out
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -42,16 +44,54 @@ def cells_task(tile: tuple[int, int], p: TileParams) -> tuple[int, int]:
 
 
 class Clock:
-    """CPU seconds of this thread per band (threads overlap, so wall time would not add up)."""
+    """CPU seconds per band: this thread's, plus what its :class:`Threads` jobs spent on
+    other threads (threads overlap, so wall time would not add up)."""
 
     def __init__(self) -> None:
         self.spent: dict[str, float] = {}
+        self.others = 0.0  # CPU seconds of jobs on other threads since the last lap
         self._t = time.thread_time()
 
     def lap(self, name: str) -> None:
         now = time.thread_time()
-        self.spent[name] = self.spent.get(name, 0.0) + now - self._t
-        self._t = now
+        self.spent[name] = self.spent.get(name, 0.0) + now - self._t + self.others
+        self._t, self.others = now, 0.0
+
+    def add(self, spent: dict[str, float]) -> None:
+        for k, v in spent.items():
+            self.spent[k] = self.spent.get(k, 0.0) + v
+
+
+class Threads:
+    """``map`` over ``n`` threads, or in this thread when ``n`` is 1: the jobs inside one
+    band task (the ground filter's openings, the group's tiles) when there are fewer tasks
+    than workers. NumPy and SciPy's filters release the GIL. Jobs never share outputs, so
+    the result does not depend on ``n``."""
+
+    def __init__(self, n: int, clock: Clock) -> None:
+        self.clock = clock
+        self._pool = ThreadPoolExecutor(n) if n > 1 else None
+
+    def __enter__(self) -> Threads:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+
+    def map(self, fn: Callable, items: Iterable, count_cpu: bool = True) -> list:
+        """``[fn(x) for x in items]``; ``count_cpu``: add the jobs' CPU seconds to the clock's next lap."""
+        if self._pool is None:
+            return [fn(x) for x in items]
+
+        def run(x: Any) -> tuple[Any, float]:
+            t = time.thread_time()
+            return fn(x), time.thread_time() - t
+
+        out = list(self._pool.map(run, items))
+        if count_cpu:
+            self.clock.others += sum(c for _, c in out)
+        return [r for r, _ in out]
 
 
 def bands_task(tiles: tuple[tuple[int, int], ...], p: TileParams) -> dict[str, Any]:
@@ -98,12 +138,19 @@ def bands_task(tiles: tuple[tuple[int, int], ...], p: TileParams) -> dict[str, A
     spike = cfg.ground.spike_depth / p.unit_m
     low = np.where(ground.low_spikes(low, spike), np.nan, low)
     clock.lap("low_spikes")
-    ground_, objects = ground.bare_earth(low, cfg.ground, cfg.resolution, p.unit_m, T)
-    clock.lap("ground_filter")
-    out = []
-    for t in tiles:
-        kr, kc = (r - (t[1] - lead[1])) * T, (r + (t[0] - lead[0])) * T  # t's core in the lead's mosaic
-        out.append(_tile_bands(t, lead, pg, W, (kr, kc), elev, ground_, objects, lone, size, clock))
+    with Threads(p.threads, clock) as threads:
+        ground_, objects = ground.bare_earth(low, cfg.ground, cfg.resolution, p.unit_m, T, threads.map)
+        clock.lap("ground_filter")
+
+        def one(t: tuple[int, int]) -> tuple[dict[str, int], dict[str, float]]:
+            kr, kc = (r - (t[1] - lead[1])) * T, (r + (t[0] - lead[0])) * T  # t's core in the lead's mosaic
+            tile_clock = Clock()
+            return _tile_bands(t, lead, pg, W, (kr, kc), elev, ground_, objects, lone, size, tile_clock), tile_clock.spent
+
+        done = threads.map(one, tiles, count_cpu=False)  # each tile's clock counts its own thread
+    for _, spent in done:
+        clock.add(spent)
+    out = [counts for counts, _ in done]
     return {"tiles": out, "cpu_s": clock.spent, "window_cells": (W[0].stop - W[0].start) * (W[1].stop - W[1].start)}
 
 
