@@ -100,6 +100,7 @@ def command(
 ) -> None:
     import os
     import time
+    from concurrent.futures import ThreadPoolExecutor
 
     from pipelines.site import SiteDir, write_report
     from sitemap.config import load_model
@@ -172,12 +173,16 @@ def command(
 
     report["provenance"] = record("rasterize", {"map": src}, config, {"rasterize": cfg, "machine": profile, "options": rasterize_options(bounds=box, cog=cog)})
     grid.tags[TIFF_TAG] = json.dumps(report["provenance"], sort_keys=True)
-    t1 = time.perf_counter()
-    grid.write(sd.terrain_tif, names=BANDS, cog=cog)
-    report["timings"]["write_tif_s"] = time.perf_counter() - t1
+    t1, c1 = time.perf_counter(), time.process_time()
     units = report["crs"]["units"]
-    render_terrain(grid, sd.terrain_png, unit_name=units["horizontal"], metres_per_unit=units["metres_per_unit"])
+    # The picture is drawn while GDAL writes the GeoTIFF (both release the GIL).
+    with ThreadPoolExecutor(1) as pool:
+        png = pool.submit(render_terrain, grid, sd.terrain_png, unit_name=units["horizontal"], metres_per_unit=units["metres_per_unit"])
+        grid.write(sd.terrain_tif, names=BANDS, cog=cog)
+        report["timings"]["write_tif_s"] = time.perf_counter() - t1
+        png.result()
     report["timings"]["write_s"] = time.perf_counter() - t1
+    report["timings"]["cpu_s"]["write"] = time.process_time() - c1
     report["timings"]["total_s"] = time.perf_counter() - t0
     report["outputs"] = {"terrain_tif": str(sd.terrain_tif), "terrain_png": str(sd.terrain_png), "cog": cog}
     write_report(sd.rasterize_report, report)

@@ -7,7 +7,9 @@ band descriptions are the layer names, so ``gdalinfo`` and QGIS show them.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,11 +19,13 @@ import rasterio
 from affine import Affine
 from pyproj import CRS
 from rasterio.enums import Resampling
+from rasterio.io import MemoryFile
 
 from sitemap.errors import SitemapError
 from sitemap.io.atomic import atomic_path
 
 NODATA = np.float32(np.nan)
+MEMORY_TEMP_BYTES = 256 << 20  # a COG's uncompressed source up to this size is built in memory (RSS), larger on disk
 
 
 @dataclass
@@ -127,7 +131,7 @@ class SiteGrid:
         and their overviews (built once) go to an uncompressed temporary GeoTIFF, which
         GDAL's GTiff driver copies with ``COPY_SRC_OVERVIEWS`` into the COG layout (IFDs
         first, overviews before the full resolution, tiles in order), band-interleaved
-        and compressed once. GDAL's own COG driver (3.10) interleaves pixels: for 12
+        and compressed once, on all cores. GDAL's own COG driver (3.10) interleaves pixels: for 12
         float bands it wrote 2-3x slower and 20 % bigger (``python -m bench.bench_outputs``).
         """
         path = Path(path)
@@ -160,8 +164,18 @@ class SiteGrid:
             BIGTIFF="IF_SAFER",
             **({} if cog else compression),
         )
-        with atomic_path(path) as tmp:
-            src_tmp = tmp.with_name(tmp.name + ".raw.tif") if cog else tmp
+        # Bands and overviews of the COG's uncompressed source in GDAL's memory file system
+        # (no disk round trip) unless they are large; the copy compresses tiles on all cores
+        # (the same bytes as one thread: tiles are compressed independently, written in order).
+        raw_bytes = rows * cols * len(names) * np.dtype(dtype).itemsize * 4 // 3
+        threads = str(os.cpu_count() or 1)
+        with atomic_path(path) as tmp, contextlib.ExitStack() as stack:
+            if not cog:
+                src_tmp = str(tmp)
+            elif raw_bytes <= MEMORY_TEMP_BYTES:
+                src_tmp = stack.enter_context(MemoryFile()).name
+            else:
+                src_tmp = str(tmp.with_name(tmp.name + ".raw.tif"))
             try:
                 with rasterio.open(src_tmp, "w", **profile) as dst:
                     for i, name in enumerate(names, start=1):
@@ -193,12 +207,13 @@ class SiteGrid:
                         PREDICTOR=compression["predictor"],
                         ZLEVEL=compression["zlevel"],
                         BIGTIFF="IF_SAFER",
+                        NUM_THREADS=threads,
                     )
             except rasterio.errors.RasterioIOError as exc:
                 raise SitemapError(f"cannot write GeoTIFF ({exc})", path) from exc
             finally:
-                if cog and src_tmp.exists():
-                    src_tmp.unlink()
+                if cog and not src_tmp.startswith("/vsimem/") and Path(src_tmp).exists():
+                    Path(src_tmp).unlink()
         return path
 
     @classmethod

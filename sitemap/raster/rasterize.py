@@ -164,17 +164,18 @@ def read_points(
 
 
 def compute_bands(
-    spill: readpass.ReadSummary, params: TileParams, workers: int, client: Any, progress: Progress | None, timings: dict[str, float]
+    spill: readpass.ReadSummary, params: TileParams, workers: int, client: Any, progress: Progress | None, timings: dict[str, Any]
 ) -> BandsProduct:
     """Steps 2 and 3: the cells of every tile holding points, then the bands of every grid
     tile within reach of data (hole filling can reach one tile over)."""
     T = params.tile_cells
     i0, i1, j0, j1 = params.cells
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     a_tiles = sorted(spill.tiles)
     _run(cells_task, a_tiles, params, workers, client, progress, "cells")
     timings["cells_s"] = time.perf_counter() - t0
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
+    timings["cpu_s"]["cells"] = c1 - c0
     near = {(a + dx, b + dy) for a, b in a_tiles for dx in (-1, 0, 1) for dy in (-1, 0, 1)}
     b_tiles = sorted(t for t in near if i0 // T <= t[0] <= i1 // T and j0 // T <= t[1] <= j1 // T)
     out = BandsProduct(a_tiles, b_tiles)
@@ -198,6 +199,7 @@ def compute_bands(
             cpu[k] = cpu.get(k, 0.0) + v
         window += group["window_cells"]
     timings["bands_s"] = time.perf_counter() - t1
+    timings["cpu_s"]["bands"] = time.process_time() - c1
     # CPU seconds of each band summed over the tasks (their threads overlap in wall time).
     timings["bands_cpu_s"] = {k: round(v, 4) for k, v in cpu.items()}
     timings["bands_groups"] = len(groups)
@@ -245,8 +247,11 @@ def rasterize(
     is a ``distributed.Client`` or its address (its workers must see ``tmp_dir``)."""
     cfg = config or RasterConfig()
     machine = machine or MachineProfile()
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
+    # Wall seconds of each step; ``cpu_s``: CPU seconds of each (this process's threads, and
+    # for the read the reading parts' own, wherever they ran; a distributed run's cells and
+    # bands run elsewhere and are not counted).
+    timings: dict[str, Any] = {"cpu_s": {}}
+    t0, c0 = time.perf_counter(), time.process_time()
     inp, cfg = open_input(path, cfg, bounds)
     if scheduler is None:
         readpass.warm_up(workers, inp.source.point_count, cfg.chunk_points)
@@ -256,8 +261,11 @@ def rasterize(
     client = None
     try:
         client = _connect(scheduler)
+        c_open = time.process_time() - c0
         spill = read_points(inp, cfg, bounds, work, workers, client, progress)
         timings["read_s"] = time.perf_counter() - t0
+        timings["cpu_s"]["open"] = c_open
+        timings["cpu_s"]["read"] = spill.cpu_s
         cb = _bounds_cells(bounds, inp.res) if bounds is not None else spill.bounds
         assert cb is not None
         params = TileParams(
@@ -273,15 +281,19 @@ def rasterize(
             group_tiles(halo, T),
         )
         bands = compute_bands(spill, params, workers, client, progress, timings)
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.process_time()
         grid = assemble(inp, cb, bands, work, T)
         timings["assemble_s"] = time.perf_counter() - t2
+        timings["cpu_s"]["assemble"] = time.process_time() - c2
     finally:
         if isinstance(scheduler, str) and client is not None:
             client.close()
         shutil.rmtree(work, ignore_errors=True)
     run = {"workers": workers, "scheduler": _scheduler_name(scheduler, workers), "halo_cells": halo}
+    t3, c3 = time.perf_counter(), time.process_time()
     report = build_report(inp, cfg, spill, bands, grid, run, timings)
+    timings["report_s"] = time.perf_counter() - t3
+    timings["cpu_s"]["report"] = time.process_time() - c3
     grid.units.update(terrain_units("metre"))  # heights are always converted to metres
     grid.tags.update(
         {

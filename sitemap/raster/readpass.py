@@ -20,6 +20,7 @@ This module imports only NumPy, pyproj and laspy, so worker processes start fast
 from __future__ import annotations
 
 import multiprocessing
+import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field, replace
@@ -68,6 +69,7 @@ class ReadSummary:
     approx_cubes: int = 0
     approx_cubes_failed: int = 0
     approx_max_check_error: float = 0.0
+    cpu_s: float = 0.0  # CPU seconds of the reading (each part on its own thread or process)
 
     _SUMS = (
         "read",
@@ -81,6 +83,7 @@ class ReadSummary:
         "approx_exact_points",
         "approx_cubes",
         "approx_cubes_failed",
+        "cpu_s",
     )
 
     def merge(self, other: ReadSummary) -> None:
@@ -115,6 +118,9 @@ def read_part(job: ReadJob, part: int, start: int, stop: int, parallel_decode: b
     if reproject is None:  # one per process (its Transformers are per thread)
         reproject = _REPROJECTORS[key] = Reprojector(job.src_crs, job.grid_crs, job.transform_tolerance)
     before = replace(reproject.approx_stats() or ApproxStats())
+    # The parallel decoder's threads are this process's; a part read in a thread is that thread's.
+    clock = time.process_time if parallel_decode else time.thread_time
+    cpu0 = clock()
     out = ReadSummary(parts=1)
     handles: dict[tuple[int, int], Any] = {}
     try:
@@ -156,6 +162,7 @@ def read_part(job: ReadJob, part: int, start: int, stop: int, parallel_decode: b
         out.approx_cubes = after.cubes - before.cubes
         out.approx_cubes_failed = after.cubes_failed - before.cubes_failed
         out.approx_max_check_error = after.max_check_error
+    out.cpu_s = clock() - cpu0
     return out
 
 

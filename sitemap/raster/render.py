@@ -54,10 +54,14 @@ def render_terrain(grid: SiteGrid, path: str | Path, unit_name: str = "metre", m
     base = np.where(known, elev, np.nanmin(elev) if known.any() else 0.0)
     shade = hillshade(base, res)
 
-    grey = (shade[..., None] * 255.0) * np.ones(3)
-    colour = np.where((trav > 0)[..., None], np.array(GREEN, float), np.array(RED, float))
-    rgb = np.where(known[..., None], (1 - ALPHA) * grey + ALPHA * colour, np.array(GREY, float))
-    img = Image.fromarray(np.clip(np.rint(rgb), 0, 255).astype(np.uint8), "RGB")
+    grey = shade * 255.0
+    go = trav > 0
+    # One channel at a time: a third of the temporaries of an (rows, cols, 3) float stack.
+    rgb = np.empty(shade.shape + (3,), dtype=np.uint8)
+    for c in range(3):
+        mixed = (1 - ALPHA) * grey + ALPHA * np.where(go, float(GREEN[c]), float(RED[c]))
+        rgb[..., c] = np.where(known, np.clip(np.rint(mixed), 0, 255), GREY[c])
+    img = Image.fromarray(rgb, "RGB")
     zoom = max(1, -(-MIN_PIXELS // max(1, max(elev.shape))))
     if zoom > 1:
         img = img.resize((img.width * zoom, img.height * zoom), Image.Resampling.NEAREST)

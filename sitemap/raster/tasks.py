@@ -192,9 +192,13 @@ def _tile_bands(tile, lead, p: TileParams, W, k, elev, ground_, objects, lone, s
     clock.lap("fill")
 
     cell_h = cfg.resolution / p.unit_m  # cell size in height units
-    slope = traversability.slope_deg(ground_f, w_r, cell_h)
+    valid_g, valid_e = np.isfinite(ground_f), np.isfinite(elev_f)
+    moments_g = traversability.mask_moments(valid_g, w_r)
+    moments_e = moments_g if np.array_equal(valid_g, valid_e) else traversability.mask_moments(valid_e, w_r)
+    clock.lap("plane_moments")
+    slope = traversability.slope_deg(ground_f, w_r, cell_h, moments_g)
     clock.lap("slope")
-    rough = traversability.roughness(elev_f, w_r)
+    rough = traversability.roughness(elev_f, w_r, moments_e)
     clock.lap("roughness")
     stp = traversability.step(elev_f, w_s)
     clock.lap("step")

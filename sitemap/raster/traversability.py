@@ -1,13 +1,16 @@
 """Slope, step, roughness, object height and the traversable mask.
 
-All window statistics are box filters over the measured cells (SciPy
-``uniform_filter``/``minimum_filter``/``maximum_filter``), so each costs a few
-passes over the raster whatever the window size. Slope and roughness come from a
-least-squares plane fitted in each cell's window from the window's moment sums;
-no library offers a masked local plane fit, hence the closed form here.
+Window statistics are separable filters over the measured cells (SciPy
+``correlate1d``/``minimum_filter``/``maximum_filter``). Slope and roughness come from a
+least-squares plane fitted in each cell's window from the window's moment sums, taken
+about each cell by correlating with the offsets (no centring arithmetic afterwards);
+the mask's half of the sums is shared when the ground and the top surface are measured
+at the same cells. No library offers a masked local plane fit, hence the closed form here.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
@@ -20,59 +23,86 @@ def window_cells(length_m: float, resolution_m: float) -> int:
     return max(3, int(round(length_m / resolution_m)) | 1)
 
 
-def _box_sum(a: np.ndarray, w: int) -> np.ndarray:
-    return ndimage.uniform_filter(a, size=w, mode="constant", cval=0.0) * float(w * w)
+@dataclass(frozen=True)
+class MaskMoments:
+    """Sums over each cell's ``w`` x ``w`` window of the measured cells (1) and their
+    offsets (du along columns, dv along rows) from the cell: the half of the plane fit
+    that depends on the mask only, shared by slope and roughness when their masks agree."""
+
+    w: int
+    s1: np.ndarray
+    su: np.ndarray
+    sv: np.ndarray
+    suu: np.ndarray
+    svv: np.ndarray
+    suv: np.ndarray
 
 
-def plane_fit(z: np.ndarray, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _kernels(w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    k = np.arange(w, dtype=np.float64) - w // 2
+    return np.ones(w), k, k * k
+
+
+def _corr(a: np.ndarray, weights: np.ndarray, axis: int) -> np.ndarray:
+    # correlate1d: out[i] = sum_k weights[k] a[i + k - w//2], zeros beyond the raster
+    return ndimage.correlate1d(a, weights, axis=axis, mode="constant", cval=0.0)
+
+
+def mask_moments(valid: np.ndarray, w: int) -> MaskMoments:
+    """The window sums of the mask ``valid``, as separable correlations (9 one-dimensional
+    passes; small integers, so exact): the moments centred on each cell directly."""
+    one, k, k2 = _kernels(w)
+    m = valid.astype(np.float64)
+    m0, m1, m2 = _corr(m, one, 1), _corr(m, k, 1), _corr(m, k2, 1)
+    return MaskMoments(w, _corr(m0, one, 0), _corr(m1, one, 0), _corr(m0, k, 0), _corr(m2, one, 0), _corr(m0, k2, 0), _corr(m1, k, 0))
+
+
+def plane_fit(z: np.ndarray, w: int, moments: MaskMoments | None = None, residual: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Per cell: (gradient along columns, gradient along rows, residual RMS) of the
     least-squares plane through the measured cells of its ``w`` x ``w`` window.
 
     Gradients are in height units per cell. NaN where fewer than 4 cells are measured
-    or the cells are collinear.
+    or the cells are collinear. ``moments``: :func:`mask_moments` of ``isfinite(z)``,
+    if already computed; ``residual=False`` skips the RMS (None).
     """
-    m = np.isfinite(z).astype(np.float64)
-    offset = float(np.nanmedian(z)) if m.any() else 0.0
-    zz = np.where(m > 0, z - offset, 0.0)
-    rows, cols = z.shape
-    X = np.broadcast_to(np.arange(cols, dtype=np.float64), z.shape)
-    Y = np.broadcast_to(np.arange(rows, dtype=np.float64)[:, None], z.shape)
-    s1 = _box_sum(m, w)
-    sx, sy = _box_sum(m * X, w), _box_sum(m * Y, w)
-    sxx, syy, sxy = _box_sum(m * X * X, w), _box_sum(m * Y * Y, w), _box_sum(m * X * Y, w)
-    sz, sxz, syz, szz = _box_sum(zz, w), _box_sum(zz * X, w), _box_sum(zz * Y, w), _box_sum(zz * zz, w)
-    # Centre the moments on each cell so the normal equations are well conditioned.
-    su, sv = sx - X * s1, sy - Y * s1
-    suu = sxx - 2 * X * sx + X * X * s1
-    svv = syy - 2 * Y * sy + Y * Y * s1
-    suv = sxy - X * sy - Y * sx + X * Y * s1
-    suz, svz = sxz - X * sz, syz - Y * sz
+    valid = np.isfinite(z)
+    mm = moments if moments is not None else mask_moments(valid, w)
+    one, k, _ = _kernels(w)
+    offset = float(np.median(z[valid])) if valid.any() else 0.0  # heights near 0: well-conditioned sums
+    zz = np.where(valid, z - offset, 0.0)
+    z0, z1 = _corr(zz, one, 1), _corr(zz, k, 1)
+    sz, svz, suz = _corr(z0, one, 0), _corr(z0, k, 0), _corr(z1, one, 0)
+    s1, su, sv, suu, svv, suv = mm.s1, mm.su, mm.sv, mm.suu, mm.svv, mm.suv
     # Solve the symmetric 3x3 normal equations per cell by Cramer's rule (vectorised;
     # a batched np.linalg.solve is ~10x slower here).
     c00, c01, c02 = suu * svv - suv * suv, sv * suv - su * svv, su * suv - sv * suu
     det = s1 * c00 + su * c01 + sv * c02
     ok = (s1 > 3.5) & (np.abs(det) > 1e-9 * np.maximum(s1, 1.0) ** 3)
+    rms = None
     with np.errstate(invalid="ignore", divide="ignore"):
         inv = 1.0 / np.where(ok, det, 1.0)
         c11, c12 = s1 * svv - sv * sv, sv * su - s1 * suv
         c22 = s1 * suu - su * su
-        a = (c00 * sz + c01 * suz + c02 * svz) * inv
         gx = (c01 * sz + c11 * suz + c12 * svz) * inv
         gy = (c02 * sz + c12 * suz + c22 * svz) * inv
-        rss = szz - (a * sz + gx * suz + gy * svz)
-        rms = np.sqrt(np.maximum(rss, 0.0) / np.maximum(s1, 1.0))
-    gx[~ok] = gy[~ok] = rms[~ok] = np.nan
+        if residual:
+            a = (c00 * sz + c01 * suz + c02 * svz) * inv
+            szz = _corr(_corr(zz * zz, one, 1), one, 0)
+            rss = szz - (a * sz + gx * suz + gy * svz)
+            rms = np.sqrt(np.maximum(rss, 0.0) / np.maximum(s1, 1.0))
+            rms[~ok] = np.nan
+    gx[~ok] = gy[~ok] = np.nan
     return gx, gy, rms
 
 
-def slope_deg(ground: np.ndarray, w: int, cell_in_height_units: float) -> np.ndarray:
-    gx, gy, _ = plane_fit(ground, w)
+def slope_deg(ground: np.ndarray, w: int, cell_in_height_units: float, moments: MaskMoments | None = None) -> np.ndarray:
+    gx, gy, _ = plane_fit(ground, w, moments, residual=False)
     s = np.degrees(np.arctan(np.hypot(gx, gy) / cell_in_height_units))
     return np.where(np.isfinite(ground), s, np.nan)
 
 
-def roughness(elevation: np.ndarray, w: int) -> np.ndarray:
-    _, _, rms = plane_fit(elevation, w)
+def roughness(elevation: np.ndarray, w: int, moments: MaskMoments | None = None) -> np.ndarray:
+    _, _, rms = plane_fit(elevation, w, moments)
     return np.where(np.isfinite(elevation), rms, np.nan)
 
 
