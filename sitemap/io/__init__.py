@@ -10,11 +10,24 @@ imported when a survey is opened (rosbags is slow to import).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from sitemap.errors import SitemapError
-from sitemap.io.survey import Survey, SurveyConfig
+
+if TYPE_CHECKING:
+    from sitemap.io.survey import Survey, SurveyConfig
 
 __all__ = ["Survey", "SurveyConfig", "open_survey"]
+
+
+def __getattr__(name: str) -> Any:
+    # Lazy: every CLI stage imports sitemap.io.atomic, and the survey base class pulls in
+    # scipy.spatial (~1 s of start-up) that only the survey readers need.
+    if name in ("Survey", "SurveyConfig"):
+        from sitemap.io import survey
+
+        return getattr(survey, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def open_survey(
