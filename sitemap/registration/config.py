@@ -84,6 +84,26 @@ class GpsConfig(_Section):
     """A gap between usable fixes longer than this is reported as an outage."""
     use_single: bool = True
     """Use single-point (fix 1) positions at all (weighted by their large std)."""
+    factors: Literal["per_fix", "per_keyframe"] = "per_fix"
+    """per_fix: one graph factor a fix, its antenna interpolated (cubic) from the keyframes
+    around it (every fix counts; assumes the fixes' errors independent, as a receiver's std
+    does); per_keyframe: GPS interpolated to each keyframe time, one factor a keyframe."""
+
+
+class CalibrationConfig(_Section):
+    """The lever arm and the GPS time offset as graph variables (``per_fix`` GPS factors only).
+
+    Each is kept fixed at the value from ``survey.yaml`` (default) or estimated around it with
+    a Gaussian prior of the given std (how well it was measured). Without an IMU both are weakly
+    observable: a forward lever-arm error, a time offset (times the speed) and a body-frame shift
+    of the sensor track all move the antenna along the track, which the odometry barely resists;
+    the vertical lever arm is not observable at all (it is the map's height). Estimating them
+    recovers part of a wrong value and costs accuracy when the value is right (bench/register.md)."""
+
+    estimate_lever_arm: bool = False
+    lever_arm_sigma_m: float = Field(0.05, gt=0.0)
+    estimate_time_offset: bool = False
+    time_offset_sigma_s: float = Field(0.05, gt=0.0)
 
 
 class GraphConfig(_Section):
@@ -183,6 +203,7 @@ class RegisterConfig(_Section):
     odometry: OdometryConfig = OdometryConfig()
     keyframes: KeyframeConfig = KeyframeConfig()
     gps: GpsConfig = GpsConfig()
+    calibration: CalibrationConfig = CalibrationConfig()
     graph: GraphConfig = GraphConfig()
     loops: LoopConfig = LoopConfig()
     mapping: MappingConfig = MappingConfig()

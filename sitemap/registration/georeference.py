@@ -12,6 +12,7 @@ from sitemap.georef import LocalFrame
 from sitemap.io.survey import Survey
 from sitemap.registration import se3
 from sitemap.registration.config import RegisterConfig
+from sitemap.registration.fixfactor import stencils
 from sitemap.registration.gps import GpsMeasurements, align, to_keyframes
 from sitemap.registration.graph import KeyframeGraph, odometry_breaks, solve
 from sitemap.registration.loops import close_loops
@@ -35,6 +36,8 @@ class Georeferenced:
     rounds: int
     breaks: list[tuple[int, float]]
     attempts: list = field(default_factory=list)
+    calibration: dict = field(default_factory=dict)
+    """The lever arm (m) and time offset (s) the solution used; estimated or as configured."""
 
 
 def georeference(
@@ -70,7 +73,10 @@ def georeference(
         )
     ant = np.stack([se3.apply(kf_odom[a.keyframe], lever[None])[0] for a in atts])
     A = align(ant, enu, sig)
-    graph = KeyframeGraph(kf_odom, cfg.graph, lever, atts, loop_sigma=(cfg.loops.sigma_m, float(np.radians(cfg.loops.sigma_deg))))
+    graph = KeyframeGraph(kf_odom, cfg.graph, lever, atts, loop_sigma=(cfg.loops.sigma_m, float(np.radians(cfg.loops.sigma_deg))), calib=cfg.calibration)
+    if cfg.gps.factors == "per_fix":
+        graph.meas, graph.kf_times = meas, run.times[kf]
+        graph.fixes = stencils(meas, active, run.times[kf])
     breaks = odometry_breaks(kf_odom, atts, A, lever, cfg.graph)
     graph.breaks = {k for k, _ in breaks}
     X, poses, active, rounds = solve(graph, A @ kf_odom, meas, run.times, run.poses, kf, cfg, active)
@@ -93,4 +99,10 @@ def georeference(
             rounds += r
         progress("loops", 1, 1)
     timings["loops"] = time.perf_counter() - t2
-    return Georeferenced(frame, meas, graph, X, poses, active, rounds, breaks, attempts)
+    calibration = {
+        "lever_arm_m": [round(float(v), 4) for v in graph.lever_arm_now()],
+        "lever_arm_estimated": graph.estimates_lever,
+        "time_offset_s": round(float(survey.config.time_offset_s) + graph.dt_est, 4),
+        "time_offset_estimated": graph.estimates_offset,
+    }
+    return Georeferenced(frame, meas, graph, X, poses, active, rounds, breaks, attempts, calibration)

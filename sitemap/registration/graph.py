@@ -1,14 +1,14 @@
 """The GTSAM factor graph over keyframe poses in the local ENU frame.
 
 Factors: odometry ``BetweenFactorPose3`` between consecutive keyframes (noise
-growing with the distance travelled), ``GPSFactorArm`` at the antenna for every
-fix (robust Huber/Cauchy loss), robust ``BetweenFactorPose3`` loop closures, and
+growing with the distance travelled), GPS at the antenna (robust Huber/Cauchy loss), robust ``BetweenFactorPose3`` loop closures, and
 a weak prior on the first keyframe that only fixes the gauge where GPS is thin.
 Odometry factors carry a mild Huber loss; a step GPS clearly contradicts (a failed
 ICP, see ``odometry_breaks``) gets a loose noise so GPS bridges it.
 The graph is small (a node every metre or so), so it is rebuilt and solved with
 Levenberg-Marquardt (or iSAM2) in every outlier-rejection round (see
-``sitemap.registration.pipeline``).
+``sitemap.registration.georeference``). With ``gps.factors: per_fix`` every fix is its own
+factor (``fixfactor``), with the lever arm and the time offset as variables.
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ import gtsam
 import numpy as np
 
 from sitemap.registration import se3
-from sitemap.registration.config import GraphConfig, RegisterConfig
+from sitemap.registration.config import CalibrationConfig, GraphConfig, RegisterConfig
+from sitemap.registration.fixfactor import D, FixStencil, L, fix_factor, float_attachments, stencils
 from sitemap.registration.gps import GpsAttachment, GpsMeasurements, fix_residuals, to_keyframes
 
 
@@ -55,6 +56,15 @@ class KeyframeGraph:
     """Odometry factors k -> k+1 that GPS contradicts (failed ICP steps): loose noise."""
     loop_sigma: tuple[float, float] = (0.03, np.radians(0.1))
     """Loop-closure std: metres, radians."""
+    fixes: list[FixStencil] | None = None
+    """Per-fix GPS factors (``fixfactor``) instead of ``gps``'s one a keyframe; needs ``meas``, ``kf_times``."""
+    meas: GpsMeasurements | None = None
+    kf_times: np.ndarray | None = None
+    calib: CalibrationConfig = field(default_factory=CalibrationConfig)
+    lever_est: np.ndarray | None = None
+    """The lever arm of the last solution (the configured one when not estimated)."""
+    dt_est: float = 0.0
+    """Correction to the configured GPS time offset of the last solution (s)."""
 
     # -- factors -------------------------------------------------------------
     def _odometry_noise(self, T_rel: np.ndarray, broken: bool = False, warmup: bool = False) -> gtsam.noiseModel.Base:
@@ -125,8 +135,11 @@ class KeyframeGraph:
             noise = self._odometry_noise(T_rel, k in self.breaks, path[k] < self.cfg.warmup_m)
             g.add(gtsam.BetweenFactorPose3(X(k), X(k + 1), gtsam.Pose3(T_rel), noise))
         arm = np.asarray(self.lever_arm, dtype=np.float64)
-        for a in self.gps:
-            g.add(gtsam.GPSFactorArm(X(a.keyframe), a.enu, arm, self._gps_noise(a.sigma)))
+        if self.fixes is not None:
+            self._add_fixes(g, values, arm)
+        else:
+            for a in self.gps:
+                g.add(gtsam.GPSFactorArm(X(a.keyframe), a.enu, arm, self._gps_noise(a.sigma)))
         if self.loops:
             sm, sr = self.loop_sigma
             base = gtsam.noiseModel.Diagonal.Sigmas(np.array([sr] * 3 + [sm] * 3))
@@ -134,6 +147,40 @@ class KeyframeGraph:
             for lc in self.loops:
                 g.add(gtsam.BetweenFactorPose3(X(lc.i), X(lc.j), gtsam.Pose3(lc.T_ij), noise))
         return g, values
+
+    @property
+    def estimates_lever(self) -> bool:
+        return self.fixes is not None and self.calib.estimate_lever_arm
+
+    @property
+    def estimates_offset(self) -> bool:
+        return self.fixes is not None and self.calib.estimate_time_offset
+
+    def _add_fixes(self, g: gtsam.NonlinearFactorGraph, values: gtsam.Values, arm: np.ndarray) -> None:
+        meas, kt, c = self.meas, self.kf_times, self.calib
+        el, eo = self.estimates_lever, self.estimates_offset
+        if el:
+            values.insert(L(), self.lever_est if self.lever_est is not None else arm)
+            g.add(gtsam.PriorFactorVector(L(), arm, gtsam.noiseModel.Isotropic.Sigma(3, c.lever_arm_sigma_m)))
+        if eo:
+            values.insert(D(), np.array([self.dt_est]))
+            g.add(gtsam.PriorFactorVector(D(), np.zeros(1), gtsam.noiseModel.Isotropic.Sigma(1, c.time_offset_sigma_s)))
+        for st in self.fixes:
+            i = st.fix
+            keys = [X(int(k)) for k in st.nodes]
+            g.add(fix_factor(keys, kt[st.nodes], float(meas.time[i]), meas.enu[i], self._gps_noise(meas.sigma[i]), arm, el, eo))
+        for a in float_attachments(meas, self.gps):
+            k = a.keyframe
+            g.add(fix_factor([X(k)], kt[k : k + 1], float(kt[k]), a.enu, self._gps_noise(a.sigma), arm, el, eo))
+
+    def lever_arm_now(self) -> np.ndarray:
+        return np.asarray(self.lever_arm if self.lever_est is None else self.lever_est, dtype=np.float64)
+
+    def shifted(self, meas: GpsMeasurements) -> GpsMeasurements:
+        """``meas`` on the LiDAR clock with the estimated time-offset correction."""
+        if self.dt_est == 0.0:
+            return meas
+        return GpsMeasurements(meas.rows, meas.time + self.dt_est, meas.enu, meas.sigma, meas.fix)
 
     # -- solving -------------------------------------------------------------
     def optimize(self, initial: np.ndarray) -> np.ndarray:
@@ -153,6 +200,10 @@ class KeyframeGraph:
             params.setRelativeErrorTol(1e-7)
             params.setAbsoluteErrorTol(1e-7)
             result = gtsam.LevenbergMarquardtOptimizer(g, values, params).optimize()
+        if self.estimates_lever:
+            self.lever_est = np.asarray(result.atVector(L()), dtype=np.float64)
+        if self.estimates_offset:
+            self.dt_est = float(result.atVector(D())[0])
         return np.stack([result.atPose3(X(k)).matrix() for k in range(len(self.odom))])
 
 
@@ -225,12 +276,14 @@ def solve(
     poses = correct_sweeps(times, odom, keyframes, X, graph.breaks)
     rounds = 1
     while cfg.graph.reject_outliers and rounds < cfg.graph.max_rounds:
-        w = np.linalg.norm(fix_residuals(meas, times, poses, graph.lever_arm) / sigma, axis=1)
+        w = np.linalg.norm(fix_residuals(graph.shifted(meas), times, poses, graph.lever_arm_now()) / sigma, axis=1)
         keep = ~(w > cfg.graph.outlier_threshold)  # NaN (outside the sweeps) stays in: unused anyway
         if np.array_equal(keep, active):
             break
         active = keep
         graph.gps = to_keyframes(meas, active, kf_times, cfg.gps.max_gap_s)
+        if graph.fixes is not None:
+            graph.fixes = stencils(meas, active, kf_times)
         X = graph.optimize(X)
         poses = correct_sweeps(times, odom, keyframes, X, graph.breaks)
         rounds += 1

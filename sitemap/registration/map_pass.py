@@ -24,18 +24,20 @@ def map_pass(
     cfg: RegisterConfig,
     progress: ProgressFn = no_progress,
     cache: SweepCache | None = None,
+    time_offset_s: float | None = None,
 ) -> VoxelMap:
     """Second pass: deskew each sweep with the final trajectory, into the running voxel map.
 
     ``enu_poses``: the pose of every used sweep at its ``Sweep.time``. Sweeps come from
     ``cache`` when given (the first pass stored them), else are read again. Returns the
-    voxel map (ENU).
+    voxel map (ENU). ``time_offset_s``: the GPS time offset for the points' GPS-clock times
+    (the estimated one; default ``survey.yaml``'s).
     """
     row_of = {int(idx): r for r, idx in enumerate(run.indices)}
     # Intensity and GPS time of every return ride along (their voxel means go into map.laz).
     vm = VoxelMap(cfg.mapping.voxel_m, cfg.mapping.chunk_points, attributes=2)
     keeper = RangeKeeper(odo.kiss.config)
-    offset = survey.config.time_offset_s
+    offset = survey.config.time_offset_s if time_offset_s is None else float(time_offset_s)
     n = len(survey)
     m = len(run.times)
     sweeps = cache.sweeps() if cache is not None else survey.sweeps(step=cfg.mapping.sweep_step)

@@ -86,7 +86,7 @@ def register(survey: Survey, config: RegisterConfig | None = None, progress: Pro
         traj = Trajectory(run.sweep_times, frame.pose_enu_to_ecef(poses), frame="ECEF")
 
         t3 = time.perf_counter()
-        vm = map_pass(survey, odo, run, poses, cfg, progress, cache)
+        vm = map_pass(survey, odo, run, poses, cfg, progress, cache, geo.calibration.get("time_offset_s"))
         n_voxels = len(vm)
         timings["mapping"] = time.perf_counter() - t3
     t4 = time.perf_counter()

@@ -30,7 +30,7 @@ def report(
     frame, meas, active, graph, attempts, breaks, rounds = geo.frame, geo.meas, geo.active, geo.graph, geo.attempts, geo.breaks, geo.rounds
     enu_poses = geo.poses
     span = (float(run.times[0]), float(run.times[-1]))  # reference times (GPS is matched to these)
-    res = fix_residuals(meas, run.times, enu_poses, graph.lever_arm)
+    res = fix_residuals(graph.shifted(meas), run.times, enu_poses, graph.lever_arm_now())
     inside = np.isfinite(res).all(axis=1)
     used = inside & active
     rejected = np.flatnonzero(inside & ~active)
@@ -69,6 +69,7 @@ def report(
             "residuals_used": stats(res[used]),
             "rejection_rounds": rounds,
         },
+        "calibration": geo.calibration,
         "odometry_breaks": [
             {
                 "time_from": round(float(run.times[run.keyframes[k]]), 3),
