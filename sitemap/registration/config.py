@@ -55,6 +55,30 @@ class OdometryConfig(_Section):
     """Sweeps in the rigid fit (the recent track: odometry drift makes a long one bend)."""
 
 
+class RefineConfig(_Section):
+    """GICP of each keyframe sweep against the previous one on decimated surveys (``refine``):
+    the graph's odometry steps."""
+
+    enabled: bool = True
+    min_interval_s: float = Field(0.5, ge=0.0)
+    """Only steps at least this long (decimated surveys; 10 Hz steps keep KISS-ICP's)."""
+    voxel_m: float = Field(0.3, gt=0.0)
+    neighbors: int = Field(20, ge=3)
+    """Points in each point's covariance (GICP's local plane)."""
+    max_correspondence_m: float = Field(0.9, gt=0.0)
+    max_iterations: int = Field(50, ge=1)
+    min_fitness: float = Field(0.5, gt=0.0, le=1.0)
+    max_correction_m: float = Field(0.5, gt=0.0)
+    max_correction_deg: float = Field(2.0, gt=0.0)
+    """A refinement this far from KISS-ICP's step is a false match: KISS-ICP's is kept."""
+    sigma_m: float = Field(0.004, gt=0.0)
+    sigma_per_m: float = Field(0.002, ge=0.0)
+    sigma_deg: float = Field(0.02, gt=0.0)
+    sigma_deg_per_m: float = Field(0.03, ge=0.0)
+    """The graph's std of a refined step (as ``graph.odom_sigma_*``): GICP's steps between
+    sweeps 1.5 m apart are good to about 0.5 cm and 0.06 degrees on the simulator."""
+
+
 class KeyframeConfig(_Section):
     """A new graph node every ``distance_m`` of travel or ``angle_deg`` of rotation."""
 
@@ -201,6 +225,7 @@ class RegisterConfig(_Section):
     """``sitemap register``: odometry -> factor graph (GPS, loops) -> map."""
 
     odometry: OdometryConfig = OdometryConfig()
+    refine: RefineConfig = RefineConfig()
     keyframes: KeyframeConfig = KeyframeConfig()
     gps: GpsConfig = GpsConfig()
     calibration: CalibrationConfig = CalibrationConfig()

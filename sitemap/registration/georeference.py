@@ -18,6 +18,7 @@ from sitemap.registration.graph import KeyframeGraph, odometry_breaks, solve
 from sitemap.registration.loops import close_loops
 from sitemap.registration.odometry_pass import OdometryRun
 from sitemap.registration.progress import ProgressFn, no_progress
+from sitemap.registration.refine import chain
 
 
 @dataclass
@@ -55,7 +56,7 @@ def georeference(
     progress("graph", 0, 1)
     lever = np.asarray(survey.config.lever_arm, dtype=np.float64)
     kf = run.keyframes
-    kf_odom = run.poses[kf]
+    kf_odom = chain(run.poses[kf], run.refined if cfg.refine.enabled else [])  # GICP's steps where refined
     active = np.ones(len(meas), bool)
     atts = to_keyframes(meas, active, run.times[kf], cfg.gps.max_gap_s)
     if len(atts) < 3:
@@ -74,6 +75,10 @@ def georeference(
     ant = np.stack([se3.apply(kf_odom[a.keyframe], lever[None])[0] for a in atts])
     A = align(ant, enu, sig)
     graph = KeyframeGraph(kf_odom, cfg.graph, lever, atts, loop_sigma=(cfg.loops.sigma_m, float(np.radians(cfg.loops.sigma_deg))), calib=cfg.calibration)
+    r = cfg.refine
+    if r.enabled:  # run.refined[k]: the step k-1 -> k, graph factor k-1
+        graph.refined = {k - 1 for k, T in enumerate(run.refined) if T is not None and k > 0}
+        graph.refine_sigmas = (r.sigma_m, r.sigma_per_m, r.sigma_deg, r.sigma_deg_per_m)
     if cfg.gps.factors == "per_fix":
         graph.meas, graph.kf_times = meas, run.times[kf]
         graph.fixes = stencils(meas, active, run.times[kf])

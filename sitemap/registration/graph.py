@@ -52,6 +52,10 @@ class KeyframeGraph:
     loops: list[LoopClosure] = field(default_factory=list)
     odom_scale: tuple[float, float] = (1.0, 1.0)
     """Data-driven factor on the odometry std (translation, rotation), see ``rescale_odometry``."""
+    refined: set[int] = field(default_factory=set)
+    """Odometry factors k -> k+1 from GICP (``refine``): their own, tighter noise."""
+    refine_sigmas: tuple[float, float, float, float] = (0.004, 0.002, 0.02, 0.03)
+    """(m, m per m, deg, deg per m) of a refined step."""
     breaks: set[int] = field(default_factory=set)
     """Odometry factors k -> k+1 that GPS contradicts (failed ICP steps): loose noise."""
     loop_sigma: tuple[float, float] = (0.03, np.radians(0.1))
@@ -67,23 +71,25 @@ class KeyframeGraph:
     """Correction to the configured GPS time offset of the last solution (s)."""
 
     # -- factors -------------------------------------------------------------
-    def _odometry_noise(self, T_rel: np.ndarray, broken: bool = False, warmup: bool = False) -> gtsam.noiseModel.Base:
+    def _odometry_noise(self, T_rel: np.ndarray, broken: bool = False, warmup: bool = False, refined: bool = False) -> gtsam.noiseModel.Base:
         if broken:
             sr = np.radians(self.cfg.break_sigma_deg)
             return gtsam.noiseModel.Diagonal.Sigmas(np.array([sr] * 3 + [self.cfg.break_sigma_m] * 3))
-        st, sr = self.odometry_sigmas(T_rel)
-        if warmup:
+        st, sr = self.odometry_sigmas(T_rel, refined)
+        if warmup and not refined:
             st, sr = st * self.cfg.warmup_scale, sr * self.cfg.warmup_scale
         base = gtsam.noiseModel.Diagonal.Sigmas(np.array([sr, sr, sr, st, st, st]))
         if self.cfg.odom_robust_k is None:
             return base
         return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(self.cfg.odom_robust_k), base)
 
-    def odometry_sigmas(self, T_rel: np.ndarray) -> tuple[float, float]:
+    def odometry_sigmas(self, T_rel: np.ndarray, refined: bool = False) -> tuple[float, float]:
         """(translation m, rotation rad) std of an odometry step, after the data-driven scale."""
         d = float(np.linalg.norm(T_rel[:3, 3]))
-        st = (self.cfg.odom_sigma_m + self.cfg.odom_sigma_per_m * d) * self.odom_scale[0]
-        sr = np.radians(self.cfg.odom_sigma_deg + self.cfg.odom_sigma_deg_per_m * d) * self.odom_scale[1]
+        c = self.cfg
+        a, b, ra, rb = self.refine_sigmas if refined else (c.odom_sigma_m, c.odom_sigma_per_m, c.odom_sigma_deg, c.odom_sigma_deg_per_m)
+        st = (a + b * d) * self.odom_scale[0]
+        sr = np.radians(ra + rb * d) * self.odom_scale[1]
         return st, float(sr)
 
     def rescale_odometry(self, poses: np.ndarray) -> tuple[float, float]:
@@ -102,7 +108,7 @@ class KeyframeGraph:
                 continue
             T_rel = se3.inv(self.odom[k]) @ self.odom[k + 1]
             err = se3.inv(T_rel) @ se3.inv(poses[k]) @ poses[k + 1]
-            st, sr = self.odometry_sigmas(T_rel)
+            st, sr = self.odometry_sigmas(T_rel, k in self.refined)
             et.append(np.sum(err[:3, 3] ** 2) / st**2)
             er.append(np.sum(se3.log(err)[:3] ** 2) / sr**2)
         if len(et) < 10:
@@ -132,7 +138,7 @@ class KeyframeGraph:
         path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.odom[:, :3, 3], axis=0), axis=1))])
         for k in range(K - 1):
             T_rel = se3.inv(self.odom[k]) @ self.odom[k + 1]
-            noise = self._odometry_noise(T_rel, k in self.breaks, path[k] < self.cfg.warmup_m)
+            noise = self._odometry_noise(T_rel, k in self.breaks, path[k] < self.cfg.warmup_m, k in self.refined)
             g.add(gtsam.BetweenFactorPose3(X(k), X(k + 1), gtsam.Pose3(T_rel), noise))
         arm = np.asarray(self.lever_arm, dtype=np.float64)
         if self.fixes is not None:

@@ -7,7 +7,7 @@ on sweeps far apart in time (``GpsGuess``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -19,6 +19,7 @@ from sitemap.registration.gps import GpsMeasurements, align, interpolate, spikes
 from sitemap.registration.loops import Submap
 from sitemap.registration.odometry import Odometry, reference_offset
 from sitemap.registration.progress import ProgressFn, no_progress
+from sitemap.registration.refine import StepRefiner
 from sitemap.registration.sweepcache import SweepCache
 
 
@@ -41,6 +42,8 @@ class OdometryRun:
     reseeded: int = 0
     gps_guided: int = 0
     """Sweeps whose ICP started from the GPS displacement (``GpsGuess``)."""
+    refined: list = field(default_factory=list)
+    """Per keyframe: its pose in the previous keyframe's frame from GICP (``refine``), or None."""
 
 
 def odometry_pass(
@@ -74,6 +77,8 @@ def odometry_pass(
     reseeded = 0
     guide = GpsGuess(cfg.odometry, np.asarray(survey.config.lever_arm, dtype=np.float64))
     guided = 0
+    refiner = StepRefiner(cfg.refine)
+    refined: list[np.ndarray | None] = []
     for sweep in survey.sweeps():
         gps_step = None
         gps_now = None
@@ -126,6 +131,7 @@ def odometry_pass(
                     pending = None
             if new_kf:
                 keyframes.append(i)
+                refined.append(refiner.add(step.pose, step.points, step.time))
                 if cfg.loops.enabled and pending is None and path - last_submap_path >= lcfg.submap_spacing_m:
                     pending = _PendingSubmap(len(keyframes) - 1, step.time, path, step.pose, lcfg)
                     pending.add(step.pose, step.points, path)
@@ -143,8 +149,9 @@ def odometry_pass(
         raise SitemapError(f"fewer than 2 usable sweeps ({len(times)} of {n})", survey.source)
     if keyframes[-1] != len(times) - 1:
         keyframes.append(len(times) - 1)
+        refined.append(None)
     return OdometryRun(
-        np.array(times), np.stack(poses), np.array(sweep_times), np.array(indices), np.array(keyframes), submaps, dropped, path, reseeded, guided
+        np.array(times), np.stack(poses), np.array(sweep_times), np.array(indices), np.array(keyframes), submaps, dropped, path, reseeded, guided, refined
     )
 
 
