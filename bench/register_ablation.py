@@ -4,7 +4,7 @@
 
 Two generated surveys (seeds and spacings the tests do not use): a decimated one
 (sweeps 1.5 m / 1.2 s apart, the paper's GPS faults: an outage, a float period, five
-multipath outliers) and a consecutive 10 Hz one. One row per variant; each is the whole
+multipath outliers) and a consecutive 10 Hz one through a turn. One row per variant; each is the whole
 chain sweeps -> poses -> map -> ``rasterize`` -> terrain ``ground`` band, scored against
 the truth:
 
@@ -18,8 +18,10 @@ the truth:
 Variants: the true poses (each point at its own firing time: the floor of map + DEM),
 odometry only (one rigid fit to GPS), GPS only (positions from the fixes, attitude from
 the fitted odometry), fused (the default pipeline), deskew off, KISS-ICP voxel size, map
-voxel 0.01 m (about every point) instead of 0.05 m centroids, and a lever arm / time
-offset that are off (5 cm, 30 ms), kept fixed (the graph does not estimate them).
+voxel 0.01 m (about every point) instead of 0.05 m centroids, KISS-ICP's steps instead of
+the GICP-refined ones, GPS as one value a keyframe instead of a factor a fix, and the lever
+arm / time offset estimated by the graph or kept fixed, at the right values and 5 cm / 30 ms
+off.
 """
 
 from __future__ import annotations
@@ -45,12 +47,20 @@ class Case:
     spacing: str
 
 
+def turning_start(first_waypoint: int = 5):
+    """The simulator's loop entered at one of its waypoints: from the 6th, the first 7.5 m turn by 40 degrees."""
+    from sitemap.synth.trajectory import DEFAULT_WAYPOINTS, VehicleConfig
+
+    wp = list(DEFAULT_WAYPOINTS)
+    return VehicleConfig(waypoints=wp[first_waypoint:] + wp[:first_waypoint])
+
+
 def surveys(work: Path) -> list[Case]:
     from sitemap.synth import GpsFaults, SynthConfig, load_truth, make_survey
 
     specs = [
         ("decimated", "1.5 m / 1.2 s apart, GPS faults", {"seed": 7, "duration_s": 72.0, "sweep_period_s": 1.2, "faults": GpsFaults.paper(72.0)}),
-        ("10hz", "consecutive 10 Hz", {"seed": 3, "duration_s": 6.0, "sweep_period_s": 0.1}),
+        ("10hz", "consecutive 10 Hz, a 40 degree turn", {"seed": 3, "duration_s": 6.0, "sweep_period_s": 0.1, "vehicle": turning_start()}),
     ]
     out = []
     for name, spacing, kw in specs:
@@ -173,8 +183,15 @@ def variants() -> list[tuple[str, dict, str, dict | None]]:
         ("fused, deskew off", {"odometry": {"deskew": False}}, "fused", None),
         ("fused, KISS-ICP voxel 0.3 m (default 0.6)", {"odometry": {"voxel_size": 0.3}}, "fused", None),
         ("fused, map voxel 0.01 m (~every point)", {"mapping": {"voxel_m": 0.01}}, "fused", None),
+        ("fused, KISS-ICP steps (no GICP refinement)", {"refine": {"enabled": False}}, "fused", None),
+        ("fused, GPS one value a keyframe (not a factor a fix)", {"gps": {"factors": "per_keyframe"}}, "fused", None),
+        ("fused, lever arm & time offset estimated (right values)", {"calibration": _ESTIMATE}, "fused", None),
         ("fused, lever arm +5 cm & time offset +30 ms, fixed", {}, "fused", {"perturb": True}),
+        ("fused, lever arm +5 cm & time offset +30 ms, estimated", {"calibration": _ESTIMATE}, "fused", {"perturb": True}),
     ]
+
+
+_ESTIMATE = {"estimate_lever_arm": True, "estimate_time_offset": True}
 
 
 def ablation(work: Path, only: list[str] | None = None, log=print) -> list[dict]:

@@ -73,10 +73,12 @@ class RefineConfig(_Section):
     """A refinement this far from KISS-ICP's step is a false match: KISS-ICP's is kept."""
     sigma_m: float = Field(0.004, gt=0.0)
     sigma_per_m: float = Field(0.002, ge=0.0)
-    sigma_deg: float = Field(0.02, gt=0.0)
-    sigma_deg_per_m: float = Field(0.03, ge=0.0)
+    sigma_deg: float = Field(0.01, gt=0.0)
+    sigma_deg_per_m: float = Field(0.02, ge=0.0)
     """The graph's std of a refined step (as ``graph.odom_sigma_*``): GICP's steps between
-    sweeps 1.5 m apart are good to about 0.5 cm and 0.06 degrees on the simulator."""
+    sweeps 1.5 m apart are good to about 0.5 cm and 0.06 degrees on the simulator (the
+    benchmark's decimated survey, bench/register.md); a rotation std of 0.04 degrees a 1.5 m
+    step there gives the best trajectory (ATE 1.53 cm against 1.68 cm at 0.065 degrees)."""
 
 
 class KeyframeConfig(_Section):

@@ -54,7 +54,7 @@ class KeyframeGraph:
     """Data-driven factor on the odometry std (translation, rotation), see ``rescale_odometry``."""
     refined: set[int] = field(default_factory=set)
     """Odometry factors k -> k+1 from GICP (``refine``): their own, tighter noise."""
-    refine_sigmas: tuple[float, float, float, float] = (0.004, 0.002, 0.02, 0.03)
+    refine_sigmas: tuple[float, float, float, float] = (0.004, 0.002, 0.01, 0.02)
     """(m, m per m, deg, deg per m) of a refined step."""
     breaks: set[int] = field(default_factory=set)
     """Odometry factors k -> k+1 that GPS contradicts (failed ICP steps): loose noise."""
