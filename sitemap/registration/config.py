@@ -55,6 +55,32 @@ class OdometryConfig(_Section):
     """Sweeps in the rigid fit (the recent track: odometry drift makes a long one bend)."""
 
 
+class RefineConfig(_Section):
+    """GICP of each keyframe sweep against the previous one on decimated surveys (``refine``):
+    the graph's odometry steps."""
+
+    enabled: bool = True
+    min_interval_s: float = Field(0.5, ge=0.0)
+    """Only steps at least this long (decimated surveys; 10 Hz steps keep KISS-ICP's)."""
+    voxel_m: float = Field(0.3, gt=0.0)
+    neighbors: int = Field(20, ge=3)
+    """Points in each point's covariance (GICP's local plane)."""
+    max_correspondence_m: float = Field(0.9, gt=0.0)
+    max_iterations: int = Field(50, ge=1)
+    min_fitness: float = Field(0.5, gt=0.0, le=1.0)
+    max_correction_m: float = Field(0.5, gt=0.0)
+    max_correction_deg: float = Field(2.0, gt=0.0)
+    """A refinement this far from KISS-ICP's step is a false match: KISS-ICP's is kept."""
+    sigma_m: float = Field(0.004, gt=0.0)
+    sigma_per_m: float = Field(0.002, ge=0.0)
+    sigma_deg: float = Field(0.01, gt=0.0)
+    sigma_deg_per_m: float = Field(0.02, ge=0.0)
+    """The graph's std of a refined step (as ``graph.odom_sigma_*``): GICP's steps between
+    sweeps 1.5 m apart are good to about 0.5 cm and 0.06 degrees on the simulator (the
+    benchmark's decimated survey, bench/register.md); a rotation std of 0.04 degrees a 1.5 m
+    step there gives the best trajectory (ATE 1.53 cm against 1.68 cm at 0.065 degrees)."""
+
+
 class KeyframeConfig(_Section):
     """A new graph node every ``distance_m`` of travel or ``angle_deg`` of rotation."""
 
@@ -84,6 +110,26 @@ class GpsConfig(_Section):
     """A gap between usable fixes longer than this is reported as an outage."""
     use_single: bool = True
     """Use single-point (fix 1) positions at all (weighted by their large std)."""
+    factors: Literal["per_fix", "per_keyframe"] = "per_fix"
+    """per_fix: one graph factor a fix, its antenna interpolated (cubic) from the keyframes
+    around it (every fix counts; assumes the fixes' errors independent, as a receiver's std
+    does); per_keyframe: GPS interpolated to each keyframe time, one factor a keyframe."""
+
+
+class CalibrationConfig(_Section):
+    """The lever arm and the GPS time offset as graph variables (``per_fix`` GPS factors only).
+
+    Each is kept fixed at the value from ``survey.yaml`` (default) or estimated around it with
+    a Gaussian prior of the given std (how well it was measured). Without an IMU both are weakly
+    observable: a forward lever-arm error, a time offset (times the speed) and a body-frame shift
+    of the sensor track all move the antenna along the track, which the odometry barely resists;
+    the vertical lever arm is not observable at all (it is the map's height). Estimating them
+    recovers part of a wrong value and costs accuracy when the value is right (bench/register.md)."""
+
+    estimate_lever_arm: bool = False
+    lever_arm_sigma_m: float = Field(0.05, gt=0.0)
+    estimate_time_offset: bool = False
+    time_offset_sigma_s: float = Field(0.05, gt=0.0)
 
 
 class GraphConfig(_Section):
@@ -181,8 +227,10 @@ class RegisterConfig(_Section):
     """``sitemap register``: odometry -> factor graph (GPS, loops) -> map."""
 
     odometry: OdometryConfig = OdometryConfig()
+    refine: RefineConfig = RefineConfig()
     keyframes: KeyframeConfig = KeyframeConfig()
     gps: GpsConfig = GpsConfig()
+    calibration: CalibrationConfig = CalibrationConfig()
     graph: GraphConfig = GraphConfig()
     loops: LoopConfig = LoopConfig()
     mapping: MappingConfig = MappingConfig()

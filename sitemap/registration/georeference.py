@@ -12,11 +12,13 @@ from sitemap.georef import LocalFrame
 from sitemap.io.survey import Survey
 from sitemap.registration import se3
 from sitemap.registration.config import RegisterConfig
+from sitemap.registration.fixfactor import stencils
 from sitemap.registration.gps import GpsMeasurements, align, to_keyframes
 from sitemap.registration.graph import KeyframeGraph, odometry_breaks, solve
 from sitemap.registration.loops import close_loops
 from sitemap.registration.odometry_pass import OdometryRun
 from sitemap.registration.progress import ProgressFn, no_progress
+from sitemap.registration.refine import chain
 
 
 @dataclass
@@ -35,6 +37,8 @@ class Georeferenced:
     rounds: int
     breaks: list[tuple[int, float]]
     attempts: list = field(default_factory=list)
+    calibration: dict = field(default_factory=dict)
+    """The lever arm (m) and time offset (s) the solution used; estimated or as configured."""
 
 
 def georeference(
@@ -52,7 +56,7 @@ def georeference(
     progress("graph", 0, 1)
     lever = np.asarray(survey.config.lever_arm, dtype=np.float64)
     kf = run.keyframes
-    kf_odom = run.poses[kf]
+    kf_odom = chain(run.poses[kf], run.refined if cfg.refine.enabled else [])  # GICP's steps where refined
     active = np.ones(len(meas), bool)
     atts = to_keyframes(meas, active, run.times[kf], cfg.gps.max_gap_s)
     if len(atts) < 3:
@@ -70,7 +74,14 @@ def georeference(
         )
     ant = np.stack([se3.apply(kf_odom[a.keyframe], lever[None])[0] for a in atts])
     A = align(ant, enu, sig)
-    graph = KeyframeGraph(kf_odom, cfg.graph, lever, atts, loop_sigma=(cfg.loops.sigma_m, float(np.radians(cfg.loops.sigma_deg))))
+    graph = KeyframeGraph(kf_odom, cfg.graph, lever, atts, loop_sigma=(cfg.loops.sigma_m, float(np.radians(cfg.loops.sigma_deg))), calib=cfg.calibration)
+    r = cfg.refine
+    if r.enabled:  # run.refined[k]: the step k-1 -> k, graph factor k-1
+        graph.refined = {k - 1 for k, T in enumerate(run.refined) if T is not None and k > 0}
+        graph.refine_sigmas = (r.sigma_m, r.sigma_per_m, r.sigma_deg, r.sigma_deg_per_m)
+    if cfg.gps.factors == "per_fix":
+        graph.meas, graph.kf_times = meas, run.times[kf]
+        graph.fixes = stencils(meas, active, run.times[kf])
     breaks = odometry_breaks(kf_odom, atts, A, lever, cfg.graph)
     graph.breaks = {k for k, _ in breaks}
     X, poses, active, rounds = solve(graph, A @ kf_odom, meas, run.times, run.poses, kf, cfg, active)
@@ -93,4 +104,10 @@ def georeference(
             rounds += r
         progress("loops", 1, 1)
     timings["loops"] = time.perf_counter() - t2
-    return Georeferenced(frame, meas, graph, X, poses, active, rounds, breaks, attempts)
+    calibration = {
+        "lever_arm_m": [round(float(v), 4) for v in graph.lever_arm_now()],
+        "lever_arm_estimated": graph.estimates_lever,
+        "time_offset_s": round(float(survey.config.time_offset_s) + graph.dt_est, 4),
+        "time_offset_estimated": graph.estimates_offset,
+    }
+    return Georeferenced(frame, meas, graph, X, poses, active, rounds, breaks, attempts, calibration)
