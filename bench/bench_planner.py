@@ -463,6 +463,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--paths-reference", type=int, default=0, metavar="K", help="with --paths: re-plan K RRT* legs with one 20 s run each and record the length ratios"
     )
+    ap.add_argument(
+        "--poses-cache", type=Path, default=None, metavar="DIR", help="keep the full planner's base poses here; later runs reuse them (navigation re-runs)"
+    )
     args = ap.parse_args(argv)
     if args.ceilings is not None:
         from planning.io.plan_json import json_safe
@@ -530,6 +533,8 @@ def main(argv: list[str] | None = None) -> int:
                 spec = RunSpec(
                     planner, machine, PlannerConfig(optimize_orientation=opt) if planner == "full" else None, paths=args.paths and planner == "full" and opt
                 )
+                if args.poses_cache is not None and planner == "full" and opt:
+                    spec.poses_cache = str(args.poses_cache)
                 t0 = time.perf_counter()
                 have = done.get((ds, label), {})
                 todo = [x for x in sites if x.id not in have]

@@ -14,10 +14,10 @@ import pytest
 import shapely
 from shapely.geometry import box
 
-from planning.navigation import NavigationConfig, dug_before, map_from_geometry, plan_leg, plan_leg_on_grid
+from planning.navigation import NavigationConfig, map_from_geometry, plan_leg, plan_leg_on_grid
 from planning.navigation.check import recheck_states, resample
 from planning.navigation.footprint import FootprintChecker
-from planning.plan import Area, BasePose, Plan
+from planning.plan import Area, Plan
 from planning.workspace import footprint_half_extents, footprint_polygon, points_in_dig_zones
 from sitemap.errors import SitemapError
 from sitemap.machine import MachineProfile
@@ -49,6 +49,20 @@ def test_checker_never_accepts_a_footprint_shapely_sees_overlapping_a_blocked_ce
     # Tight: a footprint at least a cell diagonal clear of every obstacle is accepted.
     clear = np.array([not footprint_polygon(M, x, y, a).buffer(0.15).intersects(obstacles) for x, y, a in states])
     assert ok[clear].all() and clear.sum() > 300
+
+
+def test_a_stand_flush_against_a_wall_is_valid_and_one_a_centimetre_into_it_is_not():
+    # A building edge off the cell lattice: the 0.1 m raster blocks the cells it touches,
+    # so only the exact test against the polygon accepts the flush stand.
+    wall = box(-10.0, 3.537, 10.0, 12.0)
+    nav = map_from_geometry((-20, -20, 20, 20), 0.1, obstacles=wall)
+    check = FootprintChecker(nav, (HL, HW), footprint_half_extents(M, margin=False))
+    assert check(0.0, 3.537 - HW, 0.0) is None  # the margin's edge on the wall
+    assert check(0.0, 3.537 - HW + 0.01, 0.0) == "blocked"
+    # Backing away along the wall: the direct curve, every state flush, re-checked by shapely.
+    res = plan_leg(nav, (0.0, 3.537 - HW, 0.0), (-3.0, 3.537 - HW, 0.0), M)
+    assert res.solved and res.method == "direct"
+    assert recheck_states(res.states, nav, None, M, 0.15).invalid == 0
 
 
 def test_checker_rejects_footprints_leaving_the_map():
@@ -117,37 +131,30 @@ def test_live_grid_call_avoids_a_pile_and_marks_dug_ground():
         plan_leg_on_grid(np.zeros(5), (0, 0, 1), (0, 0, 0), (1, 1, 0))
 
 
-# -- the ground dug before a leg -----------------------------------------------------------------------------
-
-
-def test_dug_before_is_what_earlier_stands_reach_and_later_ones_do_not():
-    from affine import Affine
-    from pyproj import CRS
-
-    area = box(0, -6, 30, 6)
-    plan = Plan(CRS.from_epsg(32632), Affine(0.1, 0, 0, 0, -0.1, 10), (200, 300), M, areas=[Area(0, area, 0.0, 0.0)])
-    plan.base_poses = [BasePose(i, x, 0.0, 0.0, 0, 0, 0) for i, x in enumerate([20.0, 17.5, 15.0])]
-    assert dug_before(plan, 0) is None
-    dug = dug_before(plan, 2)
-    # Monte Carlo with the exact sector test: a point is dug before stand 2 iff stand 0 or 1 reaches it and stand 2 does not.
-    rng = np.random.default_rng(3)
-    px, py = rng.uniform(0, 30, 20000), rng.uniform(-6, 6, 20000)
-    early = points_in_dig_zones(M, 20.0, 0, 0, px, py) | points_in_dig_zones(M, 17.5, 0, 0, px, py)
-    truth = early & ~points_in_dig_zones(M, 15.0, 0, 0, px, py)
-    got = shapely.contains_xy(dug, px, py)
-    assert (got != truth).mean() < 0.003  # polygon arcs vs exact sectors
-
-
-# -- reproducibility: one seed a process ------------------------------------------------------------------------
+# -- reproducibility: a leg's path depends on the seed and the leg, not on what ran before ----------------------
 
 _LEG = """
 import json
 from shapely.geometry import box
 from planning.navigation import NavigationConfig, map_from_geometry, plan_leg
 nav = map_from_geometry((-25, -25, 25, 25), 0.1, obstacles=box(-1.0, -8.0, 1.0, 30.0))
-r = plan_leg(nav, (-10.0, 0.0, 0.0), (10.0, 0.0, 0.0), cfg=NavigationConfig(seed=5, max_iterations=300, converge_iterations=10000, time_budget_s=60))
+r = plan_leg(nav, (-10.0, 0.0, 0.0), (10.0, 0.0, 0.0), cfg=NavigationConfig(seed=5, max_iterations=300, converge_iterations=10000))
 print(json.dumps(r.as_dict()["states"]))
 """
+
+
+def test_same_leg_same_path_whatever_ran_before():
+    # A sideways shift by RRT* (the direct curve off): three runs in one process, another
+    # leg between them; iteration-counted stops make the runs identical on any load.
+    nav = map_from_geometry((-15, -15, 15, 15), 0.1, obstacles=box(-1.0, 4.0, 1.0, 6.0))
+    cfg = NavigationConfig(seed=3, direct_first=False, trials=1, max_iterations=150, converge_iterations=10000, region_margins_m=[3.0])
+    first = plan_leg(nav, (0.0, 0.0, 0.0), (0.0, 2.0, 0.0), M, cfg)
+    other = plan_leg(nav, (0.0, 0.0, 0.0), (2.0, 0.0, 0.5), M, cfg)
+    again = plan_leg(nav, (0.0, 0.0, 0.0), (0.0, 2.0, 0.0), M, cfg)
+    assert first.solved and other.solved and first.method == "rrtstar"
+    assert first.iterations == again.iterations == 150 and first.time_capped == again.time_capped == 0
+    np.testing.assert_array_equal(first.states, again.states)
+    np.testing.assert_array_equal(first.reverse, again.reverse)
 
 
 @pytest.mark.slow
@@ -170,7 +177,7 @@ def _run(args: list[str]):
 
 
 # A bounded RRT* keeps the CLI tests quick; a leg it cannot solve is allowed (and checked below).
-NAV_YAML = "navigation:\n  trials: 2\n  max_iterations: 1000\n  time_budget_s: 3\n"
+NAV_YAML = "navigation:\n  trials: 2\n  max_iterations: 600\n"
 
 
 def _config(d: Path) -> str:

@@ -61,6 +61,8 @@ def navigate_poses(site: BenchSite, poses: np.ndarray, machine: MachineProfile, 
                 "solved": r.solved,
                 "method": r.method,
                 "trials": r.trials,
+                "iterations": r.iterations,
+                "time_capped": r.time_capped,
                 "time_s": r.time_s,
                 "length_m": r.length_m,
                 "cost": r.cost,
@@ -114,14 +116,14 @@ def summarize_navigation(results: list[dict[str, Any]]) -> dict[str, Any] | None
 
 def reference_run(site: BenchSite, poses: np.ndarray, machine: MachineProfile, i: int, budget_s: float = 20.0) -> dict[str, Any]:
     """Leg ``i`` -> ``i + 1`` again with one long RRT* run (``budget_s``, no convergence stop)."""
-    from planning.navigation.legs import dug_before
+    from planning.dig_order.plan import dug_before
     from planning.navigation.planner import leg_bounds
 
     cfg = NavigationConfig(trials=1, max_iterations=10**9, converge_rel=0.0, converge_iterations=10**9, time_budget_s=budget_s, direct_first=False)
     nav = site_map(site)
     plan = _plan(site, poses, machine)
     start, goal = tuple(poses[i]), tuple(poses[i + 1])
-    leg_nav = nav.crop(leg_bounds(start, goal, machine, cfg)).with_dug(dug_before(plan, i + 1, leg_bounds(start, goal, machine, cfg)), cfg.dug_tolerance_m)
+    leg_nav = nav.crop(leg_bounds(start, goal, machine, cfg)).with_dug(dug_before(plan, i + 1), cfg.dug_tolerance_m)
     r = plan_leg(leg_nav, start, goal, machine, cfg)
     return {"solved": r.solved, "length_m": r.length_m, "cost": r.cost, "time_s": r.time_s}
 

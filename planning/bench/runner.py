@@ -46,6 +46,7 @@ class RunSpec:
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     paths: bool = False  # also plan and re-check every leg between the poses (planning.navigation)
     navigation: Any = None  # planning.navigation.NavigationConfig (None: defaults)
+    poses_cache: str | None = None  # a folder of base poses (DATASET/ID.npy) reused instead of planning again
 
     @property
     def orientation_optimization(self) -> bool:
@@ -75,12 +76,31 @@ def plan_site_poses(site: BenchSite, spec: RunSpec) -> tuple[np.ndarray, dict[st
     return poses, extra
 
 
+def _cached_poses(site: BenchSite, spec: RunSpec) -> tuple[np.ndarray, dict[str, Any]]:
+    """``plan_site_poses``, or the poses a run with the same ``poses_cache`` stored (a
+    navigation re-run then skips the global planner; its ``plan_time_s`` is the load's)."""
+    if not spec.poses_cache:
+        return plan_site_poses(site, spec)
+    from pathlib import Path
+
+    f = Path(spec.poses_cache) / site.dataset / f"{site.id}.npz"
+    if f.exists():
+        with np.load(f, allow_pickle=False) as z:
+            return z["poses"], {"poses_cached": True}
+    poses, extra = plan_site_poses(site, spec)
+    f.parent.mkdir(parents=True, exist_ok=True)
+    tmp = f.with_suffix(".tmp.npz")
+    np.savez(tmp, poses=poses)
+    tmp.replace(f)  # whole or absent
+    return poses, extra
+
+
 def run_site(site: BenchSite, spec: RunSpec) -> dict[str, Any]:
     """Plan and evaluate one site; never raises (a failure is a result)."""
     row: dict[str, Any] = {"id": site.id, "dig_area_m2": site.dig_area_m2, "n_areas": site.n_areas}
     t0 = time.perf_counter()
     try:
-        poses, extra = plan_site_poses(site, spec)
+        poses, extra = _cached_poses(site, spec)
     except Exception as exc:  # noqa: BLE001 - a benchmark records failures and goes on
         from planning.coverage import PlanningInfeasible
 

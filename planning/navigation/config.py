@@ -28,13 +28,17 @@ class NavigationConfig(BaseModel):
 
     # RRT*: up to `trials` independent runs a leg (the paper's 10); each stops when the
     # best cost improved by less than `converge_rel` over the last `converge_iterations`
-    # iterations, after `max_iterations`, or after `time_budget_s` (the only
-    # non-reproducible stop: it fires only on an overloaded machine).
+    # iterations, or after `max_iterations`: both count iterations, so a leg's path is the
+    # same on any machine. `time_budget_s` is a safety net only (a leg records the trials
+    # it stopped in `time_capped`; those depend on the machine's load).
     trials: int = Field(10, ge=1, le=10)
-    max_iterations: int = Field(4000, ge=10)
-    converge_iterations: int = Field(400, ge=10)
+    max_iterations: int = Field(1500, ge=10)
+    converge_iterations: int = Field(300, ge=10)
     converge_rel: float = Field(0.01, ge=0)
-    time_budget_s: float = Field(2.0, gt=0, description="per trial")
+    time_budget_s: float = Field(30.0, gt=0, description="wall-clock safety cap per trial (recorded in the leg's time_capped when it fires)")
+    k_nearest: bool = Field(
+        False, description="RRT* rewires to its k nearest neighbours (OMPL's default) instead of those within its shrinking radius (fewer candidates: faster)"
+    )
     range_m: float = Field(3.0, gt=0, description="RRT* extension length (short edges: fewer Python validity calls, better in narrow passages)")
     direct_first: bool = Field(True, description="use the obstacle-free Reeds–Shepp curve when it is valid (the length lower bound)")
 

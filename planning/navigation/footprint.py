@@ -9,7 +9,10 @@ the band between them tests the layer's cells near the rectangle exactly:
   circumradius plus two cell half-diagonals - no layer cell can reach it;
 * reject: a layer cell centre lies strictly inside the rectangle's inscribed circle;
 * otherwise: separating-axis test of the rectangle against every layer cell square
-  in its bounding box (exact for a rectangle and a square; touching is no overlap).
+  in its bounding box (exact for a rectangle and a square; touching is no overlap) or,
+  when the map keeps the polygons its ``blocked`` raster was made from
+  (``NavigationMap.blocked_exact``), shapely's test against those polygons: a stand
+  flush against a building is then valid although the cells the wall touches are not.
 
 Written here because no library offers an oriented-box-vs-raster test; shapely
 would be exact too but an order of magnitude slower per call.
@@ -21,6 +24,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
+from shapely.geometry.base import BaseGeometry
 
 from planning.navigation.occupancy import NavigationMap
 
@@ -33,6 +38,7 @@ class _Layer:
     edt: np.ndarray
     a: float  # half length
     b: float  # half width (a >= b)
+    exact: BaseGeometry | None = None  # the polygons the mask was rasterised from (prepared)
 
     def __post_init__(self) -> None:
         # k discs of radius cover_r centred along the axis cover the rectangle; discs of
@@ -46,6 +52,15 @@ class _Layer:
         self.inner = [-(self.a - self.b) + 2 * (self.a - self.b) * i / (n - 1) for i in range(n)]
 
 
+def _rectangle_hits(geom: BaseGeometry, x: float, y: float, cs: float, sn: float, a: float, b: float) -> bool:
+    """Whether the rectangle (centre x, y; axis cos/sin; half sides a, b) overlaps ``geom``
+    (shrunk by 1 µm: touching is not overlapping, as in the re-check)."""
+    a, b = a - 1e-6, b - 1e-6
+    ua, ub, va, vb = a * cs, a * sn, -b * sn, b * cs  # the half axes u·a and v·b in x, y
+    ring = [(x + ua + va, y + ub + vb), (x - ua + va, y - ub + vb), (x - ua - va, y - ub - vb), (x + ua - va, y + ub - vb)]
+    return bool(geom.intersects(shapely.Polygon(ring)))
+
+
 class FootprintChecker:
     """``checker(x, y, yaw)`` -> None if valid, else the name of the layer hit."""
 
@@ -56,7 +71,12 @@ class FootprintChecker:
         self.rows, self.cols = nav.shape
         self.g = self.res / 2.0  # cell half side
         self.h = self.res / math.sqrt(2.0)  # cell half diagonal
-        self.layers: dict[str, _Layer] = {"blocked": _Layer(nav.blocked, nav.edt("blocked"), *half_extents_margin)}
+        exact = None
+        if nav.blocked_exact is not None:
+            x0, y0, x1, y1 = nav.bounds
+            exact = shapely.clip_by_rect(nav.blocked_exact, x0 - 1.0, y0 - 1.0, x1 + 1.0, y1 + 1.0)
+            shapely.prepare(exact)
+        self.layers: dict[str, _Layer] = {"blocked": _Layer(nav.blocked, nav.edt("blocked"), *half_extents_margin, exact=exact)}
         if nav.dug.any():
             self.layers["dug"] = _Layer(nav.dug, nav.edt("dug"), *half_extents_plain)
         self.calls = 0
@@ -105,6 +125,8 @@ class FootprintChecker:
         for t in L.inner:
             if self._edt_at(L, x + t * cs, y + t * sn) + self.h < L.b - _EPS:
                 return False
+        if L.exact is not None:
+            return not _rectangle_hits(L.exact, x, y, cs, sn, L.a, L.b)
         ex = L.a * abs(cs) + L.b * abs(sn)  # half extents of the rectangle's bounding box
         ey = L.a * abs(sn) + L.b * abs(cs)
         c0 = max(int(math.floor((x - ex - self.x0) / self.res)), 0)

@@ -1,7 +1,8 @@
 """Every leg of a plan: consecutive base poses, each on the map with the ground dug before it.
 
 Leg ``i`` drives from base pose ``i`` to ``i + 1`` after stand ``i`` has dug; the
-ground it must not drive over is :func:`dug_before` ``(plan, i + 1)``.
+ground it must not drive over is ``planning.dig_order.dug_before(plan, i + 1)``, the
+union of the dig patches (``BasePose.dig_patch``) of poses ``0 .. i``.
 """
 
 from __future__ import annotations
@@ -12,47 +13,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import shapely
-from shapely.geometry import box
 from shapely.geometry.base import BaseGeometry
-from shapely.ops import unary_union
 
+from planning.dig_order.plan import compute_patches, dug_before
 from planning.navigation.config import NavigationConfig
 from planning.navigation.occupancy import NavigationMap
-from planning.navigation.planner import DIRECT_BLOCKED, LegResult, leg_bounds, plan_leg, seed_ompl
+from planning.navigation.planner import DIRECT_BLOCKED, LegResult, leg_bounds, plan_leg
 from planning.plan import Plan
-from planning.workspace import dig_zone_polygon
-
-_ZONES: dict[int, tuple[Plan, list[BaseGeometry], BaseGeometry | None, shapely.STRtree]] = {}
-
-
-def _zones(plan: Plan) -> tuple[list[BaseGeometry], BaseGeometry | None, shapely.STRtree]:
-    """Every stand's dig zones and the plan's dig areas, built once per plan object."""
-    hit = _ZONES.get(id(plan))
-    if hit is None or hit[0] is not plan or len(hit[1]) != len(plan.base_poses):
-        zones = [dig_zone_polygon(plan.machine, p.x, p.y, p.yaw) for p in plan.base_poses]
-        areas = unary_union([a.polygon for a in plan.areas]) if plan.areas else None
-        _ZONES.clear()  # one plan at a time: no growth over a benchmark
-        hit = _ZONES[id(plan)] = (plan, zones, areas, shapely.STRtree(zones))
-    return hit[1], hit[2], hit[3]
-
-
-def dug_before(plan: Plan, pose_index: int, within: tuple[float, float, float, float] | None = None) -> BaseGeometry | None:
-    """The ground dug before base pose ``pose_index`` stands: the dig areas within reach
-    of an earlier stand that no stand from ``pose_index`` on reaches (a patch is dug
-    by the last stand whose dig zones reach it - the reading of the final dug-ground
-    audit, ``planning.coverage.dug_ground``). ``within``: only this box is needed."""
-    zones, areas, tree = _zones(plan)
-    idx = range(len(zones)) if within is None else sorted(int(i) for i in tree.query(box(*within)))
-    before = [zones[i] for i in idx if i < pose_index]
-    if not before:
-        return None
-    later = [zones[i] for i in idx if i >= pose_index]
-    dug = unary_union(before)
-    if areas is not None:
-        dug = dug.intersection(areas if within is None else areas.intersection(box(*within)))
-    if later and not dug.is_empty:
-        dug = dug.difference(unary_union(later))
-    return None if dug.is_empty else dug
 
 
 @dataclass
@@ -77,16 +44,25 @@ def plan_legs(
     on_leg: Callable[[Leg], None] | None = None,
     dug_fn: Callable[..., BaseGeometry | None] = dug_before,
 ) -> list[Leg]:
-    """Plan every leg between consecutive base poses of ``plan`` on the static map ``nav``."""
+    """Plan every leg between consecutive base poses of ``plan`` on the static map ``nav``.
+
+    ``dug_fn(plan, i)``: the ground dug before pose ``i`` (default
+    ``planning.dig_order.dug_before``). Poses without a ``dig_patch`` (a plan from
+    another planner) get theirs computed once here, as ``dug_before`` would on every call.
+    """
     cfg = cfg or NavigationConfig()
-    seed_ompl(cfg.seed)
     legs: list[Leg] = []
     poses = plan.base_poses
+    if dug_fn is dug_before and len(poses) > 1 and any(p.dig_patch is None for p in poses):
+        for p, g in zip(poses, compute_patches(plan)):
+            p.dig_patch = g
     for i in range(len(poses) - 1):
         a, b = poses[i], poses[i + 1]
         start, goal = (a.x, a.y, a.yaw), (b.x, b.y, b.yaw)
         t0 = time.perf_counter()
-        dug = dug_fn(plan, i + 1, leg_bounds(start, goal, plan.machine, cfg)) if dug_fn is dug_before else dug_fn(plan, i + 1)
+        dug = dug_fn(plan, i + 1)
+        if dug is not None and not dug.is_empty:
+            dug = shapely.clip_by_rect(dug, *leg_bounds(start, goal, plan.machine, cfg))  # the leg's neighbourhood
         res = None
         if cfg.direct_first:
             # Most legs back up along a lane: the direct curve on a small map settles them.

@@ -11,7 +11,8 @@ Two layers, checked with two footprints (``planning.workspace.footprint_half_ext
   (their margin overhangs it), and so must the path's first and last states.
 
 The vector forms (``blocked_geom``, ``dug_geom``, ``extent``) are kept for the
-independent shapely re-check (:mod:`planning.navigation.check`).
+independent shapely re-check (:mod:`planning.navigation.check`); ``blocked_exact``
+(obstacles and beyond the extent) for the checker's exact test near them.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from rasterio import features
 from scipy import ndimage
 from shapely.geometry import Polygon, box
 from shapely.geometry.base import BaseGeometry
+from shapely.ops import unary_union
 
 from sitemap.errors import SitemapError
 
@@ -45,6 +47,10 @@ class NavigationMap:
     dug_geom: BaseGeometry | None = None  # the dug region itself (not eroded)
     dug_tolerance_m: float = 0.0
     dug_core: BaseGeometry | None = None  # dug_geom eroded by dug_tolerance_m: what a footprint may not overlap
+    # Everything the `blocked` raster marks, as polygons (obstacles and beyond the extent),
+    # when the map was rasterised from them: the checker tests footprints near it exactly,
+    # so a stand flush against a building is not blocked by the cells the wall touches.
+    blocked_exact: BaseGeometry | None = None
     _edt: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     @property
@@ -181,8 +187,17 @@ def map_from_geometry(
     outside = grid_box.buffer(resolution, join_style="mitre").difference(ext)
     if not outside.is_empty:
         shapes.append((outside, 1))
+    exact = unary_union([g for g, _ in shapes]) if shapes else None
     blocked = np.zeros((rows, cols), dtype=bool)
     if shapes:
         blocked = features.rasterize(shapes, out_shape=(rows, cols), transform=transform, all_touched=True, dtype="uint8").astype(bool)
     geom = obstacles.intersection(ext) if obstacles is not None and not obstacles.is_empty else None
-    return NavigationMap(transform, (rows, cols), blocked, np.zeros((rows, cols), dtype=bool), ext, geom if geom is not None and not geom.is_empty else None)
+    return NavigationMap(
+        transform,
+        (rows, cols),
+        blocked,
+        np.zeros((rows, cols), dtype=bool),
+        ext,
+        geom if geom is not None and not geom.is_empty else None,
+        blocked_exact=exact,
+    )

@@ -6,10 +6,11 @@ Known traps of OMPL's Python bindings, and what this module does about them:
   objective subclasses ``OptimizationObjective`` and implements both ``stateCost``
   and ``motionCost``;
 * RRT* does not stop on its first exact solution, so each trial runs under a
-  termination condition combining an iteration cap, cost convergence and a time cap;
-* OMPL's RNG is seeded once per process (:func:`seed_ompl`) before the first planner
-  exists, so a process planning the same legs in the same order gets the same paths
-  (the time cap is the one stop that can break this, on an overloaded machine).
+  termination condition counting iterations: a cap, and cost convergence once an
+  exact solution exists (a wall-clock cap is only a safety net, recorded when it fires);
+* OMPL's RNG: :func:`seed_ompl` puts OMPL's seed generator back to the seed before
+  every leg, so a leg's path depends on the seed and the leg alone, not on which legs
+  a process planned before it (the benchmark's workers share sites out at random).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from planning.navigation.check import resample
 from planning.navigation.config import NavigationConfig
 from planning.navigation.footprint import FootprintChecker
 from planning.navigation.occupancy import NavigationMap
@@ -33,14 +35,25 @@ REASONS = {"blocked": "footprint on an obstacle or no-drive ground", "dug": "foo
 
 
 def seed_ompl(seed: int) -> int:
-    """Seed OMPL's RNG once per process; later calls keep (and return) the first seed."""
-    global _SEED
-    if _SEED is None:
-        from ompl import util as ou
+    """Restart OMPL's random numbers from the process's seed; the seed in effect.
 
+    OMPL seeds every RNG it creates (planners, samplers) from one seed generator.
+    ``RNG.setSeed`` fixes that generator's first seed once per process and, on later
+    calls, restarts the generator from it (logging an error this hides): called
+    before every leg, the leg's planners draw the same numbers whatever ran before.
+    The first seed stays: later calls with another seed return the first."""
+    global _SEED
+    from ompl import util as ou
+
+    if _SEED is None:
         ou.setLogLevel(ou.LOG_ERROR)
-        ou.RNG.setSeed(int(seed))
         _SEED = int(seed)
+        ou.RNG.setSeed(_SEED)
+        return _SEED
+    level = ou.getLogLevel()
+    ou.setLogLevel(ou.LOG_NONE)
+    ou.RNG.setSeed(_SEED)
+    ou.setLogLevel(level)
     return _SEED
 
 
@@ -58,6 +71,8 @@ class LegResult:
     reason: str | None = None
     method: str | None = None  # "direct" (the Reeds–Shepp curve) or "rrtstar"
     reeds_shepp_m: float | None = None  # obstacle-free lower bound on the length
+    iterations: int = 0  # RRT* iterations over all trials
+    time_capped: int = 0  # trials stopped by the wall-clock safety cap (their result depends on the load)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -70,6 +85,8 @@ class LegResult:
             "reason": self.reason,
             "method": self.method,
             "reeds_shepp_m": None if self.reeds_shepp_m is None else float(self.reeds_shepp_m),
+            "iterations": int(self.iterations),
+            "time_capped": int(self.time_capped),
         }
 
 
@@ -225,7 +242,12 @@ def _finish(res: LegResult, setup: _Setup, waypoints: list, method: str, trials:
     dense, keep = setup.interpolate(waypoints, cfg.interpolation_m, max(1, math.ceil(cfg.interpolation_m / cfg.recheck_step_m - 1e-9)))
     if setup.first_invalid(dense) is not None:
         return False
-    res.states, res.reverse = dense[keep], _reverse_flags(dense)[keep]
+    states = dense[keep]
+    # The output states joined by chords (how a follower or the re-check reads them)
+    # depart from the arcs by millimetres: a path grazing a wall is checked that way too.
+    if setup.first_invalid(resample(states, cfg.recheck_step_m)) is not None:
+        return False
+    res.states, res.reverse = states, _reverse_flags(dense)[keep]
     res.length_m = float(sum(setup.space.distance(a, b) for a, b in zip(waypoints[:-1], waypoints[1:])))
     res.cost = setup.path_cost(res.states)[1]  # at ≤ interpolation_m: the trapezoid rule is plenty
     res.solved, res.method, res.trials, res.reason = True, method, trials, None
@@ -237,8 +259,17 @@ def _trial_margin(cfg: NavigationConfig, trial: int) -> float:
     return min(cfg.region_margins_m[min(trial, len(cfg.region_margins_m)) - 1] if cfg.region_margins_m else cfg.region_margin_m, cfg.region_margin_m)
 
 
-def _rrtstar_trial(setup: _Setup, cfg: NavigationConfig) -> list | None:
-    """One RRT* run under the trial's stop condition; the simplified waypoints, or None without an exact solution."""
+@dataclass
+class _Trial:
+    waypoints: list | None  # the simplified path, None without an exact solution
+    iterations: int
+    time_capped: bool
+
+
+def _rrtstar_trial(setup: _Setup, cfg: NavigationConfig) -> _Trial:
+    """One RRT* run under the trial's stop condition: ``max_iterations``, or cost
+    convergence once an exact solution exists (both count iterations, so a run is the
+    same on any machine), or the wall-clock safety cap ``time_budget_s``."""
     from ompl import base as ob
     from ompl import geometric as og
 
@@ -248,33 +279,41 @@ def _rrtstar_trial(setup: _Setup, cfg: NavigationConfig) -> list | None:
     pdef.setOptimizationObjective(obj)
     planner = og.RRTstar(setup.si)
     planner.setRange(cfg.range_m)
+    planner.setKNearest(cfg.k_nearest)
     planner.setProblemDefinition(pdef)
     planner.setup()
     t_trial = time.perf_counter()
     history: list[tuple[int, float]] = []
+    capped = [False]
 
     # OMPL calls this with no arguments; the defaults bind this trial's objects.
-    def stop(planner: Any = planner, pdef: Any = pdef, t_trial: float = t_trial, history: list = history) -> bool:
+    def stop(planner: Any = planner, pdef: Any = pdef, t_trial: float = t_trial, history: list = history, capped: list = capped) -> bool:
         it = planner.numIterations()
-        if it >= cfg.max_iterations or time.perf_counter() - t_trial > cfg.time_budget_s:
+        if it >= cfg.max_iterations:
             return True
-        if it % 50 == 0 and pdef.hasExactSolution():
-            c = float(planner.bestCost().value())
-            history.append((it, c))
+        if time.perf_counter() - t_trial > cfg.time_budget_s:
+            capped[0] = True
+            return True
+        # RRT* hands its solution to the problem definition only when it stops; its best
+        # cost is finite once the tree reaches the goal.
+        if it % 50 == 0 and math.isfinite(c := float(planner.bestCost().value())):
+            if not history or history[-1][0] != it:
+                history.append((it, c))
             old = [h for h in history if h[0] <= it - cfg.converge_iterations]
             if old and old[-1][1] - c <= cfg.converge_rel * c:
                 return True
         return False
 
     planner.solve(ob.PlannerTerminationCondition(stop))
+    iterations = int(planner.numIterations())
     if not pdef.hasExactSolution():
-        return None
+        return _Trial(None, iterations, capped[0])
     path = pdef.getSolutionPath()
     simp = og.PathSimplifier(setup.si, pdef.getGoal(), obj)
     # reduceVertices only: OMPL's other shortcutters subdivide the path and cost
     # thousands of Python validity calls for little length.
     simp.reduceVertices(path)
-    return [setup.space.cloneState(path.getState(i)) for i in range(path.getStateCount())]
+    return _Trial([setup.space.cloneState(path.getState(i)) for i in range(path.getStateCount())], iterations, capped[0])
 
 
 def plan_leg(
@@ -293,7 +332,7 @@ def plan_leg(
     """
     machine = machine or MachineProfile()
     cfg = cfg or NavigationConfig()
-    seed_ompl(cfg.seed)
+    seed_ompl(cfg.seed)  # per leg: the leg's random numbers do not depend on the legs before it
     t0 = time.perf_counter()
     setup = _Setup(leg_map(nav, start, goal, machine, cfg, cfg.direct_margin_m), machine, cfg, start, goal, cfg.direct_margin_m)
     rs = float(setup.space.distance(setup.start, setup.goal))
@@ -320,11 +359,15 @@ def plan_leg(
         if margin not in setups:
             setups[margin] = _Setup(leg_map(nav, start, goal, machine, cfg, margin), machine, cfg, start, goal, margin)
         setup = setups[margin]
-        waypoints = _rrtstar_trial(setup, cfg)
-        if waypoints is None:
-            last = f"no path found in {trial} trial(s) of {cfg.max_iterations} iterations / {cfg.time_budget_s:g} s"
+        run = _rrtstar_trial(setup, cfg)
+        res.iterations += run.iterations
+        res.time_capped += run.time_capped
+        if run.waypoints is None:
+            last = f"no path found in {trial} trial(s) of at most {cfg.max_iterations} iterations"
+            if res.time_capped:
+                last += f" ({res.time_capped} stopped by the {cfg.time_budget_s:g} s cap)"
             continue
-        if _finish(res, setup, waypoints, "rrtstar", trial, cfg):
+        if _finish(res, setup, run.waypoints, "rrtstar", trial, cfg):
             break
         last = "every path found grazed an obstacle between its checked states"
     else:
