@@ -5,8 +5,10 @@ machine digs the pose's patch (front zone first, then the lateral zones), dumps 
 bucket by eqs. 6 and 8, grades, and moves neutral soil on to a permanent dump once
 one is in reach. Writes DIR/plan/excavation.json (every action, versioned schema),
 DIR/asdug.tif (elevation, cut, fill, residual on the site grid), DIR/plan/excavation.png
-and .gif (Fig. 11/12 views) and DIR/excavate_report.json. Nothing is written when an
-input is bad.
+and .gif (Fig. 11/12 views) and DIR/excavate_report.json. With ``--paths`` every leg
+between base poses is planned again on the simulated surface after its pose (soil piles
+blocked, dug ground kept off; docs/navigation.md): DIR/plan/excavation_paths.json.
+Nothing is written when an input is bad.
 
 Example:
 
@@ -47,6 +49,9 @@ def command(
     ] = None,
     until_pose: Annotated[Optional[int], typer.Option("--until-pose", help="Stop after this base pose (0-based).", show_default=False)] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the digging planner's sampler (recorded in the outputs).")] = 0,
+    paths: Annotated[
+        bool, typer.Option("--paths", help="Re-plan every leg between base poses on the simulated surface after its pose (plan/excavation_paths.json).")
+    ] = False,
     config: ConfigOpt = None,
     quiet: QuietOpt = False,
     verbose: VerboseOpt = False,
@@ -84,12 +89,27 @@ def command(
 
     inputs = pose_inputs(plan, grid, machine, inputs_site.dig)
     step = max(1, int(np.ceil(max(grid.shape) / GIF_MAX_SIDE)))
+    legs = None
+    if paths:
+        from pipelines.navigate import surface_legs
+
+        legs = surface_legs(plan, grid, inputs_site.elevation0, machine, config)
     with ui.progress() as prog:
         task = prog.add_task("excavating", total=len(plan.base_poses) if until_pose is None else until_pose + 1)
         result = excavate(
-            inputs_site, inputs, machine, cfg, seed=seed, until_pose=until_pose, progress=lambda k, n: prog.update(task, completed=k), frame_step=step
+            inputs_site,
+            inputs,
+            machine,
+            cfg,
+            seed=seed,
+            until_pose=until_pose,
+            progress=lambda k, n: prog.update(task, completed=k),
+            frame_step=step,
+            on_pose=None if legs is None else legs.after_pose,
         )
     rep = report(inputs_site, inputs, result, cfg.dig_tolerance)
+    if legs is not None:
+        rep["navigation"] = {"legs": len(legs.legs), "solved": sum(leg.result.solved for leg in legs.legs), "invalid_states": legs.checked.invalid}
     totals = {k: rep[k] for k in ("poses", "scoops", "cycles", "volume_cut_m3", "volume_filled_m3", "rehandled_m3", "estimated_time_s")}
     doc = to_dict(
         result, crs=grid.crs, transform=grid.transform, shape=grid.shape, plan_name="plan.json", config=json.loads(cfg.model_dump_json()), totals=totals
@@ -107,8 +127,15 @@ def command(
     gif = render_gif(inputs_site, result.frames, inputs.poses, step)
     asdug = grid.like(asdug_layers(inputs_site, result.state.elevation))
     asdug.tags = {"seed": str(seed)}
+    paths_text = None
+    if legs is not None:
+        from pipelines.navigate import surface_paths_text
+
+        paths_text = surface_paths_text(legs, grid.crs.to_wkt(), ui)
     # Everything is rendered before anything is written.
     asdug.write(sd.asdug_tif, dtype="float64")
+    if paths_text is not None:
+        write_text_atomic(sd.plan_dir / "excavation_paths.json", paths_text)
     write_text_atomic(sd.excavation_json, text)
     write_bytes_atomic(sd.excavation_png, png)
     write_bytes_atomic(sd.excavation_gif, gif)

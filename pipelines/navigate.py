@@ -1,4 +1,9 @@
-"""`sitemap plan`'s navigation step: a drivable path for every leg of the plan (docs/navigation.md)."""
+"""The navigation steps: a drivable path for every leg of the plan (docs/navigation.md).
+
+* :func:`plan_paths` - ``sitemap plan``: each leg with the plan's ground dug before it;
+* :func:`surface_legs` / :func:`surface_paths_text` - ``sitemap excavate --paths``: each
+  leg again on the simulated surface after its pose (piles and dug ground).
+"""
 
 from __future__ import annotations
 
@@ -57,4 +62,39 @@ def plan_paths(plan: Any, grid: Any, planner_cfg: Any, config: Path | None, site
     ui.info(
         f"navigation: {solved}/{len(legs)} leg(s) solved, {doc['summary']['length_m']:.1f} m; re-check: {checked.invalid} invalid of {checked.states} states"
     )
+    return paths_text(doc)
+
+
+def surface_legs(plan: Any, grid: Any, elevation0: Any, machine: Any, config: Path | None) -> Any:
+    """A :class:`planning.navigation.surface.SurfaceLegs` for ``sitemap excavate --paths``;
+    its ``after_pose`` is the simulation's ``on_pose`` callback."""
+    import numpy as np
+
+    from planning.config import PlannerConfig
+    from planning.navigation import NavigationConfig, map_from_site_grid
+    from planning.navigation.surface import SurfaceLegs
+    from sitemap.config import load_model
+
+    cfg = load_model(NavigationConfig, config, section="navigation")
+    planner_cfg = load_model(PlannerConfig, config, section="plan")
+    nav = map_from_site_grid(grid, drive_on_dump=planner_cfg.drive_on_dump, block_boundary=cfg.block_boundary, bridge_gaps_m=planner_cfg.bridge_scan_gaps_m)
+    poses = np.array([[p.x, p.y, p.yaw] for p in plan.base_poses], dtype=np.float64).reshape(-1, 3)
+    return SurfaceLegs(nav, np.asarray(elevation0, dtype=np.float64), poses, machine, cfg)
+
+
+def surface_paths_text(legs: Any, crs_wkt: str, ui: Any) -> str:
+    """excavation_paths.json (the paths.json format, ``"surface": "simulated"``); unsolved legs are warned about."""
+    from planning.io.paths_json import paths_doc, paths_text
+    from planning.navigation.planner import seed_ompl
+
+    if legs.checked.invalid:
+        n, of = legs.checked.invalid, legs.checked.states
+        raise SitemapError(f"navigation re-check on the simulated surface found {n} invalid state(s) of {of}; nothing written")
+    dicts = [leg.as_dict() for leg in legs.legs]
+    doc = paths_doc(dicts, seed_ompl(legs.cfg.seed), legs.cfg.model_dump(mode="json"), crs_wkt)
+    doc["surface"] = "simulated"
+    doc["summary"]["recheck"] = {"states": legs.checked.states, "invalid": legs.checked.invalid, "step_m": 0.05}
+    for leg in legs.legs:
+        if not leg.result.solved:
+            ui.info(f"[yellow]warning:[/yellow] no path on the simulated surface for leg {leg.from_index} -> {leg.to_index}: {leg.result.reason}")
     return paths_text(doc)

@@ -312,3 +312,29 @@ def test_sitemap_bench_paths_adds_the_navigation_block(tmp_path: Path):
     assert nav["legs"] > 10 and nav["invalid_states"] == 0 and nav["checked_states"] > nav["legs"]
     assert nav["length_over_reeds_shepp"]["median"] >= 1.0 - 1e-9
     assert len(nav["failures"]) == round(nav["legs"] * (1 - nav["leg_success_rate"]))
+
+
+# -- the simulated surface of `sitemap excavate` ---------------------------------------------------------------
+
+
+def test_a_pile_on_the_straight_line_between_two_poses_is_driven_round_and_the_pit_kept_off():
+    from planning.navigation.surface import SurfaceLegs
+
+    nav = map_from_geometry((0, 0, 30, 30), 0.1)  # the static layers: open ground
+    h0 = np.zeros(nav.shape)
+    h = h0.copy()
+    h[120:180, 120:180] = 1.0  # a 1 m pile at x, y in [12, 18], on the line y = 15
+    h[:60, :] -= 1.5  # the pit, y in [24, 30]
+    poses = np.array([[6.0, 15.0, 0.0], [24.0, 15.0, 0.0]])
+    legs = SurfaceLegs(nav, h0, poses, M, NavigationConfig(seed=1))
+    leg = legs.after_pose(0, h)
+    assert legs.after_pose(1, h) is None  # the last pose has no leg
+    res = leg.result
+    assert res.solved and res.method == "rrtstar", res.reason
+    dense = resample(res.states, 0.05)
+    assert not _footprints_hit(dense, box(12, 12, 18, 18)).any()  # round the pile, margin included
+    assert not _footprints_hit(dense, box(0, 24 + 0.15, 30, 30), margin=False).any()  # off the pit (but its crest tolerance)
+    assert legs.checked.invalid == 0 and legs.checked.states == len(dense)
+    # Without the pile the same leg is the straight line.
+    flat = SurfaceLegs(nav, h0, poses, M, NavigationConfig(seed=1)).after_pose(0, np.where(h > 0, 0.0, h)).result
+    assert flat.method == "direct" and flat.length_m == pytest.approx(18.0)

@@ -171,8 +171,12 @@ def excavate(
     until_pose: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     frame_step: int = 0,
+    on_pose: Callable[[int, np.ndarray], None] | None = None,
 ) -> ExcavationResult:
-    """Run the plan's poses ``0..until_pose`` (default: all) in simulation."""
+    """Run the plan's poses ``0..until_pose`` (default: all) in simulation.
+
+    ``on_pose(i, elevation)`` is called after pose ``i`` with the surface it left (the
+    navigation re-plans the leg to the next pose on it; the array is the live state)."""
     cfg = config or LocalPlannerConfig()
     t_start = time.perf_counter()
     c_start = time.process_time()
@@ -201,6 +205,8 @@ def excavate(
         _close_pose(rec, ws, planner, site, state, cfg, area, last=i + 1 >= n)
         rec.compute_s = time.perf_counter() - t0
         records.append(rec)
+        if on_pose is not None:
+            on_pose(i, state.elevation)
         if frame_step > 0:  # decimated elevation after the pose, for the animation
             frames.append(state.elevation[::frame_step, ::frame_step].astype(np.float32))
         if progress is not None:

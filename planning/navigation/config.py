@@ -58,4 +58,7 @@ class NavigationConfig(BaseModel):
     # The boundary band (mask code 5, 0.5 m outside each dig edge) bans dumping; the global
     # planner's stands stand on it to dig the edge, so blocking it strands them.
     block_boundary: bool = Field(False, description="treat the boundary band (mask code 5) as no-drive")
+    # The simulated surface (`sitemap excavate --paths`, planning.navigation.surface)
+    pile_height_m: float = Field(0.2, gt=0, description="soil raised more than this above the site's elevation is a pile: blocked")
+    dug_depth_m: float = Field(0.05, gt=0, description="ground lowered more than this is dug ground")
     direct_margin_m: float = Field(2.0, gt=0, description="the direct curve is tried on the poses' box grown by this (a small map)")
