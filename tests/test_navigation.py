@@ -137,20 +137,21 @@ _LEG = """
 import json
 from shapely.geometry import box
 from planning.navigation import NavigationConfig, map_from_geometry, plan_leg
-nav = map_from_geometry((-25, -25, 25, 25), 0.1, obstacles=box(-1.0, -8.0, 1.0, 30.0))
-r = plan_leg(nav, (-10.0, 0.0, 0.0), (10.0, 0.0, 0.0), cfg=NavigationConfig(seed=5, max_iterations=300, converge_iterations=10000))
+nav = map_from_geometry((-15, -15, 15, 15), 0.1, obstacles=box(-1.0, 4.0, 1.0, 6.0))
+cfg = NavigationConfig(seed=5, direct_first=False, trials=1, max_iterations=150, converge_iterations=10000, region_margins_m=[3.0])
+r = plan_leg(nav, (0.0, 0.0, 0.0), (4.0, 2.0, 0.0), cfg=cfg)
 print(json.dumps(r.as_dict()["states"]))
 """
 
 
 def test_same_leg_same_path_whatever_ran_before():
-    # A sideways shift by RRT* (the direct curve off): three runs in one process, another
+    # A shift forward and sideways by RRT* (the direct curve off): three runs in one process, another
     # leg between them; iteration-counted stops make the runs identical on any load.
     nav = map_from_geometry((-15, -15, 15, 15), 0.1, obstacles=box(-1.0, 4.0, 1.0, 6.0))
     cfg = NavigationConfig(seed=3, direct_first=False, trials=1, max_iterations=150, converge_iterations=10000, region_margins_m=[3.0])
-    first = plan_leg(nav, (0.0, 0.0, 0.0), (0.0, 2.0, 0.0), M, cfg)
+    first = plan_leg(nav, (0.0, 0.0, 0.0), (4.0, 2.0, 0.0), M, cfg)
     other = plan_leg(nav, (0.0, 0.0, 0.0), (2.0, 0.0, 0.5), M, cfg)
-    again = plan_leg(nav, (0.0, 0.0, 0.0), (0.0, 2.0, 0.0), M, cfg)
+    again = plan_leg(nav, (0.0, 0.0, 0.0), (4.0, 2.0, 0.0), M, cfg)
     assert first.solved and other.solved and first.method == "rrtstar"
     assert first.iterations == again.iterations == 150 and first.time_capped == again.time_capped == 0
     np.testing.assert_array_equal(first.states, again.states)
@@ -159,10 +160,13 @@ def test_same_leg_same_path_whatever_ran_before():
 
 @pytest.mark.slow
 def test_same_seed_same_path_in_two_processes():
-    runs = [subprocess.run([sys.executable, "-c", _LEG], capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""}) for _ in range(2)]
-    for r in runs:
-        assert r.returncode == 0, r.stderr
-    assert json.loads(runs[0].stdout) == json.loads(runs[1].stdout)
+    # Both processes at once: most of their time is the imports.
+    env = {"PYTHONPATH": str(REPO), "PATH": ""}
+    procs = [subprocess.Popen([sys.executable, "-c", _LEG], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO, env=env) for _ in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (_, err) in zip(procs, outs):
+        assert p.returncode == 0, err
+    assert json.loads(outs[0][0]) == json.loads(outs[1][0]) != []
 
 
 # -- `sitemap plan` with paths on a generated site ---------------------------------------------------------------
