@@ -17,7 +17,7 @@ from shapely.geometry import box
 from planning.navigation import NavigationConfig, map_from_geometry, plan_leg, plan_leg_on_grid
 from planning.navigation.check import recheck_states, resample
 from planning.navigation.footprint import FootprintChecker
-from planning.plan import Area, Plan
+from planning.plan import Area, BasePose, Plan
 from planning.workspace import footprint_half_extents, footprint_polygon, points_in_dig_zones
 from sitemap.errors import SitemapError
 from sitemap.machine import MachineProfile
@@ -129,6 +129,27 @@ def test_live_grid_call_avoids_a_pile_and_marks_dug_ground():
     assert not _footprints_hit(dense, pit, margin=False).any()
     with pytest.raises(SitemapError, match="2-D"):
         plan_leg_on_grid(np.zeros(5), (0, 0, 1), (0, 0, 0), (1, 1, 0))
+
+
+# -- the ground dug before a leg: planning.dig_order's, near the leg ------------------------------------------
+
+
+def test_legs_read_the_dug_before_region_of_the_dig_order_near_each_leg():
+    from affine import Affine
+    from pyproj import CRS
+
+    from planning.dig_order.plan import compute_patches, dug_before
+    from planning.navigation.legs import _DugNear
+
+    plan = Plan(CRS.from_epsg(32632), Affine(0.1, 0, 0, 0, -0.1, 10), (200, 300), M, areas=[Area(0, box(0, -6, 30, 6), 0.0, 0.0)])
+    plan.base_poses = [BasePose(i, x, 0.0, 0.0, 0, 0, 0) for i, x in enumerate([20.0, 17.5, 15.0])]
+    for p, g in zip(plan.base_poses, compute_patches(plan)):
+        p.dig_patch = g
+    near = _DugNear(plan)
+    assert near(0, (0, -10, 30, 10)) is None
+    for bounds in [(0, -10, 30, 10), (16, -10, 30, 0)]:
+        truth = shapely.clip_by_rect(dug_before(plan, 2), *bounds)
+        assert truth.area > 0.1 and near(2, bounds).symmetric_difference(truth).area < 1e-6
 
 
 # -- reproducibility: a leg's path depends on the seed and the leg, not on what ran before ----------------------

@@ -64,6 +64,7 @@ def navigate_poses(site: BenchSite, poses: np.ndarray, machine: MachineProfile, 
                 "iterations": r.iterations,
                 "time_capped": r.time_capped,
                 "time_s": r.time_s,
+                "cpu_s": r.cpu_s,
                 "length_m": r.length_m,
                 "cost": r.cost,
                 "reeds_shepp_m": r.reeds_shepp_m,
@@ -88,6 +89,7 @@ def summarize_navigation(results: list[dict[str, Any]]) -> dict[str, Any] | None
     if not any("navigation" in r for r in results):
         return None
     times = [leg["time_s"] for leg in legs]
+    cpus = [leg["cpu_s"] for leg in legs if leg.get("cpu_s") is not None]
     ratios = [leg["length_m"] / leg["reeds_shepp_m"] for leg in legs if leg["solved"] and leg["reeds_shepp_m"]]
     rrt = [leg for leg in legs if leg["method"] == "rrtstar"]
     failures = [
@@ -103,6 +105,9 @@ def summarize_navigation(results: list[dict[str, Any]]) -> dict[str, Any] | None
         "invalid_states": int(sum((r.get("navigation") or {}).get("invalid_states", 0) for r in results)),
         "checked_states": int(sum((r.get("navigation") or {}).get("checked_states", 0) for r in results)),
         "plan_time_s": {"median": statistics.median(times) if times else None, "max": max(times) if times else None, "total": sum(times)},
+        # CPU time of the worker: on a shared machine the wall clock measures the load too.
+        "plan_cpu_s": {"median": statistics.median(cpus) if cpus else None, "max": max(cpus) if cpus else None},
+        "time_capped_legs": sum(bool(leg.get("time_capped")) for leg in legs),
         "length_over_reeds_shepp": {"median": statistics.median(ratios) if ratios else None, "max": max(ratios) if ratios else None},
         "direct_legs": sum(leg["method"] == "direct" for leg in legs),
         "rrtstar_legs": len(rrt),

@@ -15,7 +15,7 @@ from typing import Any
 import shapely
 from shapely.geometry.base import BaseGeometry
 
-from planning.dig_order.plan import compute_patches, dug_before
+from planning.dig_order.plan import compute_patches, dig_patches, dug_before
 from planning.navigation.config import NavigationConfig
 from planning.navigation.occupancy import NavigationMap
 from planning.navigation.planner import DIRECT_BLOCKED, LegResult, leg_bounds, plan_leg
@@ -37,6 +37,24 @@ class Leg:
         return {"from": int(self.from_index), "to": int(self.to_index), **self.result.as_dict()}
 
 
+class _DugNear:
+    """``dug_before(plan, i)`` clipped to a leg's box, from the patches near the box only
+    (the same union, restricted: the whole dug-before region costs a union over every
+    earlier patch per leg, most of them far from it)."""
+
+    def __init__(self, plan: Plan) -> None:
+        self.patches = dig_patches(plan)
+        self.tree = shapely.STRtree(self.patches)
+
+    def __call__(self, i: int, bounds: tuple[float, float, float, float]) -> BaseGeometry | None:
+        near = [self.patches[j] for j in sorted(int(k) for k in self.tree.query(shapely.box(*bounds))) if j < i]
+        near = [g for g in near if not g.is_empty]
+        if not near:
+            return None
+        dug = shapely.clip_by_rect(shapely.union_all(near), *bounds)
+        return None if dug.is_empty else dug
+
+
 def plan_legs(
     plan: Plan,
     nav: NavigationMap,
@@ -53,16 +71,23 @@ def plan_legs(
     cfg = cfg or NavigationConfig()
     legs: list[Leg] = []
     poses = plan.base_poses
-    if dug_fn is dug_before and len(poses) > 1 and any(p.dig_patch is None for p in poses):
-        for p, g in zip(poses, compute_patches(plan)):
-            p.dig_patch = g
+    near = None
+    if dug_fn is dug_before and len(poses) > 1:
+        if any(p.dig_patch is None for p in poses):
+            for p, g in zip(poses, compute_patches(plan)):
+                p.dig_patch = g
+        near = _DugNear(plan)
     for i in range(len(poses) - 1):
         a, b = poses[i], poses[i + 1]
         start, goal = (a.x, a.y, a.yaw), (b.x, b.y, b.yaw)
-        t0 = time.perf_counter()
-        dug = dug_fn(plan, i + 1)
-        if dug is not None and not dug.is_empty:
-            dug = shapely.clip_by_rect(dug, *leg_bounds(start, goal, plan.machine, cfg))  # the leg's neighbourhood
+        t0, c0 = time.perf_counter(), time.thread_time()
+        box = leg_bounds(start, goal, plan.machine, cfg)  # the leg's neighbourhood
+        if near is not None:
+            dug = near(i + 1, box)
+        else:
+            dug = dug_fn(plan, i + 1)
+            if dug is not None and not dug.is_empty:
+                dug = shapely.clip_by_rect(dug, *box)
         res = None
         if cfg.direct_first:
             # Most legs back up along a lane: the direct curve on a small map settles them.
@@ -72,6 +97,7 @@ def plan_legs(
             leg_nav = nav.crop(leg_bounds(start, goal, plan.machine, cfg)).with_dug(dug, cfg.dug_tolerance_m)
             res = plan_leg(leg_nav, start, goal, plan.machine, cfg)
         res.time_s = time.perf_counter() - t0  # with the leg's map
+        res.cpu_s = time.thread_time() - c0
         leg = Leg(a.index, b.index, res, dug, leg_nav.dug_core, leg_nav.dug_tolerance_m)
         legs.append(leg)
         if on_leg:

@@ -66,7 +66,8 @@ class LegResult:
     reverse: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     length_m: float | None = None
     cost: float | None = None
-    time_s: float = 0.0
+    time_s: float = 0.0  # wall clock
+    cpu_s: float | None = None  # CPU time of the planning thread (the machine may be shared: wall time is not the cost)
     trials: int = 0
     reason: str | None = None
     method: str | None = None  # "direct" (the Reeds–Shepp curve) or "rrtstar"
@@ -81,6 +82,7 @@ class LegResult:
             "length_m": None if self.length_m is None else float(self.length_m),
             "cost": None if self.cost is None else float(self.cost),
             "time_s": float(self.time_s),
+            "cpu_s": None if self.cpu_s is None else float(self.cpu_s),
             "trials": int(self.trials),
             "reason": self.reason,
             "method": self.method,
@@ -333,7 +335,7 @@ def plan_leg(
     machine = machine or MachineProfile()
     cfg = cfg or NavigationConfig()
     seed_ompl(cfg.seed)  # per leg: the leg's random numbers do not depend on the legs before it
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     setup = _Setup(leg_map(nav, start, goal, machine, cfg, cfg.direct_margin_m), machine, cfg, start, goal, cfg.direct_margin_m)
     rs = float(setup.space.distance(setup.start, setup.goal))
     res = LegResult(solved=False, reeds_shepp_m=rs)
@@ -341,16 +343,16 @@ def plan_leg(
         why = setup.check(*s)
         if why is not None:
             res.reason = f"{label} pose invalid: {REASONS[why]}"
-            res.time_s = time.perf_counter() - t0
+            res.time_s, res.cpu_s = time.perf_counter() - t0, time.thread_time() - c0
             return res
 
     if cfg.direct_first and setup.si.checkMotion(setup.start, setup.goal) and _finish(res, setup, [setup.start, setup.goal], "direct", 0, cfg):
-        res.time_s = time.perf_counter() - t0
+        res.time_s, res.cpu_s = time.perf_counter() - t0, time.thread_time() - c0
         return res
 
     if not rrt:
         res.reason = DIRECT_BLOCKED
-        res.time_s = time.perf_counter() - t0
+        res.time_s, res.cpu_s = time.perf_counter() - t0, time.thread_time() - c0
         return res
     last = "no path found within the iteration and time budget"
     setups: dict[float, _Setup] = {}
@@ -372,5 +374,5 @@ def plan_leg(
         last = "every path found grazed an obstacle between its checked states"
     else:
         res.reason = last
-    res.time_s = time.perf_counter() - t0
+    res.time_s, res.cpu_s = time.perf_counter() - t0, time.thread_time() - c0
     return res
