@@ -14,7 +14,7 @@ import pytest
 import shapely
 from shapely.geometry import box
 
-from planning.navigation import NavigationConfig, dug_before, map_from_geometry, plan_leg, plan_leg_on_grid
+from planning.navigation import NavigationConfig, map_from_geometry, plan_leg, plan_leg_on_grid
 from planning.navigation.check import recheck_states, resample
 from planning.navigation.footprint import FootprintChecker
 from planning.plan import Area, BasePose, Plan
@@ -49,6 +49,20 @@ def test_checker_never_accepts_a_footprint_shapely_sees_overlapping_a_blocked_ce
     # Tight: a footprint at least a cell diagonal clear of every obstacle is accepted.
     clear = np.array([not footprint_polygon(M, x, y, a).buffer(0.15).intersects(obstacles) for x, y, a in states])
     assert ok[clear].all() and clear.sum() > 300
+
+
+def test_a_stand_flush_against_a_wall_is_valid_and_one_a_centimetre_into_it_is_not():
+    # A building edge off the cell lattice: the 0.1 m raster blocks the cells it touches,
+    # so only the exact test against the polygon accepts the flush stand.
+    wall = box(-10.0, 3.537, 10.0, 12.0)
+    nav = map_from_geometry((-20, -20, 20, 20), 0.1, obstacles=wall)
+    check = FootprintChecker(nav, (HL, HW), footprint_half_extents(M, margin=False))
+    assert check(0.0, 3.537 - HW, 0.0) is None  # the margin's edge on the wall
+    assert check(0.0, 3.537 - HW + 0.01, 0.0) == "blocked"
+    # Backing away along the wall: the direct curve, every state flush, re-checked by shapely.
+    res = plan_leg(nav, (0.0, 3.537 - HW, 0.0), (-3.0, 3.537 - HW, 0.0), M)
+    assert res.solved and res.method == "direct"
+    assert recheck_states(res.states, nav, None, M, 0.15).invalid == 0
 
 
 def test_checker_rejects_footprints_leaving_the_map():
@@ -117,45 +131,63 @@ def test_live_grid_call_avoids_a_pile_and_marks_dug_ground():
         plan_leg_on_grid(np.zeros(5), (0, 0, 1), (0, 0, 0), (1, 1, 0))
 
 
-# -- the ground dug before a leg -----------------------------------------------------------------------------
+# -- the ground dug before a leg: planning.dig_order's, near the leg ------------------------------------------
 
 
-def test_dug_before_is_what_earlier_stands_reach_and_later_ones_do_not():
+def test_legs_read_the_dug_before_region_of_the_dig_order_near_each_leg():
     from affine import Affine
     from pyproj import CRS
 
-    area = box(0, -6, 30, 6)
-    plan = Plan(CRS.from_epsg(32632), Affine(0.1, 0, 0, 0, -0.1, 10), (200, 300), M, areas=[Area(0, area, 0.0, 0.0)])
+    from planning.dig_order.plan import compute_patches, dug_before
+    from planning.navigation.legs import _DugNear
+
+    plan = Plan(CRS.from_epsg(32632), Affine(0.1, 0, 0, 0, -0.1, 10), (200, 300), M, areas=[Area(0, box(0, -6, 30, 6), 0.0, 0.0)])
     plan.base_poses = [BasePose(i, x, 0.0, 0.0, 0, 0, 0) for i, x in enumerate([20.0, 17.5, 15.0])]
-    assert dug_before(plan, 0) is None
-    dug = dug_before(plan, 2)
-    # Monte Carlo with the exact sector test: a point is dug before stand 2 iff stand 0 or 1 reaches it and stand 2 does not.
-    rng = np.random.default_rng(3)
-    px, py = rng.uniform(0, 30, 20000), rng.uniform(-6, 6, 20000)
-    early = points_in_dig_zones(M, 20.0, 0, 0, px, py) | points_in_dig_zones(M, 17.5, 0, 0, px, py)
-    truth = early & ~points_in_dig_zones(M, 15.0, 0, 0, px, py)
-    got = shapely.contains_xy(dug, px, py)
-    assert (got != truth).mean() < 0.003  # polygon arcs vs exact sectors
+    for p, g in zip(plan.base_poses, compute_patches(plan)):
+        p.dig_patch = g
+    near = _DugNear(plan)
+    assert near(0, (0, -10, 30, 10)) is None
+    for bounds in [(0, -10, 30, 10), (16, -10, 30, 0)]:
+        truth = shapely.clip_by_rect(dug_before(plan, 2), *bounds)
+        assert truth.area > 0.1 and near(2, bounds).symmetric_difference(truth).area < 1e-6
 
 
-# -- reproducibility: one seed a process ------------------------------------------------------------------------
+# -- reproducibility: a leg's path depends on the seed and the leg, not on what ran before ----------------------
 
 _LEG = """
 import json
 from shapely.geometry import box
 from planning.navigation import NavigationConfig, map_from_geometry, plan_leg
-nav = map_from_geometry((-25, -25, 25, 25), 0.1, obstacles=box(-1.0, -8.0, 1.0, 30.0))
-r = plan_leg(nav, (-10.0, 0.0, 0.0), (10.0, 0.0, 0.0), cfg=NavigationConfig(seed=5, max_iterations=300, converge_iterations=10000, time_budget_s=60))
+nav = map_from_geometry((-15, -15, 15, 15), 0.1, obstacles=box(-1.0, 4.0, 1.0, 6.0))
+cfg = NavigationConfig(seed=5, direct_first=False, trials=1, max_iterations=150, converge_iterations=10000, region_margins_m=[3.0])
+r = plan_leg(nav, (0.0, 0.0, 0.0), (4.0, 2.0, 0.0), cfg=cfg)
 print(json.dumps(r.as_dict()["states"]))
 """
 
 
+def test_same_leg_same_path_whatever_ran_before():
+    # A shift forward and sideways by RRT* (the direct curve off): three runs in one process, another
+    # leg between them; iteration-counted stops make the runs identical on any load.
+    nav = map_from_geometry((-15, -15, 15, 15), 0.1, obstacles=box(-1.0, 4.0, 1.0, 6.0))
+    cfg = NavigationConfig(seed=3, direct_first=False, trials=1, max_iterations=150, converge_iterations=10000, region_margins_m=[3.0])
+    first = plan_leg(nav, (0.0, 0.0, 0.0), (4.0, 2.0, 0.0), M, cfg)
+    other = plan_leg(nav, (0.0, 0.0, 0.0), (2.0, 0.0, 0.5), M, cfg)
+    again = plan_leg(nav, (0.0, 0.0, 0.0), (4.0, 2.0, 0.0), M, cfg)
+    assert first.solved and other.solved and first.method == "rrtstar"
+    assert first.iterations == again.iterations == 150 and first.time_capped == again.time_capped == 0
+    np.testing.assert_array_equal(first.states, again.states)
+    np.testing.assert_array_equal(first.reverse, again.reverse)
+
+
 @pytest.mark.slow
 def test_same_seed_same_path_in_two_processes():
-    runs = [subprocess.run([sys.executable, "-c", _LEG], capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""}) for _ in range(2)]
-    for r in runs:
-        assert r.returncode == 0, r.stderr
-    assert json.loads(runs[0].stdout) == json.loads(runs[1].stdout)
+    # Both processes at once: most of their time is the imports.
+    env = {"PYTHONPATH": str(REPO), "PATH": ""}
+    procs = [subprocess.Popen([sys.executable, "-c", _LEG], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO, env=env) for _ in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (_, err) in zip(procs, outs):
+        assert p.returncode == 0, err
+    assert json.loads(outs[0][0]) == json.loads(outs[1][0]) != []
 
 
 # -- `sitemap plan` with paths on a generated site ---------------------------------------------------------------
@@ -170,7 +202,7 @@ def _run(args: list[str]):
 
 
 # A bounded RRT* keeps the CLI tests quick; a leg it cannot solve is allowed (and checked below).
-NAV_YAML = "navigation:\n  trials: 2\n  max_iterations: 1000\n  time_budget_s: 3\n"
+NAV_YAML = "navigation:\n  trials: 2\n  max_iterations: 600\n"
 
 
 def _config(d: Path) -> str:
@@ -305,3 +337,29 @@ def test_sitemap_bench_paths_adds_the_navigation_block(tmp_path: Path):
     assert nav["legs"] > 10 and nav["invalid_states"] == 0 and nav["checked_states"] > nav["legs"]
     assert nav["length_over_reeds_shepp"]["median"] >= 1.0 - 1e-9
     assert len(nav["failures"]) == round(nav["legs"] * (1 - nav["leg_success_rate"]))
+
+
+# -- the simulated surface of `sitemap excavate` ---------------------------------------------------------------
+
+
+def test_a_pile_on_the_straight_line_between_two_poses_is_driven_round_and_the_pit_kept_off():
+    from planning.navigation.surface import SurfaceLegs
+
+    nav = map_from_geometry((0, 0, 30, 30), 0.1)  # the static layers: open ground
+    h0 = np.zeros(nav.shape)
+    h = h0.copy()
+    h[120:180, 120:180] = 1.0  # a 1 m pile at x, y in [12, 18], on the line y = 15
+    h[:60, :] -= 1.5  # the pit, y in [24, 30]
+    poses = np.array([[6.0, 15.0, 0.0], [24.0, 15.0, 0.0]])
+    legs = SurfaceLegs(nav, h0, poses, M, NavigationConfig(seed=1))
+    leg = legs.after_pose(0, h)
+    assert legs.after_pose(1, h) is None  # the last pose has no leg
+    res = leg.result
+    assert res.solved and res.method == "rrtstar", res.reason
+    dense = resample(res.states, 0.05)
+    assert not _footprints_hit(dense, box(12, 12, 18, 18)).any()  # round the pile, margin included
+    assert not _footprints_hit(dense, box(0, 24 + 0.15, 30, 30), margin=False).any()  # off the pit (but its crest tolerance)
+    assert legs.checked.invalid == 0 and legs.checked.states == len(dense)
+    # Without the pile the same leg is the straight line.
+    flat = SurfaceLegs(nav, h0, poses, M, NavigationConfig(seed=1)).after_pose(0, np.where(h > 0, 0.0, h)).result
+    assert flat.method == "direct" and flat.length_m == pytest.approx(18.0)
