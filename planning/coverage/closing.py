@@ -15,12 +15,14 @@ sequence then has fewer points of dug ground under its stands.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 
 from planning.coverage.corner_dp import Pattern, RunEval, _assemble, pattern_poses
 from planning.coverage.lanes import LaneRun
+from planning.dig_order.closing import choose_closing, ring_stands
 from planning.dig_order.grid import UNREACHED, DigOrderCheck
 from planning.geometry.footprint import FootprintBox
 from planning.workspace import footprint_polygon, front_zone
@@ -46,18 +48,6 @@ def closing_pattern(cell: int, x: float, y: float, yaw: float, weights) -> Patte
     run = LaneRun(lane=0, direction=+1, v=v, u=np.array([u]))
     ev = RunEval(run=run, alpha=alpha, u=run.u)
     return _assemble(cell, "closing", alpha, [ev], False, -1, weights)
-
-
-def _stand_geometry(m):  # noqa: ANN001 - MachineProfile
-    """Where a closing stand may put a target: the front zone, its radii, the front-side
-    zones and their radii, the dig reach in bearing and the yaw offsets to try."""
-    fz = front_zone(m)
-    radii = (0.5 * (fz.r_min + fz.r_max), fz.r_min + 0.25, fz.r_max - 0.25)
-    sides = [z for z in m.zones if z.dig and z is not fz]
-    side_radii = (4.5, 5.5, 6.5) if not sides else tuple(np.linspace(max(z.r_min for z in sides) + 0.5, min(z.r_max for z in sides) - 0.5, 3))
-    reach = max((z.angle_max for z in m.zones if z.dig), default=fz.angle_max)
-    yaw_offsets = [0.0] + [s * f * reach for f in (0.35, 0.7) for s in (1, -1)]
-    return fz, radii, sides, side_radii, reach, yaw_offsets
 
 
 def add_closing_stands(ctx, patterns: list[Pattern], max_stands: int = 40, directions: int = 24) -> tuple[list[Pattern], int, float]:
@@ -225,23 +215,7 @@ def add_coverage_stands(ctx, patterns: list[Pattern], max_stands: int = 12, dire
     return pats, extra, added
 
 
-__all__ += ["add_coverage_stands", "ring_stands"]
-
-
-def ring_stands(m, gx: float, gy: float, x0: float, y0: float, directions: int = 24) -> list[tuple[float, float, float]]:  # noqa: ANN001
-    """Stands facing the point (gx, gy): the front zone's radii straight ahead, the
-    front-side zones' turned; bearings nearest the one towards (x0, y0) first."""
-    fz, radii, sides, side_radii, reach, yaw_offsets = _stand_geometry(m)
-    phi0 = math.atan2(y0 - gy, x0 - gx)
-    offs = np.concatenate([[0.0], np.repeat(np.arange(1, directions // 2 + 1), 2) * np.tile([1, -1], directions // 2)])[:directions]
-    out = []
-    for yo in yaw_offsets:  # the ground straight ahead first, then in a front-side zone
-        for d in offs * (2 * math.pi / directions):
-            for r in radii if abs(yo) < fz.angle_max else side_radii:
-                a = phi0 + d
-                cx, cy = gx + r * math.cos(a), gy + r * math.sin(a)
-                out.append((cx, cy, math.atan2(gy - cy, gx - cx) + yo))
-    return out
+__all__ += ["add_coverage_stands"]
 
 
 def close_pattern(ctx, last: np.ndarray, n0: int, cands: list[Pattern], max_bases: int = 4, max_stands: int = 6) -> tuple[Pattern, list[Pattern]] | None:
@@ -286,17 +260,16 @@ def close_pattern(ctx, last: np.ndarray, n0: int, cands: list[Pattern], max_base
                 break
             cand = ring_stands(ctx.machine, float(check.px[g].mean()), float(check.py[g].mean()), *poses[first, :2])
             fps = np.array([footprint_polygon(ctx.machine, x, y, yaw, True) for x, y, yaw in cand], dtype=object)
-            free = ~ctx.static.hits(fps)
+            cand = [c for c, ok in zip(cand, ~ctx.static.hits(fps)) if ok]
             index = n0 + len(poses) + len(closing)  # the closing stand's number in the sequence
-            best, gain = None, 0
-            for (x, y, yaw), ok in zip(cand, free):
-                if not ok:
-                    continue
-                n = int(bad[check.reached(x, y, yaw)].sum())
-                if n > gain and _clear_around(check, ctx.machine, seq, x, y, yaw, index):
-                    best, gain = (x, y, yaw), n
-            if best is None:
+            # The shared rule (planning.dig_order.closing) on the grid: amounts in grid points.
+            gain = [int(bad[check.reached(*c)].sum()) for c in cand]
+            total = int(bad.sum())
+            clear = functools.partial(_clear_around, check, ctx.machine, seq, index=index)
+            k = choose_closing(cand, [n == total for n in gain], gain, lambda c, clear=clear: clear(*c), min_gain=1)
+            if k is None:
                 break
+            best = cand[k]
             check.mark(seq, *best, index)
             closing.append(closing_pattern(p.cell, *best, ctx.weights))
     return None

@@ -16,7 +16,7 @@ from collections.abc import Callable
 import numpy as np
 import shapely
 
-from planning.coverage.closing import ring_stands
+from planning.dig_order.closing import choose_closing, ring_stands
 from planning.dig_order.exact import DugGroundAudit, Residue
 
 
@@ -59,14 +59,15 @@ def closing_stand(
     ok = free(cands)
     cands = [c for c, f in zip(cands, ok) if f]
     cands.sort(key=lambda c: math.hypot(c[0] - prev[0], c[1] - prev[1]))
+    # The shared rule (planning.dig_order.closing) on polygons: amounts in m².
     area = residue.geometry.area
     left = [audit.undug(c, residue.geometry) for c in cands]
-    full = [c for c, lf in zip(cands, left) if audit.negligible(lf)]
+    complete = [audit.negligible(lf) for lf in left]
     gain = [area - lf.area for lf in left]
-    part = [cands[k] for k in np.argsort(gain, kind="stable")[::-1] if gain[k] >= max(0.05, 0.1 * area) and not audit.negligible(left[k])]
-    for c in full + part[:partial]:
-        if audit.first_ok(poses, c, [at]) is not None:
-            return at, [c]
+    k = choose_closing(cands, complete, gain, lambda c: audit.first_ok(poses, c, [at]) is not None, max(0.05, 0.1 * area), partial)
+    if k is not None:
+        return at, [cands[k]]
+    full = [c for c, done in zip(cands, complete) if done]
     # Everything round the residue is dug (a lane end among other lanes' reach): a
     # stand digging all of it that stands on dug ground itself, and a second stand
     # after it that clears that - the first's own residue is smaller and elsewhere.

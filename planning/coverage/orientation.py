@@ -19,7 +19,7 @@ import numpy as np
 from planning.coverage import PlanningInfeasible
 from planning.coverage.closing import add_closing_stands, add_coverage_stands
 from planning.coverage.repair import SearchState, verify_dig_order
-from planning.coverage.theta_plan import AreaContext, LeftCells, ThetaPlan, evaluate_theta, score_plan
+from planning.coverage.theta_plan import AreaContext, LeftCells, ThetaPlan, evaluate_theta, rescored
 
 
 def candidate_thetas(ctx: AreaContext) -> list[float]:
@@ -45,13 +45,13 @@ def optimise_orientation(ctx: AreaContext, thetas: list[float] | None = None) ->
     if ctx.config.coverage_stands and tp.feasible and not tp.warnings:
         pats, extra, added = add_coverage_stands(ctx, tp.patterns)
         if added:
-            tp.dp = replace(tp.dp, patterns=pats, transitions_m=tp.dp.transitions_m + extra, transition_turns=tp.dp.transition_turns + added)
-            score_plan(ctx, tp)
+            tp = rescored(ctx, tp, replace(tp.dp, patterns=pats, transitions_m=tp.dp.transitions_m + extra, transition_turns=tp.dp.transition_turns + added))
     if state.left is LeftCells.COLLIDING_OR_DUG:
-        tp.warnings.append(
+        msg = (
             f"area {ctx.area_id}: at no orientation do lanes fit every cell without standing on ground dug "
             "before; such cells are left to their neighbours' stands and the gap stands"
         )
+        tp = replace(tp, warnings=(*tp.warnings, msg))
     return tp
 
 
@@ -97,12 +97,11 @@ def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = N
     if not feasible:
         raise _infeasible(ctx, tried)
     ranked = sorted(feasible, key=lambda t: (t.J, t.theta))
-    top = [t.theta for t in ranked[:3]]
+    top = tuple(t.theta for t in ranked[:3])
     for tp in ranked[: cfg.verify_max_thetas]:
         ok = verify_dig_order(ctx, tp, cfg.verify_max_rounds, state)
         if ok is not None:
-            ok.ranked_thetas = top
-            return ok
+            return replace(ok, ranked_thetas=top)
     # Last resort: closing stands that dig the ground under the offending lane ends
     # after them - on the repaired plan with the fewest offending stands, then on the
     # best θ's plan as the DP made it.
@@ -110,18 +109,15 @@ def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = N
     fallback = None
     for tp in tries:
         pats, n_bad, extra = add_closing_stands(ctx, tp.patterns)
-        tp.dp = replace(tp.dp, patterns=pats, transitions_m=tp.dp.transitions_m + extra, transition_turns=tp.dp.transition_turns + len(pats) - len(tp.patterns))
-        score_plan(ctx, tp)
-        tp.ranked_thetas = top
+        dp = replace(tp.dp, patterns=pats, transitions_m=tp.dp.transitions_m + extra, transition_turns=tp.dp.transition_turns + len(pats) - len(tp.patterns))
+        closed = rescored(ctx, tp, dp, ranked_thetas=top)
         if n_bad == 0:
-            return tp
+            return closed
         if fallback is None or n_bad < fallback[0]:
-            fallback = (n_bad, tp)
+            fallback = (n_bad, closed)
     n_bad, best = fallback
-    best.warnings.append(
-        f"area {ctx.area_id}: {n_bad} base pose(s) may stand on ground an earlier pose can dig; the local planner must leave that ground to later poses"
-    )
-    return best
+    msg = f"area {ctx.area_id}: {n_bad} base pose(s) may stand on ground an earlier pose can dig; the local planner must leave that ground to later poses"
+    return replace(best, warnings=(*best.warnings, msg))
 
 
 def _infeasible(ctx: AreaContext, tried: list[ThetaPlan]) -> PlanningInfeasible:

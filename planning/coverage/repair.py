@@ -18,7 +18,7 @@ import numpy as np
 from planning.coverage.closing import close_pattern
 from planning.coverage.collision import Blocker
 from planning.coverage.corner_dp import Pattern, RunEval, _assemble, corner_dp, pattern_poses
-from planning.coverage.theta_plan import AreaContext, LeftCells, ThetaPlan, evaluate_theta, score_plan
+from planning.coverage.theta_plan import AreaContext, LeftCells, ThetaPlan, evaluate_theta, rescored
 
 
 @dataclass
@@ -36,7 +36,7 @@ class SearchState:
 
 
 def verify_dig_order(ctx: AreaContext, tp: ThetaPlan, rounds: int, state: SearchState, max_reorders: int = 12) -> ThetaPlan | None:
-    """The θ plan made to pass the exact dug-ground test (:class:`DigOrderCheck`), or None.
+    """A new θ plan: ``tp`` made to pass the exact dug-ground test (:class:`DigOrderCheck`), or None.
 
     The DP checks stands against whole cells dug before; the exact test also sees
     ground an earlier stand reaches beyond its own cell - typically into a cell
@@ -50,15 +50,17 @@ def verify_dig_order(ctx: AreaContext, tp: ThetaPlan, rounds: int, state: Search
        the θ plan is rebuilt in that order - up to ``max_reorders`` times;
     3. the pattern with a stand on such ground is ruled out and the DP re-run, up to
        ``rounds`` times.
+
+    ``tp`` is not changed (nor its patterns); ``state`` is.
     """
     if not tp.feasible:
         return None
     seen = {tuple(tp.order)}
     best = tp
     for _ in range(max_reorders + 1):
-        fail = repair_dig_order(ctx, tp, state)
+        repaired, fail = repair_dig_order(ctx, tp, state)
         if fail is None:
-            return tp
+            return repaired
         k, j = fail
         if j >= k:
             break
@@ -77,8 +79,9 @@ def verify_dig_order(ctx: AreaContext, tp: ThetaPlan, rounds: int, state: Search
     tp = best
     # A cell no other pattern or order clears keeps its best pattern with closing
     # stands right after it; the cells after it are repaired knowing what those dig.
-    if repair_dig_order(ctx, tp, state, close=True) is None:
-        return tp
+    repaired, _ = repair_dig_order(ctx, tp, state, close=True)
+    if repaired is not None:
+        return repaired
     for r in range(rounds + 1):
         if not tp.feasible:
             return None
@@ -91,13 +94,15 @@ def verify_dig_order(ctx: AreaContext, tp: ThetaPlan, rounds: int, state: Search
         blame = set(owner[bad].tolist())
         if r % 2 == 1:
             blame |= {int(owner[j]) for js in who.values() for j in js if j >= 0}
-        for k in sorted(blame):
-            p = tp.patterns[k]
-            p.feasible, p.cost = False, math.inf
-            p.reason = ("dug ground", p.runs[0].run.lane if p.runs else 0)
-        tp.dp = corner_dp(tp.candidates, tp.blockers_after, ctx.weights)
-        score_plan(ctx, tp)
+        ruled = {id(tp.patterns[k]): _ruled_out(tp.patterns[k]) for k in sorted(blame)}
+        cands = [[ruled.get(id(p), p) for p in c] for c in tp.candidates]
+        tp = rescored(ctx, tp, corner_dp(cands, tp.blockers_after, ctx.weights), candidates=cands)
     return None
+
+
+def _ruled_out(p: Pattern) -> Pattern:
+    """A copy of ``p`` the DP may not choose: it stands on dug ground."""
+    return replace(p, feasible=False, cost=math.inf, reason=("dug ground", p.runs[0].run.lane if p.runs else 0))
 
 
 def _reorders(order: list[int], k: int, j: int) -> list[list[int]]:
@@ -110,7 +115,9 @@ def _reorders(order: list[int], k: int, j: int) -> list[list[int]]:
     return [a, b]
 
 
-def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, state: SearchState, max_backtrack: int = 64, close: bool = False) -> tuple[int, int] | None:
+def repair_dig_order(
+    ctx: AreaContext, tp: ThetaPlan, state: SearchState, max_backtrack: int = 64, close: bool = False
+) -> tuple[ThetaPlan | None, tuple[int, int] | None]:
     """Forward repair of the DP's plan against the exact dug-ground test.
 
     The earliest cell with a stand on ground reached only by earlier stands keeps the
@@ -130,9 +137,9 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, state: SearchState, max_ba
     stages of the sequence of their own, so the DP and the repair of the cells after
     see what they reach.
 
-    Returns None when the plan passes, else (position of the cell that could not be
-    repaired, earliest position of the cells whose stands reach under it); on failure
-    ``tp`` keeps the DP's original plan.
+    Returns (the repaired plan, None) when it passes, else (None, (position of the
+    cell that could not be repaired, earliest position of the cells whose stands reach
+    under it)). ``tp`` itself is not changed.
     """
     # One loop of ~110 lines on purpose: each remedy in turn (other patterns, varied
     # reaching cells, a changed visit order, closing stands, a dropped cell) updates
@@ -154,11 +161,10 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, state: SearchState, max_ba
         poses, owner = pattern_poses(tp.patterns)
         bad, who = check.conflicts(poses)
         if not bad.any():
-            tp.dp.feasible_start_corners = original.feasible_start_corners
-            return None
+            return replace(tp, dp=replace(tp.dp, feasible_start_corners=original.feasible_start_corners)), None
         n_bad = int(bad.sum())
         if state.fewest_on_dug is None or n_bad < state.fewest_on_dug[0]:
-            state.fewest_on_dug = (n_bad, replace(tp, dp=tp.dp, warnings=list(tp.warnings)))
+            state.fewest_on_dug = (n_bad, tp)
         k = int(owner[int(np.argmax(bad))])
         if tp.patterns[k].subroutine == "closing":
             fail = (k, k)  # a closing stand's ground is not reached again: no remedy here
@@ -201,7 +207,9 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, state: SearchState, max_ba
                 pre_poses, _ = pattern_poses(prefix)
                 ok = _passing(ctx, tp, check.reach(pre_poses), len(pre_poses), allowed[k], k, blockers, close)
         closing: list[Pattern] = []
-        if not ok and close and _visit_before(ctx, tp, allowed, blockers, prefix, k, blamed, full, blocker_of, swapped):
+        moved = _visit_before(ctx, tp, allowed, blockers, prefix, k, blamed, full, blocker_of, swapped) if not ok and close else None
+        if moved is not None:
+            tp = moved
             continue  # the cell now comes before the one whose stands reached under it
         if not ok and close:
             pre_poses, _ = pattern_poses(prefix)
@@ -214,8 +222,10 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, state: SearchState, max_ba
                 # coverage stands); it gets no lanes of its own.
                 dropped.append(allowed[k][0].cell)
                 del allowed[k], blockers[k]
-                if not _rerun_dp(ctx, tp, prefix, allowed[k:], blockers):
+                nxt = _rerun_dp(ctx, tp, prefix, allowed[k:], blockers)
+                if nxt is None:
                     break
+                tp = nxt
                 continue
         if not ok:
             fail = (k, blamed[0] if blamed else k)
@@ -224,28 +234,27 @@ def repair_dig_order(ctx: AreaContext, tp: ThetaPlan, state: SearchState, max_ba
         if closing:
             allowed[k + 1 : k + 1] = [[c] for c in closing]
             blockers[k + 1 : k + 1] = [blockers[k]] * len(closing)
-        if not _rerun_dp(ctx, tp, prefix, allowed[k:], blockers):
+        nxt = _rerun_dp(ctx, tp, prefix, allowed[k:], blockers)
+        if nxt is None:
             break
-    tp.dp = original
-    score_plan(ctx, tp)
-    return fail
+        tp = nxt
+    return None, fail
 
 
-def _rerun_dp(ctx: AreaContext, tp: ThetaPlan, prefix: list[Pattern], rest: list[list[Pattern]], blockers) -> bool:
-    """The DP over the fixed ``prefix`` and the candidates ``rest``; into ``tp`` if feasible."""
+def _rerun_dp(ctx: AreaContext, tp: ThetaPlan, prefix: list[Pattern], rest: list[list[Pattern]], blockers) -> ThetaPlan | None:
+    """``tp`` with the DP over the fixed ``prefix`` and the candidates ``rest``; None if infeasible."""
     dp = corner_dp([[q] for q in prefix] + rest, blockers, ctx.weights)
     if not math.isfinite(dp.cost):
-        return False
-    tp.dp = dp
-    score_plan(ctx, tp)
-    return True
+        return None
+    return rescored(ctx, tp, dp)
 
 
-def _visit_before(ctx: AreaContext, tp: ThetaPlan, allowed, blockers, prefix, k: int, blamed: list[int], full, blocker_of, swapped) -> bool:
+def _visit_before(ctx: AreaContext, tp: ThetaPlan, allowed, blockers, prefix, k: int, blamed: list[int], full, blocker_of, swapped) -> ThetaPlan | None:
     """Visit the cell of stage ``k`` just before a cell whose stands reach under it
     (latest first, each pair once), if one of its patterns then passes; the stages
     after it go back to all their candidates (the repair goes on from there). Closing
-    stages after it go: they were placed for the old order. Updates ``tp.dp``."""
+    stages after it go: they were placed for the old order. Returns ``tp`` with the new
+    DP solution (``allowed``/``blockers``, the repair's working lists, are updated), or None."""
     check = ctx.dig_check
     kc = allowed[k][0].cell
     for b in reversed(blamed):
@@ -265,10 +274,8 @@ def _visit_before(ctx: AreaContext, tp: ThetaPlan, allowed, blockers, prefix, k:
             continue
         allowed[b:] = stages
         blockers[b:] = blks
-        tp.dp = dp
-        score_plan(ctx, tp)
-        return True
-    return False
+        return rescored(ctx, tp, dp)
+    return None
 
 
 def _dug_before_everywhere(ctx: AreaContext, last: np.ndarray, cands: list[Pattern]) -> bool:

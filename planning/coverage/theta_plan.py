@@ -14,7 +14,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import numpy as np
@@ -85,10 +85,14 @@ class AreaContext:
         return self.objective.weights
 
 
-@dataclass
+@dataclass(frozen=True)
 class ThetaPlan:
     """The product of the lanes/DP stage for one orientation θ: the cells, their visiting
-    order, every cell's candidate patterns and the DP's choice, and eq. 3's terms."""
+    order, every cell's candidate patterns and the DP's choice, and eq. 3's terms.
+
+    Frozen: a later stage (the repair, the closing stands, the θ search) makes a new
+    plan with :func:`rescored` or :func:`dataclasses.replace`, never edits this one -
+    the search holds several plans at once and the repair goes back to earlier ones."""
 
     theta: float
     cells: list[Polygon]
@@ -99,8 +103,8 @@ class ThetaPlan:
     terms: dict[str, float] = field(default_factory=dict)
     candidates: list[list[Pattern]] = field(default_factory=list, repr=False)
     blockers_after: list[list[Blocker]] = field(default_factory=list, repr=False)
-    warnings: list[str] = field(default_factory=list)
-    ranked_thetas: list[float] = field(default_factory=list)  # the best feasible θ of the search, best first
+    warnings: tuple[str, ...] = ()
+    ranked_thetas: tuple[float, ...] = ()  # the best feasible θ of the search, best first
     left: LeftCells = field(default_factory=lambda: LeftCells.COLLIDING)  # which cells without a pattern were left to neighbours
 
     @property
@@ -192,19 +196,18 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
         dp = corner_dp(candidates, blockers_after, ctx.weights)
     else:  # nothing fits anywhere in the area: a true collision infeasibility
         dp = DPResult([], math.inf, 0.0, 0, [], ("collision", skipped[0] if skipped else 0, 0))
-    tp = ThetaPlan(
+    return ThetaPlan(
         theta=theta,
         cells=cells,
         corners=corners,
         order=order,
         branch_vertices=branch_vertices(tree),
         dp=dp,
+        terms=ctx.objective.terms(theta, ctx.phi, dp, ctx.polygon.area),
         candidates=candidates,
         blockers_after=blockers_after,
         left=left,
     )
-    score_plan(ctx, tp)
-    return tp
 
 
 def _cell_candidates(ctx: AreaContext, tkey: float, theta: float, cell: Polygon, c: int, corners: list[tuple[float, float]], dug: Blocker) -> list[Pattern]:
@@ -239,9 +242,9 @@ def _cell_candidates(ctx: AreaContext, tkey: float, theta: float, cell: Polygon,
     return cand
 
 
-def score_plan(ctx: AreaContext, tp: ThetaPlan) -> None:
-    """The terms of eq. 3 for the DP's solution (into ``tp.terms``)."""
-    tp.terms = ctx.objective.terms(tp.theta, ctx.phi, tp.dp, ctx.polygon.area)
+def rescored(ctx: AreaContext, tp: ThetaPlan, dp: DPResult, **changes: object) -> ThetaPlan:
+    """A new plan: ``tp`` with the DP solution ``dp`` (and ``changes``), eq. 3's terms for it."""
+    return replace(tp, dp=dp, terms=ctx.objective.terms(tp.theta, ctx.phi, dp, ctx.polygon.area), **changes)
 
 
 @dataclass
@@ -264,4 +267,4 @@ def stands_of(tp: ThetaPlan) -> list[list[Stand]]:
     return out
 
 
-__all__ = ["AreaContext", "LeftCells", "Stand", "ThetaPlan", "evaluate_theta", "score_plan", "stands_of"]
+__all__ = ["AreaContext", "LeftCells", "Stand", "ThetaPlan", "evaluate_theta", "rescored", "stands_of"]
