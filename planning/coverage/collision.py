@@ -75,6 +75,79 @@ class Blocker:
         return self.hits(segments)
 
 
+class DugCells:
+    """The cells of one visiting order, dug one after another: every prefix's blocker at once.
+
+    The corner DP and the lane tests need, after each visited cell, the region of the
+    cells dug so far (shrunk by ``DUG_TOL``). Unioning and buffering that growing
+    region anew after every cell costs time and memory quadratic in the cells (a city
+    window has thousands), so every cell is shrunk once and its parts go into one
+    STRtree; :meth:`dig` ranks a cell as dug next and returns a view that sees only
+    the cells dug so far. The same ground, except the 2·``DUG_TOL`` seams between two
+    dug neighbours (a footprint, metres wide, cannot meet only a seam).
+    """
+
+    def __init__(self, cells: list[BaseGeometry], shrink: float = DUG_TOL) -> None:
+        parts, owner = [], []
+        for c, cell in enumerate(cells):
+            g = robust_buffer(cell, -shrink) if shrink > 0 else cell
+            if not g.is_empty:
+                ps = _polygonal_parts(g)
+                parts.extend(ps.tolist())
+                owner.extend([c] * len(ps))
+        self.parts = np.asarray(parts, dtype=object)
+        self.owner = np.asarray(owner, dtype=np.int64)
+        if len(self.parts):
+            shapely.prepare(self.parts)
+        self.tree = shapely.STRtree(self.parts) if len(self.parts) else None
+        self.rank = np.full(len(cells), np.iinfo(np.int64).max, dtype=np.int64)  # per cell: its place in the digging order
+        self.n = 0
+        self._nonempty = np.zeros(len(cells), dtype=bool)
+        self._nonempty[self.owner] = True
+        self._any = False  # some cell dug so far has ground left after the shrink
+
+    def dig(self, c: int) -> _DugView:
+        """Cell ``c`` dug next; the blocker of every cell dug so far."""
+        self.rank[c] = self.n
+        self.n += 1
+        self._any = self._any or bool(self._nonempty[c])
+        return _DugView(self, self.n, self._any)
+
+
+class _DugView:
+    """The first ``k`` cells dug of a :class:`DugCells`, as a blocker (the interface of :class:`Blocker`)."""
+
+    def __init__(self, cells: DugCells, k: int, nonempty: bool) -> None:
+        self._cells, self._k, self._any = cells, k, nonempty
+
+    def __bool__(self) -> bool:
+        return self._any
+
+    def hits(self, geoms: np.ndarray) -> np.ndarray:
+        geoms = np.asarray(geoms, dtype=object)
+        out = np.zeros(len(geoms), dtype=bool)
+        if not self._any or len(geoms) == 0:
+            return out
+        dc = self._cells
+        gi, pi = dc.tree.query(geoms)
+        keep = dc.rank[dc.owner[pi]] < self._k
+        gi, pi = gi[keep], pi[keep]
+        if len(gi):
+            ok = shapely.intersects(dc.parts[pi], geoms[gi])
+            out[gi[ok]] = True
+        return out
+
+    def hits_boxes(self, alpha: float, boxes: np.ndarray) -> np.ndarray:
+        if not self._any or len(boxes) == 0:
+            return np.zeros(len(boxes), dtype=bool)
+        c, s = math.cos(alpha), math.sin(alpha)
+        rot = np.array([[c, s], [-s, c]])  # row vectors: world = lane @ rot
+        return self.hits(shapely.transform(np.asarray(boxes, dtype=object), lambda xy: xy @ rot))
+
+    def hits_segments(self, segments: np.ndarray) -> np.ndarray:
+        return self.hits(segments)
+
+
 def _polygonal_parts(geom: BaseGeometry) -> np.ndarray:
     parts = shapely.get_parts(geom)
     while any(p.geom_type in ("GeometryCollection", "MultiPolygon", "MultiLineString", "MultiPoint") for p in parts):
@@ -110,4 +183,4 @@ def footprint_overlaps(machine: MachineProfile, x: np.ndarray, y: np.ndarray, ya
     return shapely.intersects(region, polys)
 
 
-__all__ = ["Blocker", "DUG_TOL", "robust_buffer", "Footprints", "footprint_overlaps"]
+__all__ = ["Blocker", "DUG_TOL", "DugCells", "robust_buffer", "Footprints", "footprint_overlaps"]

@@ -38,14 +38,16 @@ def replan_on_earlier_areas(
     its stands on dug ground). Returns new (plans, stands) lists."""
     plans, stands = list(plans), list(stands)
     areas = site.areas
+    pad = _pad(machine, config)
     dug_before: list[Polygon] = []
     for i in order:
-        if dug_before:
-            prev = unary_union(dug_before).buffer(-DUG_TOL)
+        near = _near(dug_before, areas[i], pad)
+        if near:
+            prev = unary_union(near).buffer(-DUG_TOL)
             flat = [st for run in stands[i] for st in run]
             hit = footprint_overlaps(machine, np.array([s.x for s in flat]), np.array([s.y for s in flat]), np.array([s.yaw for s in flat]), prev)
             if hit.any():
-                blk = Blocker(shapely.GeometryCollection([g for g in (*site.static_parts, unary_union(dug_before)) if g is not None]))
+                blk = Blocker(shapely.GeometryCollection([g for g in (*site.static_parts, unary_union(near)) if g is not None]))
                 best = sorted({round(plans[i].theta, 10)} | set(plans[i].ranked_thetas[:2]))
                 try:
                     plans[i] = optimise_orientation(AreaContext(i, areas[i], machine, config, blk, site.dump, objective=objective), thetas=best)
@@ -56,6 +58,23 @@ def replan_on_earlier_areas(
                     # Kept as planned alone; the metrics count its stands on dug ground.
         dug_before.append(areas[i])
     return plans, stands
+
+
+def _pad(machine: MachineProfile, config: PlannerConfig) -> float:
+    """How far from an area's box its stands, their footprints and the paths between them reach."""
+    hl, hw = footprint_half_extents(machine, margin=True)
+    return machine.r_max + math.hypot(hl, hw) + config.max_lane_extension_m + 10.0
+
+
+def _near(geoms: list[Polygon], area: Polygon, pad: float) -> list[Polygon]:
+    """The ``geoms`` whose boxes come within ``pad`` of the area's box: only they can meet
+    its stands (all of them made the union quadratic in the areas of a city window)."""
+    if not geoms:
+        return []
+    x0, y0, x1, y1 = area.bounds
+    b = shapely.bounds(np.asarray(geoms, dtype=object))
+    keep = (b[:, 0] < x1 + pad) & (b[:, 2] > x0 - pad) & (b[:, 1] < y1 + pad) & (b[:, 3] > y0 - pad)
+    return [g for g, k in zip(geoms, keep) if k]
 
 
 def repair_cross_area(
@@ -77,11 +96,11 @@ def repair_cross_area(
         return plans, stands
     hl, hw = footprint_half_extents(machine, margin=False)
     reach = max((z.r_max for z in machine.zones if z.dig), default=machine.r_max) + math.hypot(hl, hw)
-    done: list[list[float]] = []  # stands of the areas before, in order
+    done: list[np.ndarray] = []  # stands of the areas before, in order (one array per area)
     for n, a in enumerate(order):
         own = np.array([[st.x, st.y, st.yaw] for run in stands[a] for st in run], dtype=np.float64).reshape(-1, 3)
         if done:
-            prior = np.asarray(done, dtype=np.float64)
+            prior = np.concatenate(done)
             x0, y0, x1, y1 = areas[a].bounds
             near = (prior[:, 0] > x0 - reach) & (prior[:, 0] < x1 + reach) & (prior[:, 1] > y0 - reach) & (prior[:, 1] < y1 + reach)
             prior = prior[near]
@@ -90,7 +109,7 @@ def repair_cross_area(
             )
             check.set_prior(prior)
             if check.base is not None and check.stands_on_dug(own, check.reach(own))[0].any():
-                before = unary_union([areas[b] for b in order[:n]])
+                before = unary_union(_near([areas[b] for b in order[:n]], areas[a], _pad(machine, config)))
                 blk = Blocker(shapely.GeometryCollection([g for g in (*static_parts, before) if g is not None and not g.is_empty]))
                 best = sorted({round(plans[a].theta, 10)} | set(plans[a].ranked_thetas[:2]))
                 try:
@@ -99,7 +118,7 @@ def repair_cross_area(
                     own = np.array([[st.x, st.y, st.yaw] for run in stands[a] for st in run], dtype=np.float64).reshape(-1, 3)
                 except PlanningInfeasible:
                     pass
-        done.extend(own.tolist())
+        done.append(own)
     return plans, stands
 
 

@@ -69,8 +69,10 @@ def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = N
                 if ok is not None:
                     return ok
         return _search(ctx, state)
-    tried: list[ThetaPlan] = [evaluate_theta(ctx, t, left=state.left) for t in candidate_thetas(ctx)]
-    feasible = [t for t in tried if t.feasible]
+    leaders = _Leaders(ctx, cfg.verify_max_thetas)
+    for t in candidate_thetas(ctx):
+        leaders.add(evaluate_theta(ctx, t, left=state.left))
+    tried, feasible = leaders.tried, leaders.feasible
     if feasible and cfg.optimize_orientation and cfg.theta_refine_deg > 0:
         # Refine on a grid of theta_refine_deg around the best coarse θ (a halving local
         # search needs half the evaluations but lost 2-3 % of S_w / strict coverage).
@@ -82,18 +84,17 @@ def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = N
             t = round((best.theta + d) % math.pi, 10)
             if t not in seen:
                 seen.add(t)
-                tp = evaluate_theta(ctx, t, left=state.left)
-                tried.append(tp)
-                if tp.feasible:
-                    feasible.append(tp)
+                leaders.add(evaluate_theta(ctx, t, left=state.left))
     if not feasible and state.left is LeftCells.COLLIDING:
         # No θ lays lanes in every cell: some cell's stands all collide or stand on
         # cells dug before it (one orientation only - the θ = φ ablation - or a street
         # network). Rather than fail the site, such cells are left to their neighbours
         # and the gap stands, with a warning; sites that plan without it are unchanged.
         state.left = LeftCells.COLLIDING_OR_DUG
-        retry = [evaluate_theta(ctx, t.theta, left=state.left) for t in tried]
-        feasible = [t for t in retry if t.feasible]
+        retry = _Leaders(ctx, cfg.verify_max_thetas)
+        for t in tried:
+            retry.add(evaluate_theta(ctx, t.theta, left=state.left))
+        feasible = retry.feasible
     if not feasible:
         raise _infeasible(ctx, tried)
     ranked = sorted(feasible, key=lambda t: (t.J, t.theta))
@@ -118,6 +119,39 @@ def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = N
     n_bad, best = fallback
     msg = f"area {ctx.area_id}: {n_bad} base pose(s) may stand on ground an earlier pose can dig; the local planner must leave that ground to later poses"
     return replace(best, warnings=(*best.warnings, msg))
+
+
+class _Leaders:
+    """The θ plans of a search, in the order evaluated; only the ``keep`` best feasible
+    ones by (J, θ) - those the dig-order repair may try - keep their candidate patterns
+    and lane caches. A plan pushed out loses them at once (it is never repaired, and
+    the K-th best J only falls), so the search holds ``keep`` plans' patterns, not
+    every θ's; its J, DP solution and failure stay for the ranking and the messages."""
+
+    def __init__(self, ctx: AreaContext, keep: int) -> None:
+        self.ctx, self.keep = ctx, keep
+        self.tried: list[ThetaPlan] = []
+        self.feasible: list[ThetaPlan] = []
+
+    def add(self, tp: ThetaPlan) -> None:
+        self.tried.append(tp)
+        if not tp.feasible:
+            self._strip(len(self.tried) - 1)
+            return
+        self.feasible.append(tp)
+        full = [k for k, t in enumerate(self.tried) if t.feasible and t.candidates]
+        if len(full) > self.keep:
+            self._strip(max(full, key=lambda k: (self.tried[k].J, self.tried[k].theta)))
+
+    def _strip(self, k: int) -> None:
+        tp = self.tried[k]
+        slim = replace(tp, candidates=[], blockers_after=[])
+        self.tried[k] = slim
+        self.feasible[:] = [slim if t is tp else t for t in self.feasible]  # in place: the search holds these lists
+        tkey = round(tp.theta, 12)
+        if not any(round(t.theta, 12) == tkey and t.candidates for t in self.tried):
+            for key in [key for key in self.ctx.lanes_cache if key[0] == tkey]:
+                del self.ctx.lanes_cache[key]
 
 
 def _infeasible(ctx: AreaContext, tried: list[ThetaPlan]) -> PlanningInfeasible:

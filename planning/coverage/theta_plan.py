@@ -18,15 +18,13 @@ from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import numpy as np
-import shapely
 from shapely.geometry import Polygon
 
 from planning.config import PlannerConfig
-from planning.coverage.collision import DUG_TOL, Blocker, Footprints
+from planning.coverage.collision import Blocker, DugCells, Footprints
 from planning.coverage.corner_dp import DPResult, Pattern, RunEval, Weights, build_patterns, corner_dp, evaluate_runs
 from planning.coverage.decomposition import boustrophedon_cells, cell_corners, merge_small_cells
 from planning.coverage.dumping import DumpReach
-from planning.coverage.geometry import robust
 from planning.coverage.lanes import CellLanes, cell_lanes, lane_to_world
 from planning.coverage.objective import CoverageObjective, main_axis
 from planning.coverage.quotient_graph import quotient_graph
@@ -171,7 +169,7 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
     candidates: list[list[Pattern]] = []
     blockers_after: list[list[Blocker]] = []
     dug = Blocker(None)
-    dug_union = None
+    dug_cells = DugCells(cells)
     skipped: list[int] = []
     # Cells no pattern fits are left to their neighbours: those whose stands all
     # collide (a passage between buildings); with LeftCells.COLLIDING_OR_DUG also those
@@ -188,8 +186,7 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
             continue
         candidates.append(cand)
         # Ground dug so far (shrunk: standing on a dug cell's edge is fine, on it is not).
-        dug_union = cells[c] if dug_union is None else robust(shapely.union, dug_union, cells[c])
-        dug = Blocker(dug_union, shrink=DUG_TOL)
+        dug = dug_cells.dig(c)
         blockers_after.append([dug, ctx.static])
     order = [c for c in order if c not in skipped]
     if candidates:

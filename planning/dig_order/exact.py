@@ -129,6 +129,11 @@ class DugGroundAudit:
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
         if len(poses) < 2:
             return []
+        if only is not None and 4 * len(set(only)) < len(poses):
+            return self._local_residues(poses, sorted(set(only)))
+        return self._residues(poses, only)
+
+    def _residues(self, poses: np.ndarray, only: list[int] | None) -> list[Residue]:
         fps = self.footprints(poses)
         sel = np.arange(len(poses)) if only is None else np.asarray(sorted(set(only)), dtype=np.int64)
         outer, own_o = self.zones(poses, True)
@@ -162,6 +167,18 @@ class DugGroundAudit:
                 reach = sorted({int(own_o[q]) for q in zq[a:b] if shapely.intersects(outer[q], r)})
                 out.append(Residue(i, r, reach))
         return out
+
+    def _local_residues(self, poses: np.ndarray, only: list[int]) -> list[Residue]:
+        """:meth:`residues` of a few stands, judged among the stands within reach of
+        them only (a zone further away cannot meet their footprints): the final audit
+        asks stand by stand, and the trees over the whole sequence made that quadratic."""
+        from scipy.spatial import cKDTree
+
+        reach = self.machine.r_max + float(np.hypot(*self._fp[0])) + 1.0
+        hits = cKDTree(poses[:, :2]).query_ball_point(poses[only, :2], reach)
+        near = np.unique(np.concatenate([np.asarray(h, dtype=np.int64) for h in hits] + [np.asarray(only, dtype=np.int64)]))
+        local = self._residues(poses[near], np.searchsorted(near, only).tolist()) if len(near) > 1 else []
+        return [Residue(int(near[r.index]), r.geometry, [int(near[j]) for j in r.reachers]) for r in local]
 
     def patches(self, poses: np.ndarray) -> list[BaseGeometry]:
         """Per stand of ``poses`` (N × 3, execution order) its dig patch: the dig ground

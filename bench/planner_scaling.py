@@ -1,0 +1,115 @@
+"""How the global planner's time and memory grow with the dig area: crop windows of increasing size.
+
+    python -m bench.planner_scaling [--dataset exterior-crops] [--windows 63,52,73,...] [--tree LABEL=PATH ...] [--out FILE]
+
+Each window is planned in a fresh process (so its peak RSS is its own: the child
+reports ``ru_maxrss``), with the full planner and the benchmark's scoring
+(:func:`planning.bench.runner.run_site`). ``--tree`` runs the same windows with the
+code of other source trees as well (``before=/path/to/checkout``), interleaved window by
+window, so two versions are compared in one run under the same load. Prints per
+window the dig area, planning time, seconds per 1,000 m², peak RSS, success and
+coverage, and per tree the log-log slope of time over dig area; writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_WINDOWS = "63,42,69,52,73,46,91,82,66"  # Exterior Crops, 9.7k to 79k m² of dig area
+
+# Runs in the child with only APIs every recent tree has, so older checkouts can be measured.
+CHILD = r"""
+import json, resource, sys, time
+from bench.bench_planner import _windows_by_size
+from planning.bench.datasets import build_sites
+from planning.bench.runner import RunSpec, run_site
+ds, wid = sys.argv[1], sys.argv[2]
+fp, win = _windows_by_size(slice(None))
+k = win.ids.index(wid)
+win.ids, win.polygons = [win.ids[k]], [win.polygons[k]]
+site = build_sites(ds, fp, win)[0]
+row = run_site(site, RunSpec())
+row["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+row.pop("traceback", None)
+print("ROW " + json.dumps(row, default=float))
+"""
+
+
+def run_window(tree: Path, dataset: str, window: str, timeout_s: float) -> dict[str, Any]:
+    """One window planned by the code in ``tree``, in its own process."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    t0 = time.perf_counter()
+    try:
+        out = subprocess.run([sys.executable, "-c", CHILD, dataset, window], cwd=tree, env=env, capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        return {"id": window, "error": f"timeout after {timeout_s:g} s", "wall_s": time.perf_counter() - t0}
+    rows = [json.loads(line[4:]) for line in out.stdout.splitlines() if line.startswith("ROW ")]
+    if not rows:
+        return {"id": window, "error": f"exit {out.returncode}: {out.stderr.strip().splitlines()[-1:]}", "wall_s": time.perf_counter() - t0}
+    rows[0]["wall_s"] = time.perf_counter() - t0
+    return rows[0]
+
+
+def slope(rows: list[dict[str, Any]]) -> float | None:
+    """The least-squares slope of log(time) over log(dig area)."""
+    import numpy as np
+
+    pts = [(r["dig_area_m2"], r["plan_time_s"]) for r in rows if r.get("plan_time_s") and r.get("dig_area_m2")]
+    if len(pts) < 3:
+        return None
+    a, t = np.log(np.array(pts)).T
+    return float(np.polyfit(a, t, 1)[0])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.planner_scaling", description=__doc__.splitlines()[0])
+    ap.add_argument("--dataset", default="exterior-crops")
+    ap.add_argument("--windows", default=DEFAULT_WINDOWS, help="comma-separated crop window ids")
+    ap.add_argument("--tree", action="append", default=[], help="LABEL=PATH: also run the code of this source tree")
+    ap.add_argument("--timeout", type=float, default=3600.0, help="per window and tree [s]")
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "planner_scaling.json")
+    args = ap.parse_args(argv)
+    trees = [("this", ROOT)] + [(t.split("=", 1)[0], Path(t.split("=", 1)[1]).resolve()) for t in args.tree]
+    rows: dict[str, list[dict[str, Any]]] = {label: [] for label, _ in trees}
+    t0 = time.perf_counter()
+    print(f"{'tree':>8} {'window':>6} {'A_d [m2]':>9} {'t [s]':>8} {'s/1000m2':>8} {'RSS [MB]':>8} {'ok':>3} {'coverage':>8}", flush=True)
+    for w in args.windows.split(","):
+        for label, tree in trees:
+            r = run_window(tree, args.dataset, w, args.timeout)
+            rows[label].append(r)
+            a, t = r.get("dig_area_m2") or math.nan, r.get("plan_time_s") or math.nan
+            print(
+                f"{label:>8} {w:>6} {a:9.0f} {t:8.1f} {1000 * t / a:8.2f} {r.get('peak_rss_mb') or math.nan:8.0f} "
+                f"{'yes' if r.get('success') else 'no':>3} {r.get('coverage') or math.nan:8.3f} {r.get('error') or ''}",
+                flush=True,
+            )
+    for label in rows:
+        s = slope(rows[label])
+        print(f"{label}: log-log slope of time over dig area {s:.2f}" if s is not None else f"{label}: too few windows for a slope")
+    doc = {
+        "benchmark": "planner_scaling",
+        "dataset": args.dataset,
+        "windows": args.windows.split(","),
+        "when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "cpu_count": os.cpu_count(),
+        "wall_s": time.perf_counter() - t0,
+        "trees": {label: {"slope": slope(rs), "rows": rs} for label, rs in rows.items()},
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(doc, indent=1, default=float))
+    tmp.replace(args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
