@@ -37,7 +37,7 @@ def test_the_search_and_the_repair_leave_their_input_plans_unchanged(monkeypatch
     fid = "way/791081533"
     fp = read_footprints(DATA / "zurich_foundations_dev.geojson")
     site = building_site("exterior", fid, fp.polygons[fp.ids.index(fid)])
-    cfg = PlannerConfig()
+    cfg = PlannerConfig(theta_step_deg=45, theta_refine_deg=0)  # 6 orientations: enough plans for the repair
     loc = local_site(site.dig, M, cfg, site.obstacles, None, site.no_drive())
     given: list[tuple[ThetaPlan, tuple]] = []
     changed: list[int] = []
