@@ -55,6 +55,7 @@ def verify_dig_order(ctx: AreaContext, tp: ThetaPlan, rounds: int, state: Search
     """
     if not tp.feasible:
         return None
+    ctx.dig_check.forget()  # the stands of the θ tried before do not come back
     seen = {tuple(tp.order)}
     best = tp
     for _ in range(max_reorders + 1):

@@ -21,12 +21,13 @@ rectangle, dig-zone sectors):
   final verdict, the closing-stand repairs and the per-pose patches of the Plan.
 
 The global planner's corner DP also keeps stands off whole cells visited before
-(:class:`planning.coverage.collision.Blocker` of their union): a cheaper, cell-level
+(:class:`planning.coverage.collision.DugCells`, the cells dug so far): a cheaper, cell-level
 shortcut of the same rule that the two evaluations above then refine.
 
 :func:`planning.dig_order.plan.dug_before` and :func:`planning.dig_order.plan.patch_of`
 read the regions back from a :class:`planning.plan.Plan` alone (the navigation and
-local planners' entry points).
+local planners' entry points). :mod:`planning.dig_order.closing` is the one rule
+for which stand closes a residue, applied by both evaluations' repairs.
 """
 
 from __future__ import annotations

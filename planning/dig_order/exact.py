@@ -24,6 +24,7 @@ No geometry library offers "last reacher" regions; the set algebra is shapely's.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,7 +73,8 @@ class DugGroundAudit:
         self.box = FootprintBox.of(machine, margin=False, grow=-shrink, floor=1e-3)  # the ground a stand stands on
         hl, hw = self.box.half_length, self.box.half_width
         self._fp = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
-        self._cache: dict[str, dict[tuple[float, float, float], list]] = {}
+        self._cache: dict[str, OrderedDict[tuple[float, float, float], list]] = {}
+        self.max_cached = 20_000  # poses per kind: ~60 kB of polygons each, unbounded they filled a city window's memory
 
     # -- geometry of a sequence ------------------------------------------------------------
 
@@ -90,20 +92,27 @@ class DugGroundAudit:
     def _cached(self, poses: np.ndarray, kind: str, rings: list[np.ndarray]) -> np.ndarray:
         """Polygons of ``rings`` placed at each pose, zone-major; each pose's placed
         once (the repairs test the same stands in many combinations)."""
-        cache = self._cache.setdefault(kind, {})
+        cache = self._cache.setdefault(kind, OrderedDict())
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
         keys = [tuple(p) for p in poses.tolist()]
-        missing = [k for k in dict.fromkeys(keys) if k not in cache]
+        if not keys:
+            return np.empty(0, dtype=object)
+        uniq = list(dict.fromkeys(keys))
+        missing = [k for k in uniq if k not in cache]
+        have = {k: cache[k] for k in uniq if k in cache}
         if missing:
             arr = np.asarray(missing, dtype=np.float64)
             placed = [place_ring(r, arr) for r in rings]
             for j, k in enumerate(missing):
-                cache[k] = [pl[j] for pl in placed]
-        if not keys:
-            return np.empty(0, dtype=object)
+                have[k] = [pl[j] for pl in placed]
+        for k in uniq:  # most recently used last; the oldest go beyond max_cached
+            cache[k] = have[k]
+            cache.move_to_end(k)
+        while len(cache) > self.max_cached:
+            cache.popitem(last=False)
         out = np.empty(len(rings) * len(keys), dtype=object)
         for r in range(len(rings)):
-            out[r * len(keys) : (r + 1) * len(keys)] = [cache[k][r] for k in keys]
+            out[r * len(keys) : (r + 1) * len(keys)] = [have[k][r] for k in keys]
         return out
 
     def _residue(self, fp, earlier: np.ndarray, later: np.ndarray) -> BaseGeometry | None:

@@ -88,6 +88,12 @@ class DigOrderCheck:
         self._mark = np.zeros(len(self.px), dtype=bool)
         self.base: np.ndarray | None = None  # reach of the stands before this sequence (:meth:`set_prior`)
 
+    def forget(self) -> None:
+        """Drop the per-stand caches: the repair of a new orientation tests other stands
+        (kept, they grew with every θ tried - the most memory a large window held)."""
+        self._reach_cache.clear()
+        self._under_cache.clear()
+
     def set_prior(self, poses: np.ndarray | None) -> None:
         """Stands planned before this sequence (another area's, world order before it):
         the ground they reach counts as reached before every stand of the sequence
@@ -129,7 +135,7 @@ class DigOrderCheck:
         key = self._key(x, y, yaw)
         hit = self._reach_cache.get(key)
         if hit is None:
-            idx = np.asarray(self.tree.query_ball_point((x, y), self.reach_m), dtype=np.int64)
+            idx = np.asarray(self.tree.query_ball_point((x, y), self.reach_m), dtype=np.int32)  # int32: half the cache
             if len(idx):
                 sure, maybe = self._in_zones(x, y, yaw, self.px[idx], self.py[idx])
                 hit = (idx[sure], idx[maybe])
@@ -175,7 +181,7 @@ class DigOrderCheck:
         key = self._key(x, y, yaw)
         hit = self._under_cache.get(key)
         if hit is None:
-            idx = np.asarray(self.tree.query_ball_point((x, y), self.box.half_diagonal), dtype=np.int64)
+            idx = np.asarray(self.tree.query_ball_point((x, y), self.box.half_diagonal), dtype=np.int32)
             if len(idx):
                 idx = idx[self.box.contains(x, y, yaw, self.px[idx], self.py[idx])]
             hit = idx
