@@ -19,7 +19,7 @@ import numpy as np
 from planning.coverage import PlanningInfeasible
 from planning.coverage.closing import add_closing_stands, add_coverage_stands
 from planning.coverage.repair import SearchState, verify_dig_order
-from planning.coverage.theta_plan import AreaContext, LeftCells, ThetaPlan, evaluate_theta, score_plan
+from planning.coverage.theta_plan import AreaContext, LeftCells, ThetaPlan, evaluate_theta, rescored
 
 
 def candidate_thetas(ctx: AreaContext) -> list[float]:
@@ -45,13 +45,13 @@ def optimise_orientation(ctx: AreaContext, thetas: list[float] | None = None) ->
     if ctx.config.coverage_stands and tp.feasible and not tp.warnings:
         pats, extra, added = add_coverage_stands(ctx, tp.patterns)
         if added:
-            tp.dp = replace(tp.dp, patterns=pats, transitions_m=tp.dp.transitions_m + extra, transition_turns=tp.dp.transition_turns + added)
-            score_plan(ctx, tp)
+            tp = rescored(ctx, tp, replace(tp.dp, patterns=pats, transitions_m=tp.dp.transitions_m + extra, transition_turns=tp.dp.transition_turns + added))
     if state.left is LeftCells.COLLIDING_OR_DUG:
-        tp.warnings.append(
+        msg = (
             f"area {ctx.area_id}: at no orientation do lanes fit every cell without standing on ground dug "
             "before; such cells are left to their neighbours' stands and the gap stands"
         )
+        tp = replace(tp, warnings=(*tp.warnings, msg))
     return tp
 
 
@@ -69,8 +69,10 @@ def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = N
                 if ok is not None:
                     return ok
         return _search(ctx, state)
-    tried: list[ThetaPlan] = [evaluate_theta(ctx, t, left=state.left) for t in candidate_thetas(ctx)]
-    feasible = [t for t in tried if t.feasible]
+    leaders = _Leaders(ctx, cfg.verify_max_thetas)
+    for t in candidate_thetas(ctx):
+        leaders.add(evaluate_theta(ctx, t, left=state.left))
+    tried, feasible = leaders.tried, leaders.feasible
     if feasible and cfg.optimize_orientation and cfg.theta_refine_deg > 0:
         # Refine on a grid of theta_refine_deg around the best coarse θ (a halving local
         # search needs half the evaluations but lost 2-3 % of S_w / strict coverage).
@@ -82,27 +84,25 @@ def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = N
             t = round((best.theta + d) % math.pi, 10)
             if t not in seen:
                 seen.add(t)
-                tp = evaluate_theta(ctx, t, left=state.left)
-                tried.append(tp)
-                if tp.feasible:
-                    feasible.append(tp)
+                leaders.add(evaluate_theta(ctx, t, left=state.left))
     if not feasible and state.left is LeftCells.COLLIDING:
         # No θ lays lanes in every cell: some cell's stands all collide or stand on
         # cells dug before it (one orientation only - the θ = φ ablation - or a street
         # network). Rather than fail the site, such cells are left to their neighbours
         # and the gap stands, with a warning; sites that plan without it are unchanged.
         state.left = LeftCells.COLLIDING_OR_DUG
-        retry = [evaluate_theta(ctx, t.theta, left=state.left) for t in tried]
-        feasible = [t for t in retry if t.feasible]
+        retry = _Leaders(ctx, cfg.verify_max_thetas)
+        for t in tried:
+            retry.add(evaluate_theta(ctx, t.theta, left=state.left))
+        feasible = retry.feasible
     if not feasible:
         raise _infeasible(ctx, tried)
     ranked = sorted(feasible, key=lambda t: (t.J, t.theta))
-    top = [t.theta for t in ranked[:3]]
+    top = tuple(t.theta for t in ranked[:3])
     for tp in ranked[: cfg.verify_max_thetas]:
         ok = verify_dig_order(ctx, tp, cfg.verify_max_rounds, state)
         if ok is not None:
-            ok.ranked_thetas = top
-            return ok
+            return replace(ok, ranked_thetas=top)
     # Last resort: closing stands that dig the ground under the offending lane ends
     # after them - on the repaired plan with the fewest offending stands, then on the
     # best θ's plan as the DP made it.
@@ -110,18 +110,48 @@ def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = N
     fallback = None
     for tp in tries:
         pats, n_bad, extra = add_closing_stands(ctx, tp.patterns)
-        tp.dp = replace(tp.dp, patterns=pats, transitions_m=tp.dp.transitions_m + extra, transition_turns=tp.dp.transition_turns + len(pats) - len(tp.patterns))
-        score_plan(ctx, tp)
-        tp.ranked_thetas = top
+        dp = replace(tp.dp, patterns=pats, transitions_m=tp.dp.transitions_m + extra, transition_turns=tp.dp.transition_turns + len(pats) - len(tp.patterns))
+        closed = rescored(ctx, tp, dp, ranked_thetas=top)
         if n_bad == 0:
-            return tp
+            return closed
         if fallback is None or n_bad < fallback[0]:
-            fallback = (n_bad, tp)
+            fallback = (n_bad, closed)
     n_bad, best = fallback
-    best.warnings.append(
-        f"area {ctx.area_id}: {n_bad} base pose(s) may stand on ground an earlier pose can dig; the local planner must leave that ground to later poses"
-    )
-    return best
+    msg = f"area {ctx.area_id}: {n_bad} base pose(s) may stand on ground an earlier pose can dig; the local planner must leave that ground to later poses"
+    return replace(best, warnings=(*best.warnings, msg))
+
+
+class _Leaders:
+    """The θ plans of a search, in the order evaluated; only the ``keep`` best feasible
+    ones by (J, θ) - those the dig-order repair may try - keep their candidate patterns
+    and lane caches. A plan pushed out loses them at once (it is never repaired, and
+    the K-th best J only falls), so the search holds ``keep`` plans' patterns, not
+    every θ's; its J, DP solution and failure stay for the ranking and the messages."""
+
+    def __init__(self, ctx: AreaContext, keep: int) -> None:
+        self.ctx, self.keep = ctx, keep
+        self.tried: list[ThetaPlan] = []
+        self.feasible: list[ThetaPlan] = []
+
+    def add(self, tp: ThetaPlan) -> None:
+        self.tried.append(tp)
+        if not tp.feasible:
+            self._strip(len(self.tried) - 1)
+            return
+        self.feasible.append(tp)
+        full = [k for k, t in enumerate(self.tried) if t.feasible and t.candidates]
+        if len(full) > self.keep:
+            self._strip(max(full, key=lambda k: (self.tried[k].J, self.tried[k].theta)))
+
+    def _strip(self, k: int) -> None:
+        tp = self.tried[k]
+        slim = replace(tp, candidates=[], blockers_after=[])
+        self.tried[k] = slim
+        self.feasible[:] = [slim if t is tp else t for t in self.feasible]  # in place: the search holds these lists
+        tkey = round(tp.theta, 12)
+        if not any(round(t.theta, 12) == tkey and t.candidates for t in self.tried):
+            for key in [key for key in self.ctx.lanes_cache if key[0] == tkey]:
+                del self.ctx.lanes_cache[key]
 
 
 def _infeasible(ctx: AreaContext, tried: list[ThetaPlan]) -> PlanningInfeasible:

@@ -14,19 +14,17 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import numpy as np
-import shapely
 from shapely.geometry import Polygon
 
 from planning.config import PlannerConfig
-from planning.coverage.collision import DUG_TOL, Blocker, Footprints
+from planning.coverage.collision import Blocker, DugCells, Footprints
 from planning.coverage.corner_dp import DPResult, Pattern, RunEval, Weights, build_patterns, corner_dp, evaluate_runs
 from planning.coverage.decomposition import boustrophedon_cells, cell_corners, merge_small_cells
 from planning.coverage.dumping import DumpReach
-from planning.coverage.geometry import robust
 from planning.coverage.lanes import CellLanes, cell_lanes, lane_to_world
 from planning.coverage.objective import CoverageObjective, main_axis
 from planning.coverage.quotient_graph import quotient_graph
@@ -85,10 +83,14 @@ class AreaContext:
         return self.objective.weights
 
 
-@dataclass
+@dataclass(frozen=True)
 class ThetaPlan:
     """The product of the lanes/DP stage for one orientation θ: the cells, their visiting
-    order, every cell's candidate patterns and the DP's choice, and eq. 3's terms."""
+    order, every cell's candidate patterns and the DP's choice, and eq. 3's terms.
+
+    Frozen: a later stage (the repair, the closing stands, the θ search) makes a new
+    plan with :func:`rescored` or :func:`dataclasses.replace`, never edits this one -
+    the search holds several plans at once and the repair goes back to earlier ones."""
 
     theta: float
     cells: list[Polygon]
@@ -99,8 +101,8 @@ class ThetaPlan:
     terms: dict[str, float] = field(default_factory=dict)
     candidates: list[list[Pattern]] = field(default_factory=list, repr=False)
     blockers_after: list[list[Blocker]] = field(default_factory=list, repr=False)
-    warnings: list[str] = field(default_factory=list)
-    ranked_thetas: list[float] = field(default_factory=list)  # the best feasible θ of the search, best first
+    warnings: tuple[str, ...] = ()
+    ranked_thetas: tuple[float, ...] = ()  # the best feasible θ of the search, best first
     left: LeftCells = field(default_factory=lambda: LeftCells.COLLIDING)  # which cells without a pattern were left to neighbours
 
     @property
@@ -167,7 +169,7 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
     candidates: list[list[Pattern]] = []
     blockers_after: list[list[Blocker]] = []
     dug = Blocker(None)
-    dug_union = None
+    dug_cells = DugCells(cells)
     skipped: list[int] = []
     # Cells no pattern fits are left to their neighbours: those whose stands all
     # collide (a passage between buildings); with LeftCells.COLLIDING_OR_DUG also those
@@ -184,27 +186,25 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
             continue
         candidates.append(cand)
         # Ground dug so far (shrunk: standing on a dug cell's edge is fine, on it is not).
-        dug_union = cells[c] if dug_union is None else robust(shapely.union, dug_union, cells[c])
-        dug = Blocker(dug_union, shrink=DUG_TOL)
+        dug = dug_cells.dig(c)
         blockers_after.append([dug, ctx.static])
     order = [c for c in order if c not in skipped]
     if candidates:
         dp = corner_dp(candidates, blockers_after, ctx.weights)
     else:  # nothing fits anywhere in the area: a true collision infeasibility
         dp = DPResult([], math.inf, 0.0, 0, [], ("collision", skipped[0] if skipped else 0, 0))
-    tp = ThetaPlan(
+    return ThetaPlan(
         theta=theta,
         cells=cells,
         corners=corners,
         order=order,
         branch_vertices=branch_vertices(tree),
         dp=dp,
+        terms=ctx.objective.terms(theta, ctx.phi, dp, ctx.polygon.area),
         candidates=candidates,
         blockers_after=blockers_after,
         left=left,
     )
-    score_plan(ctx, tp)
-    return tp
 
 
 def _cell_candidates(ctx: AreaContext, tkey: float, theta: float, cell: Polygon, c: int, corners: list[tuple[float, float]], dug: Blocker) -> list[Pattern]:
@@ -239,9 +239,9 @@ def _cell_candidates(ctx: AreaContext, tkey: float, theta: float, cell: Polygon,
     return cand
 
 
-def score_plan(ctx: AreaContext, tp: ThetaPlan) -> None:
-    """The terms of eq. 3 for the DP's solution (into ``tp.terms``)."""
-    tp.terms = ctx.objective.terms(tp.theta, ctx.phi, tp.dp, ctx.polygon.area)
+def rescored(ctx: AreaContext, tp: ThetaPlan, dp: DPResult, **changes: object) -> ThetaPlan:
+    """A new plan: ``tp`` with the DP solution ``dp`` (and ``changes``), eq. 3's terms for it."""
+    return replace(tp, dp=dp, terms=ctx.objective.terms(tp.theta, ctx.phi, dp, ctx.polygon.area), **changes)
 
 
 @dataclass
@@ -264,4 +264,4 @@ def stands_of(tp: ThetaPlan) -> list[list[Stand]]:
     return out
 
 
-__all__ = ["AreaContext", "LeftCells", "Stand", "ThetaPlan", "evaluate_theta", "score_plan", "stands_of"]
+__all__ = ["AreaContext", "LeftCells", "Stand", "ThetaPlan", "evaluate_theta", "rescored", "stands_of"]
