@@ -33,7 +33,16 @@ class LocalPlannerConfig(BaseModel):
     no_progress_cycles: int = Field(3, ge=1)  # K: a zone ends after this many scoops in a row without progress
     max_cycles_per_pose: int = Field(600, ge=1)
     refinement_passes: int = Field(2, ge=0)  # grading passes over each dug zone at the end of a pose
-    dump_on_later_dig: bool = False  # beyond the rule: soil may wait on dig ground a later pose digs (re-dug there)
+    # Temporary soil (the paper's soil flow along a lane): soil may wait on dig ground a
+    # later pose digs (off every future stand and corridor); that pose digs it again with
+    # its patch. False: the strict rule, soil never lands on a dig cell.
+    temporary_dump: bool = True
+    temporary_clearance: float = Field(0.5, ge=0)  # m a dump point on temporary ground keeps from cells soil must not reach
+    # Eq. 6/8 on temporary ground: instead of the SDF to the permanent dump (the soil moves
+    # again) a cost of temporary_cost_m plus temporary_pose_cost_m per pose until the cell's
+    # digger comes (the later it is dug, the fewer times the soil is handled). Project choice.
+    temporary_cost_m: float = Field(20.0, ge=0)
+    temporary_pose_cost_m: float = Field(2.0, ge=0)
     rehandle: bool = True  # move soil from neutral ground on to a permanent dump once one is in reach
     rehandle_min_thickness: float = Field(0.05, ge=0)  # m of loose soil on neutral ground worth re-handling
     # Time estimate

@@ -36,7 +36,7 @@ class DumpSelection:
             names=names,
             allowed=ws.soil_allowed,
             dirt=dirt_height(elevation[rs, cs], self.site.elevation0[rs, cs]),
-            sdf=self.site.sdf[rs, cs],
+            sdf=self._dest,
             x_dig=x_dig,
             resolution=self.site.grid.resolution,
             bucket_width=self.machine.digging.bucket_width,
@@ -46,6 +46,7 @@ class DumpSelection:
             only=ws.permanent if permanent_only else None,
             n_points=self.config.dump_attempts if points else 0,
             clear=self._clear,
+            clearance=self._need,
         )
 
     def _dump_zone_names(self) -> list[str]:

@@ -62,18 +62,23 @@ def dump_options(
     only: np.ndarray | None = None,
     n_points: int = 6,
     clear: np.ndarray | None = None,
+    clearance: np.ndarray | float | None = None,
 ) -> list[DumpOption]:
     """Dump zones among ``names`` with room, cheapest first (eq. 6), each with its best points (eq. 8).
 
     All arrays are one window of the site grid. ``only`` restricts the usable cells
-    (e.g. to the permanent dump when soil is re-handled).
+    (e.g. to the permanent dump when soil is re-handled). ``sdf`` is the destination
+    term of both equations (the planner passes the SDF to the permanent dump, and its
+    temporary-ground cost on dig ground a later pose digs); ``clearance`` (default
+    ``config.deposit_clearance``) the distance a dump point keeps, per cell or one value.
     """
     k = max(1, int(round(bucket_width / resolution)))
     fd = ndimage.uniform_filter(dirt, size=k, mode="nearest")
     if clear is None:  # distance (m) from each cell to the nearest cell soil may not reach
         clear = ndimage.distance_transform_edt(allowed) * resolution
     spread = fd / math.tan(math.radians(repose_deg))
-    usable = allowed & (clear >= config.deposit_clearance + spread) & (fd <= config.max_pile_height)
+    need = config.deposit_clearance if clearance is None else clearance
+    usable = allowed & (clear >= need + spread) & (fd <= config.max_pile_height)
     if only is not None:
         usable &= only
     s = np.where(np.isfinite(sdf), sdf, 0.0)

@@ -16,7 +16,7 @@ from typing import Any
 from planning.local.simulate import ExcavationResult
 from sitemap.io.jsondoc import check_versioned, read_json_object
 
-EXCAVATION_SCHEMA_VERSION = "1.0.0"
+EXCAVATION_SCHEMA_VERSION = "1.1.0"  # 1.1.0: carried_m3 per pose, dump surface "temporary"
 SCHEMA_PATH = Path(__file__).resolve().parents[1] / "schema" / "excavation.schema.json"
 
 
@@ -47,6 +47,7 @@ def to_dict(result: ExcavationResult, *, crs, transform, shape, plan_name: str, 
                 "actions": actions,
                 "volume_dug_m3": _r(rec.dug_m3),
                 "volume_rehandled_m3": _r(rec.rehandled_m3),
+                "carried_m3": _r(rec.carried_m3),
                 "volume_dumped_m3": {k: _r(v) for k, v in rec.dumped_m3.items()},
                 "volume_dumped_on_m3": {k: _r(v) for k, v in rec.dumped_on_m3.items()},
                 "scoops": rec.scoops,

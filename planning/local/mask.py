@@ -11,6 +11,9 @@ Soil may land on outside (0), permanent dump (2) and neutral (3) ground; never o
 cells (to dig or finished), no-go, boundary, no-dump, cells without elevation, the
 pose's own stand nor the footprint or driving corridor of a pose still to come.
 Neutral soil is temporary: it is moved on to a permanent dump once one is in reach.
+With temporary dumping (the default, ``LocalPlannerConfig.temporary_dump``) soil may
+also wait on dig ground a *later* pose digs, off every future stand and corridor
+(:func:`later_dig`); that pose digs it again down to the design with its patch.
 """
 
 from __future__ import annotations
@@ -105,6 +108,7 @@ class Workspace:
     patch: np.ndarray  # window: dig cells this pose digs (its own and those left by earlier poses)
     permanent: np.ndarray  # window: permanent dump cells
     neutral: np.ndarray  # window: neutral ground (temporary dump)
+    temporary: np.ndarray  # window: dig ground a later pose digs that may take soil for now (empty in strict mode)
 
     @property
     def window(self) -> tuple[slice, slice]:
@@ -116,7 +120,7 @@ def later_dig(site: SiteInputs, inputs: PoseInputs, i: int, pending: np.ndarray)
     return site.dig & pending & (inputs.owner > i) & ~inputs.future_blocked(i)
 
 
-def build_workspace(site: SiteInputs, inputs: PoseInputs, i: int, machine: MachineProfile, pending: np.ndarray, dump_on_later_dig: bool = False) -> Workspace:
+def build_workspace(site: SiteInputs, inputs: PoseInputs, i: int, machine: MachineProfile, pending: np.ndarray, temporary: bool = False) -> Workspace:
     """The workspace of pose ``i``; ``pending``: grid of dig cells still above target + tolerance."""
     x, y, yaw = (float(v) for v in inputs.poses[i])
     reach = machine.r_max + 3.0  # the zones plus a deposit's spread
@@ -130,8 +134,10 @@ def build_workspace(site: SiteInputs, inputs: PoseInputs, i: int, machine: Machi
     zones = {z.name: points_in_zone(z, x, y, yaw, X, Y) for z in machine.zones}
     blocked = inputs.future_blocked(i)[rs, cs]
     allowed = site.soil_allowed[rs, cs] & ~blocked
-    if dump_on_later_dig:
-        allowed |= later_dig(site, inputs, i, pending)[rs, cs]
+    later = np.zeros(X.shape, dtype=bool)
+    if temporary:
+        later = later_dig(site, inputs, i, pending)[rs, cs]
+        allowed |= later
     in_reach = np.zeros(X.shape, dtype=bool)
     for z in machine.zones:
         if z.dig:
@@ -139,7 +145,7 @@ def build_workspace(site: SiteInputs, inputs: PoseInputs, i: int, machine: Machi
     own = inputs.owner[rs, cs]
     patch = pending[rs, cs] & in_reach & ~blocked & ((own == i) | ((own >= 0) & (own < i)))
     m = site.mask[rs, cs]
-    return Workspace(i, (x, y, yaw), rs, cs, zones, allowed, patch, (m == DUMP) & allowed, (m == NEUTRAL) & allowed)
+    return Workspace(i, (x, y, yaw), rs, cs, zones, allowed, patch, (m == DUMP) & allowed, (m == NEUTRAL) & allowed, later)
 
 
 def zone_order(machine: MachineProfile) -> list[str]:

@@ -92,6 +92,8 @@ def report(site: SiteInputs, inputs: PoseInputs, result: ExcavationResult, dig_t
         "estimated_time_s": work_time,
         "dumped_on_m3": dumped_on,
         "rehandled_m3": float(sum(r.rehandled_m3 for r in recs)),
+        "carried_m3_per_pose": [round(r.carried_m3, 3) for r in recs],
+        "temporary_soil_left_m3": float(np.nansum(np.where(dig, lay["fill"], 0.0)) * a),
         "neutral_soil_left_m3": neutral_left,
         "left_unreached_m3": float(np.sum(np.where(unreached, todo0, 0.0)) * a),
         "seed": result.seed,

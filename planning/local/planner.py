@@ -28,7 +28,7 @@ from planning.digging import Scoop, approach_motion, grading_sweeps, plan_scoop
 from planning.local.config import LocalPlannerConfig
 from planning.local.dump_selection import SPILL_TOLERANCE, DumpSelection
 from planning.local.dumping import dirt_height
-from planning.local.mask import SiteInputs, Workspace, build_workspace, zone_order
+from planning.local.mask import SiteInputs, Workspace, build_workspace, later_dig, zone_order
 from planning.local.plan_inputs import PoseInputs
 from planning.local.state import REASONS, Action, PoseState, ZoneLog
 from planning.soil import SoilState
@@ -108,14 +108,13 @@ class LocalPlanner(DumpSelection):
             rs, cs = self.pose.ws.window
             self._tv[rs, cs] = np.nan
         pending = self.pending(elevation)
-        ws = build_workspace(self.site, self.inputs, i, self.machine, pending, self.config.dump_on_later_dig)
+        ws = build_workspace(self.site, self.inputs, i, self.machine, pending, self.config.temporary_dump)
         self._allowed = self.site.soil_allowed & ~self.inputs.future_blocked(i)
-        if self.config.dump_on_later_dig:
-            from planning.local.mask import later_dig
-
+        if self.config.temporary_dump:
             self._allowed |= later_dig(self.site, self.inputs, i, pending)
         rs, cs = ws.window
         self._clear = ndimage.distance_transform_edt(ws.soil_allowed) * self.site.grid.resolution
+        self._dest, self._need = self._destination(ws)
         with np.errstate(invalid="ignore"):
             d = np.where(ws.patch, elevation[rs, cs] - self.site.target[rs, cs], 0.0)
         a = self.site.grid.resolution**2
@@ -130,6 +129,26 @@ class LocalPlanner(DumpSelection):
             self.pose.phase = "rehandle" if self.config.rehandle else "done"
             self.pose.corner.append("nothing_to_dig")
         return ws
+
+    def _destination(self, ws: Workspace) -> tuple[np.ndarray, np.ndarray | float]:
+        """Eq. 6/8's destination term and the clearance per cell of the window.
+
+        Off the dig area: the SDF to the nearest permanent dump. On temporary ground (dig
+        ground a later pose digs) the soil moves again, so its distance to the permanent
+        dump now says nothing: ``temporary_cost_m`` (any ground where soil stays comes
+        first) plus ``temporary_pose_cost_m`` per pose before the cell is dug (the later
+        the digger, the further the soil has come and the fewer times it is handled)."""
+        cfg = self.config
+        rs, cs = ws.window
+        sdf = self.site.sdf[rs, cs]
+        dest = np.where(np.isfinite(sdf), sdf, 0.0)
+        if not ws.temporary.any():
+            return dest, cfg.deposit_clearance
+        own = self.inputs.owner[rs, cs]
+        last = len(self.inputs.poses) - 1
+        dest = np.where(ws.temporary, cfg.temporary_cost_m + cfg.temporary_pose_cost_m * (last - own), dest)
+        need = np.where(ws.temporary, cfg.temporary_clearance, cfg.deposit_clearance)
+        return dest, need
 
     def next_action(self, elevation: np.ndarray, pose_index: int | None = None, bucket_volume_m3: float | None = None) -> Action:
         """The next action at pose ``pose_index`` (default: the current one) on the live ``elevation``.

@@ -18,7 +18,7 @@ import numpy as np
 import shapely
 
 from planning.local.config import LocalPlannerConfig
-from planning.local.mask import DUMP, NEUTRAL, OUTSIDE, SiteInputs, Workspace
+from planning.local.mask import DIG, DUMP, NEUTRAL, OUTSIDE, SiteInputs, Workspace
 from planning.local.plan_inputs import PoseInputs
 from planning.local.planner import Action, LocalPlanner
 from planning.soil import SoilState, apply_dump, apply_scoop
@@ -26,7 +26,7 @@ from planning.workspace import footprint_polygon
 from sitemap.machine import MachineProfile
 
 STAND_TOLERANCE = 1e-3  # m: a stand is on a pile / on dug ground beyond this change of its ground
-SURFACE = {OUTSIDE: "outside", DUMP: "permanent", NEUTRAL: "neutral"}
+SURFACE = {OUTSIDE: "outside", DUMP: "permanent", NEUTRAL: "neutral", DIG: "temporary"}  # DIG: dig ground a later pose digs
 
 
 @dataclass
@@ -38,7 +38,8 @@ class PoseRecord:
     dug_m3: float = 0.0
     dumped_m3: dict[str, float] = field(default_factory=dict)  # per dump zone
     dumped_on_m3: dict[str, float] = field(default_factory=dict)  # per surface: permanent, neutral, outside
-    rehandled_m3: float = 0.0
+    rehandled_m3: float = 0.0  # dumped soil this pose scooped again (temporary soil on its patch, neutral soil)
+    carried_m3: float = 0.0  # temporary soil waiting on dig ground of later poses when the pose ended
     scoops: int = 0
     refinements: int = 0
     cycles: int = 0
@@ -93,9 +94,16 @@ def _zone_summaries(machine: MachineProfile, ws: Workspace, planner: LocalPlanne
 
 def _apply_dig(rec: PoseRecord, a: Action, planner: LocalPlanner, state: SoilState) -> None:
     """Simulate a scoop or refinement sweep and record it on the pose."""
+    s = a.scoop
+    # Dumped soil is the loose layer and a scoop takes it first: what the scoop removes of
+    # it is re-handled soil, the rest is design cut.
+    reach = s.sweep.length + s.sweep.width + 1.0
+    rs, cs = state.window(s.sweep.x0 - reach, s.sweep.y0 - reach, s.sweep.x0 + reach, s.sweep.y0 + reach)
+    loose0 = float(state.loose[rs, cs].sum())
     got = apply_scoop(planner.dig_state(state), a.scoop)
     planner.executed(got.volume_m3)
-    s = a.scoop
+    loose_taken = min(max((loose0 - float(state.loose[rs, cs].sum())) * state.cell_area, 0.0), got.volume_m3)
+    rehandled = got.volume_m3 if a.rehandle else loose_taken
     rec.actions.append(
         {
             "type": "scoop" if a.kind == "scoop" else "refinement",
@@ -106,6 +114,7 @@ def _apply_dig(rec: PoseRecord, a: Action, planner: LocalPlanner, state: SoilSta
             "volume_m3": float(got.volume_m3),
             "duration_s": float(a.duration_s),
             "rehandle": bool(a.rehandle),
+            "rehandled_m3": float(rehandled),
         }
     )
     if a.kind == "scoop":
@@ -113,10 +122,8 @@ def _apply_dig(rec: PoseRecord, a: Action, planner: LocalPlanner, state: SoilSta
     else:
         rec.refinements += 1
     rec.cycles += 1
-    if a.rehandle:
-        rec.rehandled_m3 += got.volume_m3
-    else:
-        rec.dug_m3 += got.volume_m3
+    rec.rehandled_m3 += rehandled
+    rec.dug_m3 += got.volume_m3 - rehandled
 
 
 def _apply_dump(rec: PoseRecord, a: Action, site: SiteInputs, state: SoilState, machine: MachineProfile, cfg: LocalPlannerConfig) -> None:
@@ -142,7 +149,10 @@ def _apply_dump(rec: PoseRecord, a: Action, site: SiteInputs, state: SoilState, 
     )
     if a.reason:  # the soil went back into its cut: that dig did not happen
         rec.actions[-1]["note"] = a.reason
-        rec.dug_m3 = max(rec.dug_m3 - a.volume_m3, 0.0)
+        dig = next((x for x in reversed(rec.actions[:-1]) if x["type"] != "dump"), None)
+        back = min(dig["rehandled_m3"], a.volume_m3) if dig is not None else 0.0
+        rec.rehandled_m3 = max(rec.rehandled_m3 - back, 0.0)
+        rec.dug_m3 = max(rec.dug_m3 - (a.volume_m3 - back), 0.0)
     key = a.zone or "none"
     rec.dumped_m3[key] = rec.dumped_m3.get(key, 0.0) + a.volume_m3
     rec.dumped_on_m3[surface] = rec.dumped_on_m3.get(surface, 0.0) + a.volume_m3
@@ -158,6 +168,7 @@ def _close_pose(
         d = state.elevation[rs, cs] - site.target[rs, cs]
     left = planner.pose.patch0 & (d > cfg.dig_tolerance)
     rec.left_m3 = float(np.where(left, d, 0.0).sum() * area)
+    rec.carried_m3 = float(state.loose[site.dig].sum() * area)
     if not last:
         rec.time_s += cfg.pose_change_time_s
 

@@ -70,15 +70,20 @@ def relax_repose(
     limit = resolution * math.tan(math.radians(repose_deg))
     area = resolution * resolution
     moved = 0.0
+    # Each sweep works on the box of cells the previous sweep changed, grown by one cell: an
+    # edge outside it saw no change, so its flux stays zero (the same result as sweeping the
+    # whole window, in a fraction of the time once the pile's slopes settle).
+    r0, r1, c0, c1 = 0, h.shape[0], 0, h.shape[1]
     for _ in range(max_iter):
-        net = np.zeros_like(h)
+        hh, ll = h[r0:r1, c0:c1], loose[r0:r1, c0:c1]
+        net = np.zeros_like(hh)
         worst = 0.0
         step = 0.0
         for axis in (0, 1):
-            a = h[:-1, :] if axis == 0 else h[:, :-1]
-            b = h[1:, :] if axis == 0 else h[:, 1:]
-            la = loose[:-1, :] if axis == 0 else loose[:, :-1]
-            lb = loose[1:, :] if axis == 0 else loose[:, 1:]
+            a = hh[:-1, :] if axis == 0 else hh[:, :-1]
+            b = hh[1:, :] if axis == 0 else hh[:, 1:]
+            la = ll[:-1, :] if axis == 0 else ll[:, :-1]
+            lb = ll[1:, :] if axis == 0 else ll[:, 1:]
             with np.errstate(invalid="ignore"):
                 d = a - b
                 ex = np.abs(d) - limit
@@ -100,8 +105,18 @@ def relax_repose(
             step += float(np.abs(q).sum()) * area
         if worst <= tolerance:
             break
-        h += net
-        loose += net
+        hh += net
+        ll += net
         moved += step
-        np.maximum(loose, 0.0, out=loose)  # rounding only: outflow never exceeds the loose soil
+        np.maximum(ll, 0.0, out=ll)  # rounding only: outflow never exceeds the loose soil
+        rows = np.flatnonzero(net.any(axis=1))
+        if not len(rows):
+            break
+        cols = np.flatnonzero(net.any(axis=0))
+        r0, r1, c0, c1 = (
+            max(r0 + int(rows[0]) - 1, 0),
+            min(r0 + int(rows[-1]) + 2, h.shape[0]),
+            max(c0 + int(cols[0]) - 1, 0),
+            min(c0 + int(cols[-1]) + 2, h.shape[1]),
+        )
     return moved
