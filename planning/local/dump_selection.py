@@ -18,21 +18,32 @@ from planning.soil import SoilState, apply_dump
 from sitemap.errors import SitemapError
 from sitemap.grid import SiteGrid
 
+RETRY_CLEARANCE = 1.0  # m added to the clearance when no first-choice dump point passes the spill check
 SPILL_TOLERANCE = 1e-3  # m: a trial dump raising a forbidden cell above its lowest so far by more is rejected
 
 
 class DumpSelection:
     """Dump choice for the local planner (mixed into :class:`planning.local.planner.LocalPlanner`)."""
 
-    def _has_room(self, elevation: np.ndarray, x_dig: tuple[float, float], permanent_only: bool = False, points: bool = False) -> list[DumpOption]:
+    def _has_room(
+        self, elevation: np.ndarray, x_dig: tuple[float, float], permanent_only: bool = False, points: bool = False, extra: float = 0.0
+    ) -> list[DumpOption]:
         p = self.pose
         ws = p.ws
         rs, cs = ws.window
         names = [n for n in self._dump_zone_names() if n not in p.zones or self._zone_done_for_dump(n)]
+        zones = ws.zones
+        if ws.temporary.any():
+            # A dig zone still digging takes soil on the temporary ground in it (dig ground of a
+            # later pose, never this pose's patch): the centre stands of a lane wider than twice
+            # the reach have no other ground within reach until their front sides are dug.
+            busy = [n for n in self.order if n not in names]
+            zones = dict(ws.zones, **{n: ws.zones[n] & ws.temporary for n in busy})
+            names = names + busy
         return dump_options(
             X=self.site.X[rs, cs],
             Y=self.site.Y[rs, cs],
-            zones=ws.zones,
+            zones=zones,
             names=names,
             allowed=ws.soil_allowed,
             dirt=dirt_height(elevation[rs, cs], self.site.elevation0[rs, cs]),
@@ -46,7 +57,7 @@ class DumpSelection:
             only=ws.permanent if permanent_only else None,
             n_points=self.config.dump_attempts if points else 0,
             clear=self._clear,
-            clearance=self._need,
+            clearance=self._need + extra,
         )
 
     def _dump_zone_names(self) -> list[str]:
@@ -68,15 +79,18 @@ class DumpSelection:
         p = self.pose
         scoop = p.last_scoop
         x_dig = scoop.end[:2] if scoop is not None else p.ws.pose[:2]
-        opts = self._has_room(elevation, x_dig, permanent_only=p.loaded_rehandle, points=True)
         vol = p.loaded
-        for opt in opts:
-            for x, y in opt.points:
-                heading = math.atan2(y - p.ws.pose[1], x - p.ws.pose[0])
-                if self._trial_dump_ok(elevation, x, y, heading, vol):
-                    a = self._dump_action(elevation, opt.zone, (x, y), heading, vol)
-                    a.deposit = self._trial
-                    return a
+        # Eq. 8's best points lie where the usable ground ends more often than not (they are
+        # the latest-dug or nearest ground); when none of them takes the soil without a spill,
+        # the points are sought again a metre further inside the usable ground.
+        for extra in (0.0, RETRY_CLEARANCE):
+            for opt in self._has_room(elevation, x_dig, permanent_only=p.loaded_rehandle, points=True, extra=extra):
+                for x, y in opt.points:
+                    heading = math.atan2(y - p.ws.pose[1], x - p.ws.pose[0])
+                    if self._trial_dump_ok(elevation, x, y, heading, vol):
+                        a = self._dump_action(elevation, opt.zone, (x, y), heading, vol)
+                        a.deposit = self._trial
+                        return a
         # No point takes the soil without a spill: the pose ends and the bucket's soil goes back
         # into its own cut (the ground as it was before the dig).
         p.corner.append("no_dump_zone_with_room")
@@ -129,7 +143,11 @@ class DumpSelection:
         self._trial = (rs, cs, sub.elevation, sub.loose)
         forbidden = ~self._allowed[rs, cs]
         # Against each cell's lowest surface so far (the original ground off the dig area), so
-        # Gaussian tails below the tolerance cannot add up over many dumps.
+        # Gaussian tails below the tolerance cannot add up over many dumps; a cell that already
+        # carries soil is this pose's patch with the temporary soil of an earlier pose on it
+        # (no other forbidden cell carries any), dug with it: against its surface now.
+        floor = self._floor[rs, cs]
         with np.errstate(invalid="ignore"):
-            rise = np.where(np.isfinite(h), sub.elevation - self._floor[rs, cs], 0.0)
+            base = np.where(h - floor > SPILL_TOLERANCE, h, floor)
+            rise = np.where(np.isfinite(h), sub.elevation - base, 0.0)
         return not np.any((rise > SPILL_TOLERANCE) & forbidden)
