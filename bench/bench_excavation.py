@@ -42,7 +42,7 @@ def paper_pit():
     return g
 
 
-def run(grid, plan, seed: int, dump_on_later_dig: bool = False) -> dict:
+def run(grid, plan, seed: int, strict: bool = False) -> dict:
     from planning.local import LocalPlannerConfig, SiteInputs, excavate, pose_inputs
     from planning.local.metrics import report
 
@@ -50,7 +50,7 @@ def run(grid, plan, seed: int, dump_on_later_dig: bool = False) -> dict:
     inputs = pose_inputs(plan, grid, plan.machine, site.dig)
     t0 = time.perf_counter()
     c0 = time.process_time()
-    res = excavate(site, inputs, plan.machine, LocalPlannerConfig(dump_on_later_dig=dump_on_later_dig), seed=seed)
+    res = excavate(site, inputs, plan.machine, LocalPlannerConfig(temporary_dump=not strict), seed=seed)
     rep = report(site, inputs, res, 0.03)
     rep["wall_s"] = time.perf_counter() - t0
     rep["cpu_s"] = time.process_time() - c0
@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench excavation")
     ap.add_argument("--site", type=Path, default=None, help="site directory with site.tif and plan/plan.json")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--dump-on-later-dig", action="store_true", help="let soil wait on dig ground a later pose digs")
+    ap.add_argument("--strict", action="store_true", help="the strict rule: no temporary soil on dig ground a later pose digs")
     ap.add_argument("--out", default="excavation", help="results name (bench/results/NAME.json; NAME=excavation also writes bench/excavation.md)")
     ap.add_argument("--full", action="store_true", help="(no larger size; accepted for `python -m bench --full`)")
     args = ap.parse_args(argv)
@@ -80,11 +80,11 @@ def main(argv: list[str] | None = None) -> int:
         plan = plan_site(grid, MachineProfile(), PlannerConfig())
         name = "generated paper pit (15.6 x 11.5 x 1 m, dump east)"
     load0 = os.getloadavg()[0]
-    rep = run(grid, plan, args.seed, args.dump_on_later_dig)
+    rep = run(grid, plan, args.seed, args.strict)
     load1 = os.getloadavg()[0]
     out = {"site": name, "seed": args.seed, "load_average": [load0, load1], "paper": PAPER, "result": rep}
     (HERE / "results").mkdir(exist_ok=True)
-    out["dump_on_later_dig"] = bool(args.dump_on_later_dig)
+    out["temporary_dump"] = not args.strict
     (HERE / "results" / f"{args.out}.json").write_text(json.dumps(out, indent=1, default=float) + "\n")
     md = render(out)
     if args.out != "excavation":

@@ -403,3 +403,65 @@ def test_excavation_schema_refuses_a_pose_without_its_reason(tmp_path):
     p.write_text(json.dumps(doc))
     with pytest.raises(SitemapError, match="excavation schema"):
         from_json(p)
+
+
+# -- temporary soil: a lane wider than twice the reach ---------------------------------------------
+
+
+def _centre_lane(depth=0.08, length=6.0, width=14.0, xs=(2.5, 0.0, -2.5)):
+    """A pit ``length`` x ``width`` (wider than twice the 7.5 m dump reach less the stand's
+    half width) with one lane down its middle facing east and moving west (the sample's
+    layout), a permanent dump from 3 m beyond its west end, no-dump everywhere else: the first
+    stand reaches no ground where soil may stay."""
+    import shapely
+
+    from planning.dig_order.plan import compute_patches
+    from planning.plan import Area, BasePose, Plan
+
+    grid, dig = make_site([(0, 0, length, width)], depth, bounds=(-14, -9, length + 9, width + 9), codes=[((-12, -4, -3, width + 4), 2)], fill_code=6)
+    area = Area(0, shapely.box(X0, Y0, X0 + length, Y0 + width), 0.0, 0.0)
+    poses = [BasePose(k, X0 + x, Y0 + width / 2, 0.0, 0, 0, 0) for k, x in enumerate(xs)]
+    plan = Plan(grid.crs, grid.transform, grid.shape, M, areas=[area], base_poses=poses)
+    for p, g in zip(plan.base_poses, compute_patches(plan), strict=True):
+        p.dig_patch = g
+    site = SiteInputs.from_grid(grid)
+    return grid, dig, plan, site, pose_inputs(plan, grid, M, site.dig)
+
+
+@pytest.fixture(scope="module")
+def centre_lane_runs():
+    grid, dig, plan, site, inputs = _centre_lane()
+    temporary = excavate(site, inputs, M, LocalPlannerConfig(), seed=1)
+    strict = excavate(site, inputs, M, LocalPlannerConfig(temporary_dump=False), seed=1, until_pose=0)
+    return grid, dig, plan, site, inputs, temporary, strict
+
+
+def test_strict_mode_leaves_the_first_stand_without_room(centre_lane_runs):
+    grid, dig, plan, site, inputs, temporary, strict = centre_lane_runs
+    assert strict.records[0].reason == "no_dump_zone_with_room"
+    assert strict.records[0].dug_m3 == 0 and strict.records[0].carried_m3 == 0
+
+
+def test_temporary_soil_waits_on_later_dig_ground_and_every_pose_completes(centre_lane_runs):
+    grid, dig, plan, site, inputs, res, strict = centre_lane_runs
+    rep = report(site, inputs, res, 0.03)
+    assert all(r.reason == "complete" for r in res.records), [(r.index, r.reason) for r in res.records]
+    h0, h = grid["elevation"], res.state.elevation
+    a = 0.01
+    cut, fill = np.maximum(h0 - h, 0).sum() * a, np.maximum(h - h0, 0).sum() * a
+    assert fill == pytest.approx(cut, rel=1e-6)  # mass conserved
+    # the cut is the analytic pit volume but for the cells no pose's dig patch holds (the
+    # unreached corners, counted from the patches)
+    reached = dig & (inputs.owner >= 0)
+    assert cut == pytest.approx(reached.sum() * a * 0.08, rel=0.02)
+    resid = (h - grid["target_elevation"])[reached]
+    assert np.mean(resid > 0.03) <= 0.02 and np.sqrt(np.mean(resid**2)) <= 0.05
+    # the first pose's soil went onto dig ground a later pose digs, and that pose dug it again
+    assert res.records[0].dumped_on_m3.get("temporary", 0) > 0.2 and res.records[0].carried_m3 > 0.2
+    assert rep["rehandled_m3"] == pytest.approx(res.records[0].carried_m3, rel=0.05)
+    assert res.records[-1].carried_m3 < 1e-6
+    # in the end soil only where it may stay: never on dig, no-go, boundary or no-dump cells,
+    # nor under a stand when it is reached
+    mask = grid["excavation_mask"]
+    assert not ((h - h0 > 1e-3) & (dig | np.isin(mask, (4, 5, 6)))).any()
+    assert not rep["poses_on_pile"] and not rep["poses_on_dug_ground"]

@@ -37,7 +37,7 @@ class LocalPlannerConfig(BaseModel):
     # later pose digs (off every future stand and corridor); that pose digs it again with
     # its patch. False: the strict rule, soil never lands on a dig cell.
     temporary_dump: bool = True
-    temporary_clearance: float = Field(1.5, ge=0)  # m a dump point on temporary ground keeps from cells soil must not reach
+    temporary_clearance: float = Field(0.5, ge=0)  # m a dump point on temporary ground keeps from cells soil must not reach
     # Eq. 6/8 on temporary ground: instead of the SDF to the permanent dump (the soil moves
     # again) a cost of temporary_cost_m plus temporary_pose_cost_m per pose until the cell's
     # digger comes (the later it is dug, the fewer times the soil is handled). Project choice.

@@ -136,12 +136,12 @@ class DumpSelection:
         sub_grid = SiteGrid(g.crs, g.transform @ Affine.translation(cs.start, rs.start), (rs.stop - rs.start, cs.stop - cs.start))
         h = elevation[rs, cs]
         sub = SoilState(sub_grid, h.copy(), np.full(h.shape, np.inf), dirt_height(h, self.site.elevation0[rs, cs]))
+        forbidden = ~self._allowed[rs, cs]
         try:
-            apply_dump(sub, x, y, heading, vol, self.machine.digging.bucket_width, cfg)
+            apply_dump(sub, x, y, heading, vol, self.machine.digging.bucket_width, cfg, keep_off=forbidden)
         except SitemapError:
             return False
         self._trial = (rs, cs, sub.elevation, sub.loose)
-        forbidden = ~self._allowed[rs, cs]
         # Against each cell's lowest surface so far (the original ground off the dig area), so
         # Gaussian tails below the tolerance cannot add up over many dumps; a cell that already
         # carries soil is this pose's patch with the temporary soil of an earlier pose on it

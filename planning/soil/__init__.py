@@ -89,13 +89,17 @@ def apply_dump(
     volume_m3: float,
     width: float = 1.0,
     config: SoilConfig | None = None,
+    keep_off: np.ndarray | None = None,
 ) -> DumpResult:
     """Deposit ``volume_m3 x swell`` at the bucket position ``(x, y)`` (site CRS), in place.
 
     ``heading``: the bucket's heading (rad, CCW from +x; the direction its opening
     faces, e.g. radially outward from the cabin); ``width``: the cutting edge width
     (``machine.digging.bucket_width``). Raises :class:`SitemapError` if the dump
-    point has no elevation within the deposit's reach.
+    point has no elevation within the deposit's reach. ``keep_off`` (the state's shape):
+    cells the deposit must not land on - each slice's share goes onto its other cells, as
+    where there is no elevation (an operator places the bucket so nothing drops there; the
+    repose relaxation may still move loose soil onto them).
     """
     cfg = config or SoilConfig()
     if not (volume_m3 >= 0 and math.isfinite(volume_m3)):
@@ -109,6 +113,8 @@ def apply_dump(
         raise SitemapError(f"dump point ({x:.2f}, {y:.2f}) lies outside the grid")
     px, py = state.centers(rs, cs)
     known = np.isfinite(state.elevation[rs, cs])
+    if keep_off is not None:
+        known &= ~keep_off[rs, cs]
     try:
         add = gaussian_deposit(px, py, known, x, y, heading, vol, width, cfg.dump_slices, cfg.dump_sigma_along, cfg.dump_sigma_across, state.cell_area)
     except ValueError:
