@@ -22,6 +22,7 @@ the number of workers.
 
 from __future__ import annotations
 
+import functools
 import math
 import shutil
 import tempfile
@@ -164,7 +165,13 @@ def read_points(
 
 
 def compute_bands(
-    spill: readpass.ReadSummary, params: TileParams, workers: int, client: Any, progress: Progress | None, timings: dict[str, Any]
+    spill: readpass.ReadSummary,
+    params: TileParams,
+    workers: int,
+    client: Any,
+    progress: Progress | None,
+    timings: dict[str, Any],
+    sink: GridBands | None = None,
 ) -> BandsProduct:
     """Steps 2 and 3: the cells of every tile holding points, then the bands of every grid
     tile within reach of data (hole filling can reach one tile over)."""
@@ -189,7 +196,8 @@ def compute_bands(
     params = replace(params, threads=max(1, min(per_task, math.ceil(total / max(1, len(groups))))))
     cpu: dict[str, float] = {}
     window = 0
-    for group in _run(bands_task, groups, params, workers, client, progress, "bands"):
+    task = bands_task if sink is None else functools.partial(bands_task, sink=sink)
+    for group in _run(task, groups, params, workers, client, progress, "bands"):
         for s in group["tiles"]:
             out.lone += s["lone"]
             out.objects += s["objects"]
@@ -209,27 +217,41 @@ def compute_bands(
     return out
 
 
-def assemble(inp: RasterInput, cb: CellBounds, bands: BandsProduct, work: Path, T: int) -> SiteGrid:
-    """The grid from the tiles' band files."""
-    res = inp.res
-    rows, cols = cb.j_max - cb.j_min + 1, cb.i_max - cb.i_min + 1
-    transform = Affine(res, 0.0, cb.i_min * res, 0.0, -res, (cb.j_max + 1) * res)
-    arrays = {n: np.full((rows, cols), np.nan, dtype=np.float32) for n in BANDS}
-    for n in ("count", "traversable", "filled"):
-        arrays[n][:] = 0.0
-    for t in bands.tiles_computed:
-        data = np.load(bands_path(str(work), t))
+class GridBands:
+    """The output grid's bands, filled tile by tile: by the band tasks themselves when they
+    run in this process (each tile is its own block of the arrays, so threads never write
+    the same cells), else from the tiles' band files."""
+
+    def __init__(self, cb: CellBounds, T: int) -> None:
+        self.cb, self.T = cb, T
+        self.rows, self.cols = cb.j_max - cb.j_min + 1, cb.i_max - cb.i_min + 1
+        self.arrays = {n: np.full((self.rows, self.cols), np.nan, dtype=np.float32) for n in BANDS}
+        for n in ("count", "traversable", "filled"):
+            self.arrays[n][:] = 0.0
+
+    def __call__(self, t: tuple[int, int], data: np.ndarray) -> None:
+        T, cb = self.T, self.cb
         # Tile row 0 is absolute j = tj*T + T-1; grid row 0 is j_max.
         g_r0 = cb.j_max - (t[1] * T + T - 1)
         g_c0 = t[0] * T - cb.i_min
         r0, c0 = max(0, g_r0), max(0, g_c0)
-        r1, c1 = min(rows, g_r0 + T), min(cols, g_c0 + T)
+        r1, c1 = min(self.rows, g_r0 + T), min(self.cols, g_c0 + T)
         if r1 <= r0 or c1 <= c0:
-            continue
+            return
         for k, n in enumerate(BANDS):
-            arrays[n][r0:r1, c0:c1] = data[k, r0 - g_r0 : r1 - g_r0, c0 - g_c0 : c1 - g_c0]
+            self.arrays[n][r0:r1, c0:c1] = data[k, r0 - g_r0 : r1 - g_r0, c0 - g_c0 : c1 - g_c0]
+
+
+def assemble(inp: RasterInput, cb: CellBounds, bands: BandsProduct, work: Path, T: int, sink: GridBands | None = None) -> SiteGrid:
+    """The grid from the tiles' band files (or from ``sink``, already filled)."""
+    res = inp.res
+    if sink is None:
+        sink = GridBands(cb, T)
+        for t in bands.tiles_computed:
+            sink(t, np.load(bands_path(str(work), t)))
+    transform = Affine(res, 0.0, cb.i_min * res, 0.0, -res, (cb.j_max + 1) * res)
     grid_crs_2d = inp.grid_crs.sub_crs_list[0] if inp.grid_crs.is_compound else inp.grid_crs
-    return SiteGrid(grid_crs_2d, transform, (rows, cols), arrays)
+    return SiteGrid(grid_crs_2d, transform, (sink.rows, sink.cols), sink.arrays)
 
 
 def rasterize(
@@ -280,9 +302,10 @@ def rasterize(
             (cb.i_min, cb.i_max, cb.j_min, cb.j_max),
             group_tiles(halo, T),
         )
-        bands = compute_bands(spill, params, workers, client, progress, timings)
+        sink = GridBands(cb, T) if client is None else None  # a cluster's tasks write files
+        bands = compute_bands(spill, params, workers, client, progress, timings, sink)
         t2, c2 = time.perf_counter(), time.process_time()
-        grid = assemble(inp, cb, bands, work, T)
+        grid = assemble(inp, cb, bands, work, T, sink)
         timings["assemble_s"] = time.perf_counter() - t2
         timings["cpu_s"]["assemble"] = time.process_time() - c2
     finally:

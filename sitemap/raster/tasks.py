@@ -94,9 +94,13 @@ class Threads:
         return [r for r, _ in out]
 
 
-def bands_task(tiles: tuple[tuple[int, int], ...], p: TileParams) -> dict[str, Any]:
+Sink = Callable[[tuple[int, int], np.ndarray], None]  # (tile, its BANDS x T x T stack)
+
+
+def bands_task(tiles: tuple[tuple[int, int], ...], p: TileParams, sink: Sink | None = None) -> dict[str, Any]:
     """Pass 3 for a group of tiles sharing one ground window (see :func:`band_groups`):
-    their cells plus a halo from the neighbours -> output bands on disk, one file a tile.
+    their cells plus a halo from the neighbours -> output bands, one file a tile (or
+    handed to ``sink``, in the calling process: straight into the grid, no files).
     Returns the tiles' counts and the CPU seconds of each band.
 
     Cells outside the grid hold no points, so every window is clipped to the grid;
@@ -145,7 +149,7 @@ def bands_task(tiles: tuple[tuple[int, int], ...], p: TileParams) -> dict[str, A
         def one(t: tuple[int, int]) -> tuple[dict[str, int], dict[str, float]]:
             kr, kc = (r - (t[1] - lead[1])) * T, (r + (t[0] - lead[0])) * T  # t's core in the lead's mosaic
             tile_clock = Clock()
-            return _tile_bands(t, lead, pg, W, (kr, kc), elev, ground_, objects, lone, size, tile_clock), tile_clock.spent
+            return _tile_bands(t, lead, pg, W, (kr, kc), elev, ground_, objects, lone, size, tile_clock, sink), tile_clock.spent
 
         done = threads.map(one, tiles, count_cpu=False)  # each tile's clock counts its own thread
     for _, spent in done:
@@ -154,7 +158,7 @@ def bands_task(tiles: tuple[tuple[int, int], ...], p: TileParams) -> dict[str, A
     return {"tiles": out, "cpu_s": clock.spent, "window_cells": (W[0].stop - W[0].start) * (W[1].stop - W[1].start)}
 
 
-def _tile_bands(tile, lead, p: TileParams, W, k, elev, ground_, objects, lone, size, clock: Clock) -> dict[str, int]:
+def _tile_bands(tile, lead, p: TileParams, W, k, elev, ground_, objects, lone, size, clock: Clock, sink: Sink | None = None) -> dict[str, int]:
     """Hole filling, slope/step/roughness and traversability of one tile from the ground
     window ``W`` (mosaic coordinates, ``k`` = the tile's core corner in them)."""
     T = p.tile_cells
@@ -231,7 +235,10 @@ def _tile_bands(tile, lead, p: TileParams, W, k, elev, ground_, objects, lone, s
         ("filled", filled),
     ):
         out[BANDS.index(n)][dst] = band[src]
-    np.save(bands_path(p.directory, tile), out)
+    if sink is None:
+        np.save(bands_path(p.directory, tile), out)
+    else:
+        sink(tile, out)
     clock.lap("save")
     return {
         "lone": int(lone[src].sum()),
