@@ -210,31 +210,13 @@ def _tile_bands(tile, lead, p: TileParams, W, k, elev, ground_, objects, lone, s
     trav = traversability.traversable(slope, stp, rough, hag, lim, p.unit_m)
     clock.lap("traversable")
 
-    if core is None:
-        core = np.full((len(CELL_BANDS), T, T), np.nan)
-        for n in ("count", "strays", "sparse"):
-            core[CELL_BANDS.index(n)] = 0.0
-    out = np.full((len(BANDS), T, T), np.nan, dtype=np.float32)
-    for n in ("elevation_min", "elevation_max", "count", "stddev"):
-        out[BANDS.index(n)] = core[CELL_BANDS.index(n)]
-    out[BANDS.index("traversable")] = 0.0
-    out[BANDS.index("filled")] = 0.0
-    # Paste the part of V that is inside the core.
     cr = clip(V[0].start, V[0].stop, kr, kr + T)
     cc = clip(V[1].start, V[1].stop, kc, kc + T)
     src = (slice(cr[0] - V[0].start, cr[1] - V[0].start), slice(cc[0] - V[1].start, cc[1] - V[1].start))
     dst = (slice(cr[0] - kr, cr[1] - kr), slice(cc[0] - kc, cc[1] - kc))
-    for n, band in (
-        ("elevation", elev_f),
-        ("ground", ground_f),
-        ("slope", slope),
-        ("step", stp),
-        ("roughness", rough),
-        ("height_above_ground", hag),
-        ("traversable", trav),
-        ("filled", filled),
-    ):
-        out[BANDS.index(n)][dst] = band[src]
+    bands = {"elevation": elev_f, "ground": ground_f, "slope": slope, "step": stp, "roughness": rough}
+    bands.update({"height_above_ground": hag, "traversable": trav, "filled": filled})
+    out = _tile_stack(core, T, {n: b[src] for n, b in bands.items()}, dst)
     if sink is None:
         np.save(bands_path(p.directory, tile), out)
     else:
@@ -244,8 +226,23 @@ def _tile_bands(tile, lead, p: TileParams, W, k, elev, ground_, objects, lone, s
         "lone": int(lone[src].sum()),
         "objects": int(objects[src].sum()),
         "objects_without_ground": int((np.isfinite(elev[src]) & ~np.isfinite(ground_[src])).sum()),
-        "strays": int(core[CELL_BANDS.index("strays")].sum()),
+        "strays": int(core[CELL_BANDS.index("strays")].sum()) if core is not None else 0,
     }
+
+
+def _tile_stack(core: np.ndarray | None, T: int, computed: dict[str, np.ndarray], dst: tuple[slice, slice]) -> np.ndarray:
+    """The tile's BANDS x T x T output: the per-cell statistics of ``core`` (None: a tile
+    without points) and the ``computed`` bands pasted at ``dst``."""
+    out = np.full((len(BANDS), T, T), np.nan, dtype=np.float32)
+    out[BANDS.index("count")] = 0.0
+    if core is not None:
+        for n in ("elevation_min", "elevation_max", "count", "stddev"):
+            out[BANDS.index(n)] = core[CELL_BANDS.index(n)]
+    out[BANDS.index("traversable")] = 0.0
+    out[BANDS.index("filled")] = 0.0
+    for n, band in computed.items():
+        out[BANDS.index(n)][dst] = band
+    return out
 
 
 def lone_cells(elev: np.ndarray, sparse: np.ndarray, gap: float) -> np.ndarray:
