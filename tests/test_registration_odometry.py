@@ -35,6 +35,31 @@ def test_ouster_os1_128_relative_poses():
     assert np.linalg.norm(want[:3, 3]) > 0.2  # the sensor really moved (~0.25 m a frame)
 
 
+def test_gicp_step_on_real_ouster_frames():
+    """The GICP step (``refine``) from KISS-ICP's on the same real frames: within the same tolerance."""
+    from sitemap.registration.config import RefineConfig
+    from sitemap.registration.refine import StepRefiner
+
+    d = np.load(OUSTER)
+    t = d["frame_start_timestamp_ns"] * 1e-9
+    rec = np.tile(np.eye(4), (3, 1, 1))
+    rec[:, :3, :] = d["poses_kitti"]
+    sc = SurveyConfig()
+    odo = Odometry(OdometryConfig(), sc.min_range_m, sc.max_range_m)
+    # 10 Hz frames, refined here only to test it; 0.5 m voxels: these frames are 5x denser than the simulator's
+    ref = StepRefiner(RefineConfig(min_interval_s=0.0, voxel_m=0.5, max_correspondence_m=1.5))
+    for i in range(3):
+        step = odo.register(Sweep(time=float(t[i]), points=d[f"xyz_{i}"].astype(np.float64)))
+        got = ref.add(step.pose, step.points, step.time)
+        if i == 0:
+            assert got is None
+            continue
+        assert got is not None
+        err = se3.inv(se3.inv(rec[i - 1]) @ rec[i]) @ got
+        assert np.linalg.norm(err[:3, 3]) < 0.05, f"frame {i}: {np.linalg.norm(err[:3, 3]):.3f} m"
+        assert se3.angle_deg(err) < 0.5
+
+
 @pytest.fixture(scope="module")
 def two_sweeps(tmp_path_factory):
     from sitemap.io import open_survey
