@@ -219,6 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--throughput-only", action="store_true", help="only the two side-by-side throughput cases")
     ap.add_argument("--ablation", action="store_true", help="only the ablation of error sources (bench/register_ablation.py)")
     ap.add_argument("--surveys", nargs="*", default=None, help="with --ablation: only these surveys (decimated, 10hz)")
+    ap.add_argument("--variants", nargs="*", default=None, help="with --ablation: only the variants whose names contain one of these")
     ap.add_argument("--worker", nargs=2, metavar=("KIND", "DIR"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -230,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     work = args.workdir or Path(tempfile.mkdtemp(prefix="bench-register-"))
     work.mkdir(parents=True, exist_ok=True)
     if args.ablation:
-        return _ablation(work, args.surveys)
+        return _ablation(work, args.surveys, args.variants)
     t0 = time.perf_counter()
     result: dict = {"area": "register", "cpus": os.cpu_count(), "load_avg_at_start": os.getloadavg()[0]}
     result["throughput"] = throughput(work, args.sweeps, columns=768, beams=128) if args.sweeps else None
@@ -252,13 +253,13 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _ablation(work: Path, only: list[str] | None) -> int:
+def _ablation(work: Path, only: list[str] | None, variant_filter: list[str] | None = None) -> int:
     from bench.register_ablation import ablation
 
     t0 = time.perf_counter()
     result = {"area": "register_ablation", "cpus": os.cpu_count(), "load_avg_at_start": os.getloadavg()[0]}
     print(f"{'':2} {'survey':<10} {'variant':<52}")
-    result["rows"] = ablation(work, only, log=lambda line: print(line, flush=True))
+    result["rows"] = ablation(work, only, log=lambda line: print(line, flush=True), variant_filter=variant_filter)
     result["bench_wall_s"] = time.perf_counter() - t0
     path = RESULTS_ABLATION if not only else RESULTS_ABLATION.with_name(f"register_ablation_{'_'.join(only)}.json")
     tmp = path.with_suffix(".json.tmp")

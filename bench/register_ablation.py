@@ -194,7 +194,7 @@ def variants() -> list[tuple[str, dict, str, dict | None]]:
 _ESTIMATE = {"estimate_lever_arm": True, "estimate_time_offset": True}
 
 
-def ablation(work: Path, only: list[str] | None = None, log=print) -> list[dict]:
+def ablation(work: Path, only: list[str] | None = None, log=print, variant_filter: list[str] | None = None) -> list[dict]:
     from sitemap.registration.config import RegisterConfig
 
     rows = []
@@ -204,6 +204,8 @@ def ablation(work: Path, only: list[str] | None = None, log=print) -> list[dict]
         odo_cache: dict = {}
         try:
             for name, over, mode, sv in variants():
+                if variant_filter and not any(f in name for f in variant_filter):
+                    continue
                 cfg = RegisterConfig.model_validate(over)
                 survey_override = None
                 if sv and sv.get("perturb"):
