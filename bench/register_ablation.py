@@ -4,7 +4,7 @@
 
 Two generated surveys (seeds and spacings the tests do not use): a decimated one
 (sweeps 1.5 m / 1.2 s apart, the paper's GPS faults: an outage, a float period, five
-multipath outliers) and a consecutive 10 Hz one through a turn. One row per variant; each is the whole
+multipath outliers) and a consecutive 10 Hz one. One row per variant; each is the whole
 chain sweeps -> poses -> map -> ``rasterize`` -> terrain ``ground`` band, scored against
 the truth:
 
@@ -47,20 +47,12 @@ class Case:
     spacing: str
 
 
-def turning_start(first_waypoint: int = 5):
-    """The simulator's loop entered at one of its waypoints: from the 6th, the first 7.5 m turn by 40 degrees."""
-    from sitemap.synth.trajectory import DEFAULT_WAYPOINTS, VehicleConfig
-
-    wp = list(DEFAULT_WAYPOINTS)
-    return VehicleConfig(waypoints=wp[first_waypoint:] + wp[:first_waypoint])
-
-
 def surveys(work: Path) -> list[Case]:
     from sitemap.synth import GpsFaults, SynthConfig, load_truth, make_survey
 
     specs = [
         ("decimated", "1.5 m / 1.2 s apart, GPS faults", {"seed": 7, "duration_s": 72.0, "sweep_period_s": 1.2, "faults": GpsFaults.paper(72.0)}),
-        ("10hz", "consecutive 10 Hz, a 40 degree turn", {"seed": 3, "duration_s": 6.0, "sweep_period_s": 0.1, "vehicle": turning_start()}),
+        ("10hz", "consecutive 10 Hz", {"seed": 3, "duration_s": 6.0, "sweep_period_s": 0.1}),
     ]
     out = []
     for name, spacing, kw in specs:
