@@ -249,7 +249,7 @@ def site_dir(tmp_path_factory):
 
 
 def test_excavate_command_writes_every_output(site_dir):
-    r = CliRunner().invoke(app, ["excavate", "--site", str(site_dir), "--quiet", "--seed", "5"])
+    r = CliRunner().invoke(app, ["excavate", "--site", str(site_dir), "--quiet", "--seed", "5", "--paths"])
     assert r.exit_code == 0, r.output
     from planning.local.io import from_json
 
@@ -267,6 +267,16 @@ def test_excavate_command_writes_every_output(site_dir):
     assert rep["seed"] == 5 and rep["scoops"] > 0
     for name in ("excavation.png", "excavation.gif"):
         assert (site_dir / "plan" / name).stat().st_size > 1000
+    # --paths: every leg planned again on the simulated surface after its pose, re-checked.
+    paths = json.loads((site_dir / "plan" / "excavation_paths.json").read_text())
+    poses = json.loads((site_dir / "plan" / "plan.json").read_text())["base_poses"]
+    assert paths["surface"] == "simulated" and [(leg["from"], leg["to"]) for leg in paths["legs"]] == [(i, i + 1) for i in range(len(poses) - 1)]
+    assert paths["summary"]["recheck"]["invalid"] == 0 and rep["navigation"]["legs"] == len(poses) - 1
+    for leg in paths["legs"]:
+        if leg["solved"]:
+            a, b = poses[leg["from"]], poses[leg["to"]]
+            assert np.allclose([leg["states"][0]["x_m"], leg["states"][0]["y_m"]], [a["x_m"], a["y_m"]])
+            assert np.allclose([leg["states"][-1]["x_m"], leg["states"][-1]["y_m"]], [b["x_m"], b["y_m"]])
 
 
 def test_excavate_refuses_bad_input_and_writes_nothing(site_dir, tmp_path):
