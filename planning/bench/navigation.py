@@ -120,7 +120,7 @@ def summarize_navigation(results: list[dict[str, Any]]) -> dict[str, Any] | None
 
 
 def reference_run(site: BenchSite, poses: np.ndarray, machine: MachineProfile, i: int, budget_s: float = 20.0) -> dict[str, Any]:
-    """Leg ``i`` -> ``i + 1`` again with one long RRT* run (``budget_s``, no convergence stop)."""
+    """Leg ``i`` -> ``i + 1`` again with one long RRT* run (``budget_s`` of CPU time, no convergence stop)."""
     from planning.dig_order.plan import dug_before
     from planning.navigation.planner import leg_bounds
 

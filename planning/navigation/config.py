@@ -29,13 +29,13 @@ class NavigationConfig(BaseModel):
     # RRT*: up to `trials` independent runs a leg (the paper's 10); each stops when the
     # best cost improved by less than `converge_rel` over the last `converge_iterations`
     # iterations, or after `max_iterations`: both count iterations, so a leg's path is the
-    # same on any machine. `time_budget_s` is a safety net only (a leg records the trials
-    # it stopped in `time_capped`; those depend on the machine's load).
+    # same on any machine. `time_budget_s` (CPU time) is a safety net only (a leg records
+    # the trials it stopped in `time_capped`; those depend on the CPU's speed).
     trials: int = Field(10, ge=1, le=10)
     max_iterations: int = Field(1500, ge=10)
     converge_iterations: int = Field(300, ge=10)
     converge_rel: float = Field(0.01, ge=0)
-    time_budget_s: float = Field(30.0, gt=0, description="wall-clock safety cap per trial (recorded in the leg's time_capped when it fires)")
+    time_budget_s: float = Field(30.0, gt=0, description="safety cap per trial, CPU seconds of the planning thread (counted in time_capped)")
     k_nearest: bool = Field(
         False, description="RRT* rewires to its k nearest neighbours (OMPL's default) instead of those within its shrinking radius (fewer candidates: faster)"
     )

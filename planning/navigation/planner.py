@@ -7,7 +7,7 @@ Known traps of OMPL's Python bindings, and what this module does about them:
   and ``motionCost``;
 * RRT* does not stop on its first exact solution, so each trial runs under a
   termination condition counting iterations: a cap, and cost convergence once an
-  exact solution exists (a wall-clock cap is only a safety net, recorded when it fires);
+  exact solution exists (a CPU-time cap is only a safety net, recorded when it fires);
 * OMPL's RNG: :func:`seed_ompl` puts OMPL's seed generator back to the seed before
   every leg, so a leg's path depends on the seed and the leg alone, not on which legs
   a process planned before it (the benchmark's workers share sites out at random).
@@ -271,7 +271,7 @@ class _Trial:
 def _rrtstar_trial(setup: _Setup, cfg: NavigationConfig) -> _Trial:
     """One RRT* run under the trial's stop condition: ``max_iterations``, or cost
     convergence once an exact solution exists (both count iterations, so a run is the
-    same on any machine), or the wall-clock safety cap ``time_budget_s``."""
+    same on any machine), or the CPU-time safety cap ``time_budget_s``."""
     from ompl import base as ob
     from ompl import geometric as og
 
@@ -284,7 +284,9 @@ def _rrtstar_trial(setup: _Setup, cfg: NavigationConfig) -> _Trial:
     planner.setKNearest(cfg.k_nearest)
     planner.setProblemDefinition(pdef)
     planner.setup()
-    t_trial = time.perf_counter()
+    # The safety cap counts this thread's CPU time: on a loaded machine the wall clock
+    # runs many times faster than the planner does.
+    t_trial = time.thread_time()
     history: list[tuple[int, float]] = []
     capped = [False]
 
@@ -293,7 +295,7 @@ def _rrtstar_trial(setup: _Setup, cfg: NavigationConfig) -> _Trial:
         it = planner.numIterations()
         if it >= cfg.max_iterations:
             return True
-        if time.perf_counter() - t_trial > cfg.time_budget_s:
+        if time.thread_time() - t_trial > cfg.time_budget_s:
             capped[0] = True
             return True
         # RRT* hands its solution to the problem definition only when it stops; its best
