@@ -179,6 +179,14 @@ def test_same_leg_same_path_whatever_ran_before():
     np.testing.assert_array_equal(first.reverse, again.reverse)
 
 
+def test_the_safety_cap_is_reported_when_it_stops_a_trial():
+    wall = box(-1.0, -8.0, 1.0, 30.0)
+    nav = map_from_geometry((-25, -25, 25, 25), 0.1, obstacles=wall)
+    res = plan_leg(nav, (-10.0, 0.0, 0.0), (10.0, 0.0, 0.0), M, NavigationConfig(trials=2, time_budget_s=1e-4))
+    assert not res.solved and res.time_capped == 2 and 0 < res.iterations < 2 * 1500
+    assert "2 stopped by the 0.0001 s cap" in res.reason
+
+
 @pytest.mark.slow
 def test_same_seed_same_path_in_two_processes():
     # Both processes at once: most of their time is the imports.
