@@ -26,6 +26,7 @@ from planning.navigation.check import resample
 from planning.navigation.config import NavigationConfig
 from planning.navigation.footprint import FootprintChecker
 from planning.navigation.occupancy import NavigationMap
+from planning.navigation.rrtstar import rrtstar_trial
 from planning.workspace import footprint_half_extents
 from sitemap.machine import MachineProfile
 
@@ -261,65 +262,6 @@ def _trial_margin(cfg: NavigationConfig, trial: int) -> float:
     return min(cfg.region_margins_m[min(trial, len(cfg.region_margins_m)) - 1] if cfg.region_margins_m else cfg.region_margin_m, cfg.region_margin_m)
 
 
-@dataclass
-class _Trial:
-    waypoints: list | None  # the simplified path, None without an exact solution
-    iterations: int
-    time_capped: bool
-
-
-def _rrtstar_trial(setup: _Setup, cfg: NavigationConfig) -> _Trial:
-    """One RRT* run under the trial's stop condition: ``max_iterations``, or cost
-    convergence once an exact solution exists (both count iterations, so a run is the
-    same on any machine), or the CPU-time safety cap ``time_budget_s``."""
-    from ompl import base as ob
-    from ompl import geometric as og
-
-    pdef = ob.ProblemDefinition(setup.si)
-    pdef.setStartAndGoalStates(setup.start, setup.goal)
-    obj = setup.objective()
-    pdef.setOptimizationObjective(obj)
-    planner = og.RRTstar(setup.si)
-    planner.setRange(cfg.range_m)
-    planner.setKNearest(cfg.k_nearest)
-    planner.setProblemDefinition(pdef)
-    planner.setup()
-    # The safety cap counts this thread's CPU time: on a loaded machine the wall clock
-    # runs many times faster than the planner does.
-    t_trial = time.thread_time()
-    history: list[tuple[int, float]] = []
-    capped = [False]
-
-    # OMPL calls this with no arguments; the defaults bind this trial's objects.
-    def stop(planner: Any = planner, pdef: Any = pdef, t_trial: float = t_trial, history: list = history, capped: list = capped) -> bool:
-        it = planner.numIterations()
-        if it >= cfg.max_iterations:
-            return True
-        if time.thread_time() - t_trial > cfg.time_budget_s:
-            capped[0] = True
-            return True
-        # RRT* hands its solution to the problem definition only when it stops; its best
-        # cost is finite once the tree reaches the goal.
-        if it % 50 == 0 and math.isfinite(c := float(planner.bestCost().value())):
-            if not history or history[-1][0] != it:
-                history.append((it, c))
-            old = [h for h in history if h[0] <= it - cfg.converge_iterations]
-            if old and old[-1][1] - c <= cfg.converge_rel * c:
-                return True
-        return False
-
-    planner.solve(ob.PlannerTerminationCondition(stop))
-    iterations = int(planner.numIterations())
-    if not pdef.hasExactSolution():
-        return _Trial(None, iterations, capped[0])
-    path = pdef.getSolutionPath()
-    simp = og.PathSimplifier(setup.si, pdef.getGoal(), obj)
-    # reduceVertices only: OMPL's other shortcutters subdivide the path and cost
-    # thousands of Python validity calls for little length.
-    simp.reduceVertices(path)
-    return _Trial([setup.space.cloneState(path.getState(i)) for i in range(path.getStateCount())], iterations, capped[0])
-
-
 def plan_leg(
     nav: NavigationMap,
     start: tuple[float, float, float],
@@ -363,7 +305,7 @@ def plan_leg(
         if margin not in setups:
             setups[margin] = _Setup(leg_map(nav, start, goal, machine, cfg, margin), machine, cfg, start, goal, margin)
         setup = setups[margin]
-        run = _rrtstar_trial(setup, cfg)
+        run = rrtstar_trial(setup, cfg)
         res.iterations += run.iterations
         res.time_capped += run.time_capped
         if run.waypoints is None:
