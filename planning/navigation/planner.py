@@ -317,6 +317,22 @@ def plan_leg(
             break
         last = "every path found grazed an obstacle between its checked states"
     else:
-        res.reason = last
+        res.reason = last + _flush_note(nav, start, goal, machine)
     res.time_s, res.cpu_s = time.perf_counter() - t0, time.thread_time() - c0
     return res
+
+
+FLUSH_M = 0.01  # a stand closer than this to what it may not overlap is "flush" against it
+
+
+def _flush_note(nav: NavigationMap, start, goal, machine: MachineProfile) -> str:
+    """Why an unsolved leg may have no path: a stand flush against an obstacle or the map's
+    edge. A car leaves (or reaches) a stand whose side lies along a wall only by driving
+    straight along it: on any arc a rear corner swings over the wall line."""
+    hl, hw = footprint_half_extents(machine, margin=True)
+    hl0, hw0 = footprint_half_extents(machine, margin=False)
+    grown = FootprintChecker(nav, (hl + FLUSH_M, hw + FLUSH_M), (hl0 + FLUSH_M, hw0 + FLUSH_M))
+    flush = [label for label, s in (("start", start), ("goal", goal)) if grown(*s) is not None]
+    if not flush:
+        return ""
+    return f" ({' and '.join(flush)} stand{'s' if len(flush) > 1 else ''} flush against an obstacle, dug ground or the map's edge)"
