@@ -65,6 +65,17 @@ def test_a_stand_flush_against_a_wall_is_valid_and_one_a_centimetre_into_it_is_n
     assert recheck_states(res.states, nav, None, M, 0.15).invalid == 0
 
 
+def test_an_unsolved_leg_says_when_a_stand_is_flush_against_a_wall():
+    # The goal's side along the wall: reachable only by driving straight along it.
+    wall = box(-10.0, 3.537, 10.0, 12.0)
+    nav = map_from_geometry((-20, -20, 20, 20), 0.1, obstacles=wall)
+    cfg = NavigationConfig(trials=1, max_iterations=50)
+    res = plan_leg(nav, (-4.0, -2.0, 0.5), (4.0, 3.537 - HW, 0.0), M, cfg)
+    assert not res.solved and res.reason.endswith("(goal stand flush against an obstacle, dug ground or the map's edge)")
+    res = plan_leg(nav, (-4.0, -2.0, 0.5), (4.0, 3.537 - HW - 0.05, 0.0), M, cfg)
+    assert res.solved or "flush" not in res.reason
+
+
 def test_checker_rejects_footprints_leaving_the_map():
     nav = map_from_geometry((0, 0, 20, 20), 0.1)
     check = FootprintChecker(nav, (HL, HW), footprint_half_extents(M, margin=False))
@@ -177,6 +188,14 @@ def test_same_leg_same_path_whatever_ran_before():
     assert first.iterations == again.iterations == 150 and first.time_capped == again.time_capped == 0
     np.testing.assert_array_equal(first.states, again.states)
     np.testing.assert_array_equal(first.reverse, again.reverse)
+
+
+def test_the_safety_cap_is_reported_when_it_stops_a_trial():
+    wall = box(-1.0, -8.0, 1.0, 30.0)
+    nav = map_from_geometry((-25, -25, 25, 25), 0.1, obstacles=wall)
+    res = plan_leg(nav, (-10.0, 0.0, 0.0), (10.0, 0.0, 0.0), M, NavigationConfig(trials=2, time_budget_s=1e-4))
+    assert not res.solved and res.time_capped == 2 and 0 < res.iterations < 2 * 1500
+    assert "2 stopped by the 0.0001 s cap" in res.reason
 
 
 @pytest.mark.slow
