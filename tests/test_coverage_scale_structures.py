@@ -59,3 +59,17 @@ def test_residues_of_a_few_stands_are_those_of_the_whole_sequence():
             continue
         assert got.index == i and got.reachers == whole[i].reachers
         assert abs(got.geometry.area - whole[i].geometry.area) < 1e-9
+
+
+def test_grid_points_built_row_by_row_are_the_whole_grids_inside_points():
+    from shapely.geometry import Point
+
+    from planning.dig_order.grid import grid_points
+
+    area = Point(0, 0).buffer(30).difference(Point(5, 5).buffer(8))
+    px, py = grid_points(area, 0.25, rows=17)  # 17 rows a block: blocks end mid-circle
+    x0, y0, x1, y1 = area.bounds
+    gx, gy = np.meshgrid(np.arange(x0 + 0.125, x1, 0.25), np.arange(y0 + 0.125, y1, 0.25))
+    inside = shapely.contains_xy(area, gx, gy)  # the direct form: one mesh over the box
+    assert np.array_equal(px, gx[inside]) and np.array_equal(py, gy[inside])
+    assert abs(len(px) * 0.25**2 - area.area) < 0.01 * area.area

@@ -38,7 +38,8 @@ def optimise_orientation(ctx: AreaContext, thetas: list[float] | None = None) ->
     found before usually stays good); the full search runs if none is feasible.
     With ``coverage_stands``, stands for the patches of ground no dig zone reaches
     are added to a plan that passes the dug-ground test
-    (:func:`planning.coverage.closing.add_coverage_stands`).
+    (:func:`planning.coverage.closing.add_coverage_stands`). The plan comes without
+    its candidate patterns (``candidates``/``blockers_after`` empty).
     """
     state = SearchState()
     tp = _search(ctx, state, thetas)
@@ -52,7 +53,9 @@ def optimise_orientation(ctx: AreaContext, thetas: list[float] | None = None) ->
             "before; such cells are left to their neighbours' stands and the gap stands"
         )
         tp = replace(tp, warnings=(*tp.warnings, msg))
-    return tp
+    # The stages after the search use the DP's choice only: an area's candidate patterns
+    # and dug-cell blockers go now, not when the last area of a city window is planned.
+    return replace(tp, candidates=[], blockers_after=[])
 
 
 def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = None) -> ThetaPlan:

@@ -16,9 +16,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from planning.coverage.closing import close_pattern
-from planning.coverage.collision import Blocker
-from planning.coverage.corner_dp import Pattern, RunEval, _assemble, corner_dp, pattern_poses
+from planning.coverage.corner_dp import Pattern, corner_dp, pattern_poses
+from planning.coverage.remedies import distinct, dug_before_everywhere, least_violations, passing
 from planning.coverage.theta_plan import AreaContext, LeftCells, ThetaPlan, evaluate_theta, rescored
+from planning.dig_order.grid import DigOrderCheck
 
 
 @dataclass
@@ -156,11 +157,12 @@ def repair_dig_order(
     swapped: set[tuple[int, int]] = set()
     m = len(allowed)
     fail = (0, 0)
+    swept = _PrefixReach(check)
     for _ in range(8 * m + 16):
         if not tp.feasible:
             break
         poses, owner = pattern_poses(tp.patterns)
-        bad, who = check.conflicts(poses)
+        bad, who = check.stands_on_dug(poses, swept(tp.patterns, len(tp.patterns), keep=False))
         if not bad.any():
             return replace(tp, dp=replace(tp.dp, feasible_start_corners=original.feasible_start_corners)), None
         n_bad = int(bad.sum())
@@ -173,11 +175,12 @@ def repair_dig_order(
         blamed = sorted({int(owner[j]) for i, js in who.items() if owner[i] == k for j in js if j >= 0} - {k})  # not PRIOR
         prefix = list(tp.patterns[:k])
         n0 = int((owner < k).sum())
-        ok = _passing(ctx, tp, check.reach(poses[:n0]), n0, allowed[k], k, blockers, close)
+        last0 = swept(tp.patterns, k)  # = check.reach(poses[:n0])
+        ok = passing(ctx, tp, last0, n0, allowed[k], k, blockers, close)
         # Vary the reaching cells' patterns, latest first; a change that leaves the cell
         # with fewer offending stands is kept even if it does not clear them all (two
         # cells may reach under it).
-        score = _least_violations(ctx, check.reach(poses[:n0]), allowed[k]) if not ok else 0
+        score = least_violations(ctx, last0, allowed[k]) if not ok else 0
         for b in reversed(blamed):
             if ok:
                 break
@@ -186,7 +189,7 @@ def repair_dig_order(
             last_b = check.reach(pre_poses)
             tried = 0
             best_pb = None
-            for pb in _distinct(allowed[b]):
+            for pb in distinct(allowed[b]):
                 if pb is prefix[b]:
                     continue
                 if tried >= max_backtrack:
@@ -197,7 +200,7 @@ def repair_dig_order(
                 if check.appended_violations(last_b, tail).any():
                     continue
                 last = check.reach(tail, last_b, nb)
-                sc = _least_violations(ctx, last, allowed[k])
+                sc = least_violations(ctx, last, allowed[k])
                 if sc < score:
                     score, best_pb = sc, pb
                     if sc == 0:
@@ -206,7 +209,7 @@ def repair_dig_order(
                 prefix = prefix[:b] + [best_pb] + prefix[b + 1 :]
                 allowed[b] = [best_pb]
                 pre_poses, _ = pattern_poses(prefix)
-                ok = _passing(ctx, tp, check.reach(pre_poses), len(pre_poses), allowed[k], k, blockers, close)
+                ok = passing(ctx, tp, check.reach(pre_poses), len(pre_poses), allowed[k], k, blockers, close)
         closing: list[Pattern] = []
         moved = _visit_before(ctx, tp, allowed, blockers, prefix, k, blamed, full, blocker_of, swapped) if not ok and close else None
         if moved is not None:
@@ -214,10 +217,10 @@ def repair_dig_order(
             continue  # the cell now comes before the one whose stands reached under it
         if not ok and close:
             pre_poses, _ = pattern_poses(prefix)
-            closed = close_pattern(ctx, check.reach(pre_poses), len(pre_poses), _distinct(allowed[k]))
+            closed = close_pattern(ctx, check.reach(pre_poses), len(pre_poses), distinct(allowed[k]))
             if closed is not None:
                 ok, closing = [closed[0]], closed[1]
-            elif _dug_before_everywhere(ctx, check.reach(pre_poses), allowed[k]):
+            elif dug_before_everywhere(ctx, check.reach(pre_poses), allowed[k]):
                 # Every stand of every pattern would stand on ground the stands before
                 # reach: the cell is dug from its neighbours (what they leave is for the
                 # coverage stands); it gets no lanes of its own.
@@ -242,6 +245,34 @@ def repair_dig_order(
     return None, fail
 
 
+class _PrefixReach:
+    """The grid check's reach after the first ``k`` patterns of a sequence, swept on from
+    the kept one when that one's patterns begin the sequence (the same objects): the
+    repair re-checks the whole sequence after every cell it fixes, with the patterns
+    before that cell fixed, and sweeping from the first stand each time made it
+    quadratic in the cells. Marking is sequential, so the arrays equal a sweep from
+    the first stand. The arrays returned are read, never written, by the callers."""
+
+    def __init__(self, check: DigOrderCheck) -> None:
+        self.check = check
+        self.pats: list[Pattern] = []
+        self.n = 0
+        self.last: np.ndarray | None = None
+
+    def __call__(self, patterns: list[Pattern], k: int, keep: bool = True) -> np.ndarray:
+        pats = patterns[:k]
+        j = len(self.pats)
+        if self.last is not None and j <= len(pats) and all(a is b for a, b in zip(self.pats, pats)):
+            extra, _ = pattern_poses(pats[j:])
+            last, n = self.check.reach(extra, self.last, self.n), self.n + len(extra)
+        else:
+            poses, _ = pattern_poses(pats)
+            last, n = self.check.reach(poses), len(poses)
+        if keep:
+            self.pats, self.n, self.last = list(pats), n, last
+        return last
+
+
 def _rerun_dp(ctx: AreaContext, tp: ThetaPlan, prefix: list[Pattern], rest: list[list[Pattern]], blockers) -> ThetaPlan | None:
     """``tp`` with the DP over the fixed ``prefix`` and the candidates ``rest``; None if infeasible."""
     dp = corner_dp([[q] for q in prefix] + rest, blockers, ctx.weights)
@@ -264,7 +295,7 @@ def _visit_before(ctx: AreaContext, tp: ThetaPlan, allowed, blockers, prefix, k:
             continue
         swapped.update({(kc, bc), (bc, kc)})
         pre, _ = pattern_poses(prefix[:b])
-        ok = _passing(ctx, tp, check.reach(pre), len(pre), full[kc], b, blockers, True)
+        ok = passing(ctx, tp, check.reach(pre), len(pre), full[kc], b, blockers, True)
         if not ok:
             continue
         rest = [kc] + [st[0].cell for st in allowed[b:] if st[0].subroutine != "closing" and st[0].cell != kc]
@@ -277,114 +308,6 @@ def _visit_before(ctx: AreaContext, tp: ThetaPlan, allowed, blockers, prefix, k:
         blockers[b:] = blks
         return rescored(ctx, tp, dp)
     return None
-
-
-def _dug_before_everywhere(ctx: AreaContext, last: np.ndarray, cands: list[Pattern]) -> bool:
-    """Whether every stand of every feasible pattern, appended alone, stands on ground
-    that the stands before (reach ``last``) reach: no lane of the cell can end anywhere."""
-    check = ctx.dig_check
-    feasible = [p for p in cands if p.feasible]
-    if not feasible:
-        return False
-    poses = np.unique(np.concatenate([pattern_poses([p])[0] for p in feasible]), axis=0)
-    return all(check.appended_violations(last, q[None, :])[0] for q in poses)
-
-
-def _least_violations(ctx: AreaContext, last: np.ndarray, cands: list[Pattern]) -> int:
-    """The fewest stands on ground only earlier stands reach, over the feasible ``cands``."""
-    n = [int(ctx.dig_check.appended_violations(last, pattern_poses([p])[0]).sum()) for p in cands if p.feasible]
-    return min(n, default=1 << 30)
-
-
-def _distinct(patterns: list[Pattern]) -> list[Pattern]:
-    """Feasible patterns with distinct stands, cheapest first."""
-    seen: set[bytes] = set()
-    out = []
-    for p in sorted((p for p in patterns if p.feasible), key=lambda p: p.cost):
-        key = np.round(pattern_poses([p])[0], 3).tobytes()
-        if key not in seen:
-            seen.add(key)
-            out.append(p)
-    return out
-
-
-def _passing(
-    ctx: AreaContext, tp: ThetaPlan, last: np.ndarray, n0: int, cands: list[Pattern], k: int, blockers: list | None = None, drop_lanes: bool = False
-) -> list[Pattern]:
-    """The patterns of ``cands`` that stand on no ground only the ``n0`` stands before
-    reach (``last``: :meth:`DigOrderCheck.reach` of them), as they are or with their
-    lane ends shortened."""
-    check = ctx.dig_check
-    ok = []
-    for p in cands:
-        if not p.feasible:
-            continue
-        if not check.appended_violations(last, pattern_poses([p])[0]).any():
-            ok.append(p)
-    if not ok:
-        # Shorten lane ends that stand on such ground: the ground there is dug from
-        # the earlier stands that reach it, so the end stand is not needed to dig it.
-        before = (blockers or tp.blockers_after)[k - 1][0] if k > 0 else Blocker(None)
-        for p in cands:
-            if p.feasible:
-                q = _trim_ends(ctx, p, last, n0, before, max_drops=p.n_poses if drop_lanes else 12, drop_lanes=drop_lanes)
-                if q is not None:
-                    ok.append(q)
-    return ok
-
-
-def _trim_ends(
-    ctx: AreaContext, p: Pattern, last: np.ndarray, offset: int, dug_before: Blocker, max_drops: int = 12, drop_lanes: bool = False
-) -> Pattern | None:
-    """``p`` with the end stands of its lanes that stand on ground only earlier stands
-    reach dropped (first or last stand of a lane, repeatedly), or None if a stand in
-    the middle of a lane does, a lane would lose every stand or dumping fails."""
-    us = [np.asarray(r.u) for r in p.runs]
-    check = ctx.dig_check
-    for _ in range(max_drops + 1):
-        # A lane whose every stand went is left out: earlier stands reach all under it.
-        kept = [(r, u) for r, u in zip(p.runs, us) if len(u)]
-        if not kept:
-            return None
-        runs = [_with_stands(ctx, r, u, dug_before) for r, u in kept]
-        if any(not r.feasible for r in runs):
-            return None
-        q = _assemble(p.cell, p.subroutine, p.alpha, runs, p.flipped, p.corner, ctx.weights)
-        bad = check.appended_violations(last, pattern_poses([q])[0])
-        if not bad.any():
-            return q if q is not p else None
-        start = 0
-        for j, u in enumerate(us):
-            if not len(u):
-                continue
-            b = bad[start : start + len(u)]
-            start += len(u)
-            if not b.any():
-                continue
-            if len(u) < 2 and drop_lanes:
-                us[j] = u[:0]
-            elif len(u) < 2:
-                return None
-            elif b[-1]:
-                us[j] = u[:-1]
-            elif b[0]:
-                us[j] = u[1:]
-            else:
-                return None
-    return None
-
-
-def _with_stands(ctx: AreaContext, ev: RunEval, u: np.ndarray, dug_before: Blocker) -> RunEval:
-    """The run ``ev`` with only the stands ``u`` (covered area and dumping recomputed)."""
-    if len(u) == len(ev.u):
-        return ev
-    out = RunEval(run=ev.run, alpha=ev.alpha, u=u)
-    out.covered = ev.run.covered(float(u[0]), float(u[-1]))
-    if ctx.dump is not None and ctx.dump.active:
-        out.dump = ctx.dump.check(ev.alpha, u, ev.run.v, ev.run.yaw, ev.run.direction, ctx.footprints, [ctx.static, dug_before])
-        if not out.dump.feasible:
-            out.feasible, out.reason = False, "dumping"
-    return out
 
 
 __all__ = ["SearchState", "repair_dig_order", "verify_dig_order"]

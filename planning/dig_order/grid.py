@@ -39,6 +39,24 @@ def boundary_points(area: BaseGeometry, inset: float, spacing: float) -> tuple[n
     return xy[:, 0], xy[:, 1]
 
 
+def grid_points(area: BaseGeometry, sample: float, rows: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    """The centres of a ``sample``-m grid over the area's box that lie in the area, row
+    by row (x fastest). Built ``rows`` grid rows at a time: the box of a city window's
+    street network holds tens of millions of points, most of them outside."""
+    x0, y0, x1, y1 = area.bounds
+    xs, ys = np.arange(x0 + sample / 2, x1, sample), np.arange(y0 + sample / 2, y1, sample)
+    shapely.prepare(area)
+    px, py = [], []
+    for r in range(0, len(ys), rows):
+        gx, gy = np.meshgrid(xs, ys[r : r + rows])
+        inside = shapely.contains_xy(area, gx, gy)
+        px.append(gx[inside])
+        py.append(gy[inside])
+    if not px:
+        return np.zeros(0), np.zeros(0)
+    return np.concatenate(px), np.concatenate(py)
+
+
 class DigOrderCheck:
     """Exact test that no stand is on dug ground, whoever digs what.
 
@@ -66,10 +84,7 @@ class DigOrderCheck:
         from scipy.spatial import cKDTree
 
         self.machine = machine
-        x0, y0, x1, y1 = area.bounds
-        gx, gy = np.meshgrid(np.arange(x0 + sample / 2, x1, sample), np.arange(y0 + sample / 2, y1, sample))
-        inside = shapely.contains_xy(area, gx, gy)
-        self.px, self.py = gx[inside], gy[inside]
+        self.px, self.py = grid_points(area, sample)
         self.n_grid = len(self.px)  # the grid points (each stands for sample² m²); boundary points follow
         # The grid misses the slivers between its points and the area's boundary, where
         # a finer grid (the benchmark's) finds ground dug before a stand: points along
@@ -253,4 +268,4 @@ class DigOrderCheck:
         return bad
 
 
-__all__ = ["AFTER", "PRIOR", "UNREACHED", "DigOrderCheck", "boundary_points"]
+__all__ = ["AFTER", "PRIOR", "UNREACHED", "DigOrderCheck", "boundary_points", "grid_points"]
