@@ -8,7 +8,9 @@ reports ``ru_maxrss``), with the full planner and the benchmark's scoring
 code of other source trees as well (``before=/path/to/checkout``), interleaved window by
 window, so two versions are compared in one run under the same load. Prints per
 window the dig area, planning time, seconds per 1,000 m², peak RSS, success and
-coverage, and per tree the log-log slope of time over dig area; writes JSON.
+coverage, and per tree the log-log slope of time over dig area; writes JSON and
+the markdown section ``bench/planner_scaling.md`` (``--render``: only the markdown,
+from the JSON).
 """
 
 from __future__ import annotations
@@ -70,6 +72,44 @@ def slope(rows: list[dict[str, Any]]) -> float | None:
     return float(np.polyfit(a, t, 1)[0])
 
 
+def markdown(doc: dict[str, Any]) -> str:
+    """The BENCHMARKS section of a recorded run: one row per window, trees side by side."""
+    trees = list(doc["trees"])
+    by = {t: {r["id"]: r for r in doc["trees"][t]["rows"]} for t in trees}
+
+    def cell(r: dict[str, Any] | None) -> str:
+        if r is None:
+            return "not run | | | "
+        if r.get("plan_time_s") is None:
+            return f"{r.get('error') or 'failed'} | | | "
+        t, a = r["plan_time_s"], r["dig_area_m2"]
+        ok = "yes" if r.get("success") else "no"
+        return f"{t:.1f} | {1000 * t / a:.2f} | {r.get('peak_rss_mb', float('nan')):.0f} | {ok}, {r.get('coverage', float('nan')):.3f}"
+
+    head = " | ".join(f"{t}: time [s] | s per 1,000 m² | peak RSS [MB] | success, coverage" for t in trees)
+    lines = [
+        "## Global planner: time and memory over the dig area",
+        "",
+        f"`python -m bench.planner_scaling --dataset {doc['dataset']} --windows {','.join(doc['windows'])}"
+        + "".join(f" --tree {t}=PATH" for t in trees[1:])
+        + f"` — {doc['when']}, {doc.get('cpu_count')} cores shared with other jobs (the load varied; compare the trees within a row, "
+        f"where the windows ran one after the other), {doc['wall_s'] / 60:.0f} min wall. Each window planned in its own process "
+        "(full planner, default configuration; peak RSS is that process's); `this` is the code of this checkout"
+        + (", the other trees older checkouts run in the same session." if len(trees) > 1 else "."),
+        "",
+        f"| window | dig area [m²] | {head} |",
+        "|---|---:|" + "---:|---:|---:|---|" * len(trees),
+    ]
+    for w in doc["windows"]:
+        a = next((by[t][w]["dig_area_m2"] for t in trees if w in by[t] and by[t][w].get("dig_area_m2")), float("nan"))
+        lines.append(f"| {w} | {a:.0f} | " + " | ".join(cell(by[t].get(w)) for t in trees) + " |")
+    lines.append("")
+    for t in trees:
+        s = doc["trees"][t].get("slope")
+        lines.append(f"- {t}: planning time ∝ A_d^{s:.2f} over these windows (log-log fit)." if s is not None else f"- {t}: too few windows for a fit.")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.planner_scaling", description=__doc__.splitlines()[0])
     ap.add_argument("--dataset", default="exterior-crops")
@@ -77,7 +117,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tree", action="append", default=[], help="LABEL=PATH: also run the code of this source tree")
     ap.add_argument("--timeout", type=float, default=3600.0, help="per window and tree [s]")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "planner_scaling.json")
+    ap.add_argument("--md", type=Path, default=ROOT / "bench" / "planner_scaling.md", help="BENCHMARKS section (markdown)")
+    ap.add_argument("--render", action="store_true", help="only rewrite the markdown section from --out")
     args = ap.parse_args(argv)
+    if args.render:
+        args.md.write_text(markdown(json.loads(args.out.read_text(encoding="utf-8"))), encoding="utf-8")
+        return 0
     trees = [("this", ROOT)] + [(t.split("=", 1)[0], Path(t.split("=", 1)[1]).resolve()) for t in args.tree]
     rows: dict[str, list[dict[str, Any]]] = {label: [] for label, _ in trees}
     t0 = time.perf_counter()
@@ -105,9 +150,10 @@ def main(argv: list[str] | None = None) -> int:
         "trees": {label: {"slope": slope(rs), "rows": rs} for label, rs in rows.items()},
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=1, default=float))
-    tmp.replace(args.out)
+    from sitemap.io.atomic import write_text_atomic
+
+    write_text_atomic(args.out, json.dumps(doc, indent=1, default=float))
+    write_text_atomic(args.md, markdown(doc))
     return 0
 
 
