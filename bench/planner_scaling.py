@@ -1,6 +1,7 @@
 """How the global planner's time and memory grow with the dig area: crop windows of increasing size.
 
     python -m bench.planner_scaling [--dataset exterior-crops] [--windows 63,52,73,...] [--tree LABEL=PATH ...] [--out FILE]
+    python -m bench.planner_scaling --streets 70,140,280,560 [--tree LABEL=PATH ...]
 
 Each window is planned in a fresh process (so its peak RSS is its own: the child
 reports ``ru_maxrss``), with the full planner and the benchmark's scoring
@@ -44,6 +45,73 @@ row["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 row.pop("traceback", None)
 print("ROW " + json.dumps(row, default=float))
 """
+
+
+# One θ evaluation (lanes and corner DP, the step the θ search repeats) on a synthetic
+# street grid of side L m: 26 m blocks, 8 m streets, θ = 0.3 rad; CPU time, not wall.
+CHILD_STREETS = r"""
+import json, resource, sys, time
+import shapely
+from shapely.geometry import box
+from planning.config import PlannerConfig
+from planning.coverage.collision import Blocker
+from planning.coverage.theta_plan import AreaContext, evaluate_theta
+from sitemap.machine import MachineProfile
+L = float(sys.argv[1])
+blocks = [box(x + 4, y + 4, x + 30, y + 30) for x in range(0, int(L), 34) for y in range(0, int(L), 34)]
+streets = box(0, 0, L, L).difference(shapely.union_all(blocks))
+ctx = AreaContext(0, streets, MachineProfile(), PlannerConfig(), Blocker(shapely.union_all(blocks)), None)
+t = time.process_time()
+tp = evaluate_theta(ctx, 0.3)
+cpu = time.process_time() - t
+rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print("ROW " + json.dumps({"L": L, "dig_area_m2": streets.area, "cells": len(tp.cells), "cpu_s": cpu, "J": tp.J, "peak_rss_mb": rss}))
+"""
+
+
+def run_streets(tree: Path, side: str, timeout_s: float) -> dict[str, Any]:
+    """One θ evaluation of the street grid of side ``side`` m by the code in ``tree``."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    out = subprocess.run([sys.executable, "-c", CHILD_STREETS, side], cwd=tree, env=env, capture_output=True, text=True, timeout=timeout_s)
+    rows = [json.loads(line[4:]) for line in out.stdout.splitlines() if line.startswith("ROW ")]
+    return rows[0] if rows else {"L": float(side), "error": f"exit {out.returncode}"}
+
+
+def streets_markdown(doc: dict[str, Any]) -> list[str]:
+    trees = list(doc["trees"])
+    lines = [
+        "",
+        "### One θ evaluation on a street grid",
+        "",
+        f"`python -m bench.planner_scaling --streets {','.join(doc['sides'])}"
+        + "".join(f" --tree {t}=PATH" for t in trees[1:])
+        + "` — lanes and corner DP at one orientation (θ = 0.3 rad, the step the θ search repeats) on a synthetic street "
+        "grid of side L (26 m blocks, 8 m streets); CPU time of the evaluation and the process's peak RSS, each in its own process; "
+        f"{doc['when']}, {doc.get('cpu_count')} cores shared with other jobs. `this`: the code of this checkout; other trees: older "
+        "checkouts run in the same session. The objective J is the same in every tree.",
+        "",
+        "| L [m] | dig area [m²] | cells | " + " | ".join(f"{t}: CPU [s] | peak RSS [MB]" for t in trees) + " |",
+        "|---:|---:|---:|" + "---:|---:|" * len(trees),
+    ]
+    for k, side in enumerate(doc["sides"]):
+        r0 = doc["trees"][trees[0]]["rows"][k]
+        rs = [doc["trees"][t]["rows"][k] for t in trees]
+        cells = " | ".join(f"{r.get('cpu_s', float('nan')):.1f} | {r.get('peak_rss_mb', float('nan')):.0f}" for r in rs)
+        lines.append(f"| {side} | {r0.get('dig_area_m2', float('nan')):.0f} | {r0.get('cells', '')} | {cells} |")
+    lines.append("")
+    for t in trees:
+        s = _slope([(r["dig_area_m2"], r["cpu_s"]) for r in doc["trees"][t]["rows"] if r.get("cpu_s")])
+        lines.append(f"- {t}: CPU time ∝ A_d^{s:.2f} (log-log fit over the grids)." if s is not None else f"- {t}: too few grids for a fit.")
+    return lines
+
+
+def _slope(pts: list[tuple[float, float]]) -> float | None:
+    import numpy as np
+
+    if len(pts) < 2:
+        return None
+    a, t = np.log(np.array(pts)).T
+    return float(np.polyfit(a, t, 1)[0])
 
 
 def run_window(tree: Path, dataset: str, window: str, timeout_s: float) -> dict[str, Any]:
@@ -118,12 +186,35 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=3600.0, help="per window and tree [s]")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "planner_scaling.json")
     ap.add_argument("--md", type=Path, default=ROOT / "bench" / "planner_scaling.md", help="BENCHMARKS section (markdown)")
-    ap.add_argument("--render", action="store_true", help="only rewrite the markdown section from --out")
+    ap.add_argument("--render", action="store_true", help="only rewrite the markdown section from --out (and --streets-out)")
+    ap.add_argument("--streets", default=None, help="comma-separated sides [m] of synthetic street grids: one θ evaluation each, instead of windows")
+    ap.add_argument("--streets-out", type=Path, default=ROOT / "bench" / "results" / "planner_scaling_streets.json")
     args = ap.parse_args(argv)
+    from sitemap.io.atomic import write_text_atomic
+
     if args.render:
-        args.md.write_text(markdown(json.loads(args.out.read_text(encoding="utf-8"))), encoding="utf-8")
+        write_text_atomic(args.md, _section(args.out, args.streets_out))
         return 0
     trees = [("this", ROOT)] + [(t.split("=", 1)[0], Path(t.split("=", 1)[1]).resolve()) for t in args.tree]
+    if args.streets:
+        t0 = time.perf_counter()
+        sides = args.streets.split(",")
+        srows: dict[str, list[dict[str, Any]]] = {label: [] for label, _ in trees}
+        for side in sides:
+            for label, tree in trees:
+                srows[label].append(run_streets(tree, side, args.timeout))
+                print(label, json.dumps(srows[label][-1]), flush=True)
+        sdoc = {
+            "benchmark": "planner_scaling_streets",
+            "sides": sides,
+            "when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            "cpu_count": os.cpu_count(),
+            "wall_s": time.perf_counter() - t0,
+            "trees": {label: {"rows": rs} for label, rs in srows.items()},
+        }
+        write_text_atomic(args.streets_out, json.dumps(sdoc, indent=1, default=float))
+        write_text_atomic(args.md, _section(args.out, args.streets_out))
+        return 0
     rows: dict[str, list[dict[str, Any]]] = {label: [] for label, _ in trees}
     t0 = time.perf_counter()
     print(f"{'tree':>8} {'window':>6} {'A_d [m2]':>9} {'t [s]':>8} {'s/1000m2':>8} {'RSS [MB]':>8} {'ok':>3} {'coverage':>8}", flush=True)
@@ -150,11 +241,17 @@ def main(argv: list[str] | None = None) -> int:
         "trees": {label: {"slope": slope(rs), "rows": rs} for label, rs in rows.items()},
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    from sitemap.io.atomic import write_text_atomic
-
     write_text_atomic(args.out, json.dumps(doc, indent=1, default=float))
-    write_text_atomic(args.md, markdown(doc))
+    write_text_atomic(args.md, _section(args.out, args.streets_out))
     return 0
+
+
+def _section(windows: Path, streets: Path) -> str:
+    """The markdown section from whichever records exist."""
+    out = markdown(json.loads(windows.read_text(encoding="utf-8"))) if windows.exists() else "## Global planner: time and memory over the dig area\n"
+    if streets.exists():
+        out += "\n".join(streets_markdown(json.loads(streets.read_text(encoding="utf-8")))) + "\n"
+    return out
 
 
 if __name__ == "__main__":
