@@ -465,3 +465,11 @@ def test_temporary_soil_waits_on_later_dig_ground_and_every_pose_completes(centr
     mask = grid["excavation_mask"]
     assert not ((h - h0 > 1e-3) & (dig | np.isin(mask, (4, 5, 6)))).any()
     assert not rep["poses_on_pile"] and not rep["poses_on_dug_ground"]
+
+
+def test_feasibility_finds_too_little_ground_for_the_cut():
+    # a 1.5 m deep pit whose only ground that may take soil within 2 R_max is a 1 m strip
+    grid, _ = make_site([(0, 0, 6, 4)], 1.5, codes=[((-14, -12, 20, 16), 6), ((0, 5, 6, 6), 0)])
+    probs = dump_room_problems(grid, M)
+    assert len(probs) == 1 and "for about" in probs[0].message
+    assert probs[0].cut_m3 == pytest.approx(6 * 4 * 1.5, rel=0.02)
