@@ -2,8 +2,9 @@
 
 Reads DIR/site.tif and DIR/plan/plan.json; at each base pose in order the state
 machine digs the pose's patch (front zone first, then the lateral zones), dumps each
-bucket by eqs. 6 and 8, grades, and moves neutral soil on to a permanent dump once
-one is in reach. Writes DIR/plan/excavation.json (every action, versioned schema),
+bucket by eqs. 6 and 8 (temporary soil may wait on dig ground a later pose digs
+again; `excavate: {temporary_dump: false}` in --config forbids it), grades, and moves
+neutral soil on to a permanent dump once one is in reach. Writes DIR/plan/excavation.json (every action, versioned schema),
 DIR/asdug.tif (elevation, cut, fill, residual on the site grid), DIR/plan/excavation.png
 and .gif (Fig. 11/12 views) and DIR/excavate_report.json. Nothing is written when an
 input is bad.
@@ -121,9 +122,14 @@ def command(
     write_report(sd.excavate_report, rep)
     ui.info(
         f"wrote {sd.excavation_json}, {sd.asdug_tif}: {rep['poses']} pose(s), {rep['scoops']} scoops (mean {rep['scoop_volume_mean_m3']:.2f} m3), "
-        f"cut {rep['volume_cut_m3']:.1f} m3, grade RMSE {rep['grade_rmse_m'] * 100:.1f} cm, "
+        f"cut {rep['volume_cut_m3']:.1f} m3 (re-handled {rep['rehandled_m3']:.1f} m3), grade RMSE {rep['grade_rmse_m'] * 100:.1f} cm, "
         f"{rep['residual_above_tolerance_fraction']:.1%} of dig cells above target; est. {rep['estimated_time_s'] / 3600:.2f} h; {rep['compute_time_s']:.1f} s"
     )
     bad = {k: v for k, v in rep["pose_reasons"].items() if k != "complete"}
     if bad:
         ui.info(f"[yellow]warning:[/yellow] poses ended early: {bad}")
+    if rep["temporary_soil_left_m3"] > 1e-3:
+        ui.info(
+            f"[yellow]warning:[/yellow] {rep['temporary_soil_left_m3']:.1f} m3 of temporary soil left on dig ground "
+            "(the poses that were to dig it again ended early)"
+        )

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy import ndimage
@@ -76,11 +77,11 @@ class SiteInputs:
         X, Y = grid.cell_centers()
         return cls(grid.like(), h0, target, mask, sdf, X, Y)
 
-    @property
+    @cached_property  # read per scoop: computed once (the layers do not change)
     def dig(self) -> np.ndarray:
         return (self.mask == DIG) & np.isfinite(self.elevation0)
 
-    @property
+    @cached_property
     def soil_allowed(self) -> np.ndarray:
         """Static part: cells soil may land on whatever the pose."""
         return np.isin(self.mask, (OUTSIDE, DUMP, NEUTRAL)) & np.isfinite(self.elevation0)

@@ -59,10 +59,11 @@ class LocalPlanner(DumpSelection):
         self._floor = site.elevation0.copy()  # lowest surface seen per cell (cut cells go down, never up)
 
     # -- helpers -------------------------------------------------------------------------
-    def pending(self, elevation: np.ndarray) -> np.ndarray:
-        """Dig cells still above target + tolerance (whole grid)."""
+    def pending(self, elevation: np.ndarray, window: tuple[slice, slice] = (slice(None), slice(None))) -> np.ndarray:
+        """Dig cells still above target + tolerance (whole grid, or the cells of ``window``)."""
+        rs, cs = window
         with np.errstate(invalid="ignore"):
-            return self.site.dig & (elevation - self.site.target > self.config.dig_tolerance)
+            return self.site.dig[rs, cs] & (elevation[rs, cs] - self.site.target[rs, cs] > self.config.dig_tolerance)
 
     def _view(self, elevation: np.ndarray, diggable: np.ndarray, target: np.ndarray | None = None) -> SoilState:
         """A soil state sharing ``elevation`` whose target lets the digging planner cut only ``diggable`` (window)."""
@@ -231,7 +232,7 @@ class LocalPlanner(DumpSelection):
             p.phase = "done"
             return None
         rs, cs = p.ws.window
-        diggable = p.patch0 & self.pending(elevation)[rs, cs]
+        diggable = p.patch0 & self.pending(elevation, (rs, cs))  # per scoop: on the window only
         view = self._view(elevation, diggable)
         scoop = plan_scoop(view, p.ws.pose, name, self.machine, seed=self._seed(p.ws.index, p.cycles))
         if scoop.expected_volume_m3 < cfg.min_scoop_volume:
