@@ -473,3 +473,17 @@ def test_feasibility_finds_too_little_ground_for_the_cut():
     probs = dump_room_problems(grid, M)
     assert len(probs) == 1 and "for about" in probs[0].message
     assert probs[0].cut_m3 == pytest.approx(6 * 4 * 1.5, rel=0.02)
+
+
+def test_pose_owners_follow_the_plans_dig_patches(small_pit):
+    # one rule for which pose digs which ground: the local planner's owners are the Plan's
+    # patches, so the ground dug before pose i is planning.dig_order's dug_before(plan, i)
+    from planning.dig_order.plan import dug_before, grid_cells
+
+    grid, dig, plan, site, inputs, res, rep = small_pit
+    for i in range(len(plan.base_poses)):
+        before = np.zeros(grid.shape, dtype=bool)
+        cells = grid_cells(dug_before(plan, i), grid.transform, grid.shape)
+        before[cells[:, 0], cells[:, 1]] = True
+        mine = dig & (inputs.owner >= 0) & (inputs.owner < i)
+        assert (before & dig ^ mine).sum() <= 0.005 * dig.sum()  # cell centres on a shared patch edge
