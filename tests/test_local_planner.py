@@ -312,9 +312,9 @@ def test_excavate_refuses_bad_input_and_writes_nothing(site_dir, tmp_path):
 
 @pytest.mark.slow
 def test_l_shape_with_dumping_anywhere_outside():
-    grid, dig = make_site([(0, 0, 8, 3), (0, 0, 3, 7)], 0.3, bounds=(-14, -12, 24, 20))
+    grid, dig = make_site([(0, 0, 8, 3), (0, 0, 3, 7)], 0.15, bounds=(-14, -12, 24, 20))
     plan, site, inputs, res, rep = run(grid)
-    design = (8 * 3 + 3 * 7 - 3 * 3) * 0.3
+    design = (8 * 3 + 3 * 7 - 3 * 3) * 0.15
     assert_truth(grid, dig, plan, res, rep, design)
 
 
@@ -333,13 +333,13 @@ def test_far_permanent_dump_soil_waits_on_neutral_ground():
     # the surface shows there is what the actions put there minus what was re-handled.
     grid, dig = make_site(
         [(0, 0, 16, 3)],
-        0.2,
+        0.1,
         bounds=(-14, -14, 42, 18),
         codes=[((-8, -9, 22, 13), 3), ((24, -8, 33, 12), 2)],
         fill_code=6,
     )
     plan, site, inputs, res, rep = run(grid)
-    assert_truth(grid, dig, plan, res, rep, 16 * 3 * 0.2)
+    assert_truth(grid, dig, plan, res, rep, 16 * 3 * 0.1)
     on_neutral = rep["dumped_on_m3"].get("neutral", 0)
     assert on_neutral > 0 and set(rep["dumped_on_m3"]) <= {"neutral", "permanent"}
     measured = np.maximum(res.state.elevation - grid["elevation"], 0)[grid["excavation_mask"] == 3].sum() * 0.01
