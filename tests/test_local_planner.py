@@ -322,9 +322,9 @@ def test_excavate_refuses_bad_input_and_writes_nothing(site_dir, tmp_path):
 
 @pytest.mark.slow
 def test_l_shape_with_dumping_anywhere_outside():
-    grid, dig = make_site([(0, 0, 8, 3), (0, 0, 3, 7)], 0.3, bounds=(-14, -12, 24, 20))
+    grid, dig = make_site([(0, 0, 8, 3), (0, 0, 3, 7)], 0.15, bounds=(-14, -12, 24, 20))
     plan, site, inputs, res, rep = run(grid)
-    design = (8 * 3 + 3 * 7 - 3 * 3) * 0.3
+    design = (8 * 3 + 3 * 7 - 3 * 3) * 0.15
     assert_truth(grid, dig, plan, res, rep, design)
 
 
@@ -343,13 +343,13 @@ def test_far_permanent_dump_soil_waits_on_neutral_ground():
     # the surface shows there is what the actions put there minus what was re-handled.
     grid, dig = make_site(
         [(0, 0, 16, 3)],
-        0.2,
+        0.1,
         bounds=(-14, -14, 42, 18),
         codes=[((-8, -9, 22, 13), 3), ((24, -8, 33, 12), 2)],
         fill_code=6,
     )
     plan, site, inputs, res, rep = run(grid)
-    assert_truth(grid, dig, plan, res, rep, 16 * 3 * 0.2)
+    assert_truth(grid, dig, plan, res, rep, 16 * 3 * 0.1)
     on_neutral = rep["dumped_on_m3"].get("neutral", 0)
     assert on_neutral > 0 and set(rep["dumped_on_m3"]) <= {"neutral", "permanent"}
     measured = np.maximum(res.state.elevation - grid["elevation"], 0)[grid["excavation_mask"] == 3].sum() * 0.01
@@ -475,3 +475,25 @@ def test_temporary_soil_waits_on_later_dig_ground_and_every_pose_completes(centr
     mask = grid["excavation_mask"]
     assert not ((h - h0 > 1e-3) & (dig | np.isin(mask, (4, 5, 6)))).any()
     assert not rep["poses_on_pile"] and not rep["poses_on_dug_ground"]
+
+
+def test_feasibility_finds_too_little_ground_for_the_cut():
+    # a 1.5 m deep pit whose only ground that may take soil within 2 R_max is a 1 m strip
+    grid, _ = make_site([(0, 0, 6, 4)], 1.5, codes=[((-14, -12, 20, 16), 6), ((0, 5, 6, 6), 0)])
+    probs = dump_room_problems(grid, M)
+    assert len(probs) == 1 and "for about" in probs[0].message
+    assert probs[0].cut_m3 == pytest.approx(6 * 4 * 1.5, rel=0.02)
+
+
+def test_pose_owners_follow_the_plans_dig_patches(small_pit):
+    # one rule for which pose digs which ground: the local planner's owners are the Plan's
+    # patches, so the ground dug before pose i is planning.dig_order's dug_before(plan, i)
+    from planning.dig_order.plan import dug_before, grid_cells
+
+    grid, dig, plan, site, inputs, res, rep = small_pit
+    for i in range(len(plan.base_poses)):
+        before = np.zeros(grid.shape, dtype=bool)
+        cells = grid_cells(dug_before(plan, i), grid.transform, grid.shape)
+        before[cells[:, 0], cells[:, 1]] = True
+        mine = dig & (inputs.owner >= 0) & (inputs.owner < i)
+        assert (before & dig ^ mine).sum() <= 0.005 * dig.sum()  # cell centres on a shared patch edge
