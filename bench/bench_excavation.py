@@ -122,7 +122,7 @@ against the site's own layers. Seed {seed}. Machine shared with other jobs (load
 | grade RMSE | {r["grade_rmse_m"] * 100:.1f} cm (goal ≤ 5 cm) | 7.2 cm |
 | soil on no-go / boundary / no-dump / dig cells | {soil["no_go"]} / {soil["boundary"]} / {soil["no_dump"]} / {soil["dig"]} cells | |
 | stands on a pile / on dug ground | {len(r["poses_on_pile"])} / {len(r["poses_on_dug_ground"])} | |
-| re-handled from neutral ground | {r["rehandled_m3"]:.1f} m³ | |
+| re-handled (temporary and neutral soil dug again) | {r["rehandled_m3"]:.1f} m³ | |
 | simulation wall / CPU time | {r["wall_s"]:.0f} s / {r["cpu_s"]:.0f} s (goal ≤ 60 s) | |
 
 Results: `bench/results/excavation.json`.
