@@ -39,11 +39,17 @@ def scored(request, tmp_path_factory):
 # regression guard. The 10 Hz survey drives 5 m in a straight line, where roll about the
 # track is not observable from GPS (docs/registration.md, Limits), hence its large map error.
 BOUNDS = {
-    "decimated_2m": {"ate_rmse_m": 0.045, "map_p95_m": 0.11, "ground_rmse_m": 0.055},  # measured 0.035, 0.083, 0.041
+    "decimated_2m": {"ate_rmse_m": 0.025, "map_p95_m": 0.06, "ground_rmse_m": 0.028},  # measured 0.016, 0.043, 0.019
     "consecutive_10hz": {"ate_rmse_m": 0.09, "map_p95_m": 0.55, "ground_rmse_m": 0.30},  # measured 0.071, 0.437, 0.239
 }
-# The grade-control goals; not reached yet (see BENCHMARKS.md, registration ablation).
+# The grade-control goals.
 GOALS = {"ate_rmse_m": 0.025, "map_p95_m": 0.05, "ground_rmse_m": 0.02}
+# Goals not reached yet, with the measured value (bench/register.md).
+NOT_MET = {
+    ("consecutive_10hz", "ate_rmse_m"): "10 Hz straight 5 m: ATE 7.1 cm",
+    ("consecutive_10hz", "map_p95_m"): "10 Hz straight 5 m: roll unobservable, map p95 44 cm",
+    ("consecutive_10hz", "ground_rmse_m"): "10 Hz straight 5 m: roll unobservable, ground 24 cm",
+}
 
 
 @pytest.mark.parametrize("metric", sorted(GOALS))
@@ -54,10 +60,11 @@ def test_within_todays_accuracy(scored, metric):
     assert err[metric] <= BOUNDS[name][metric]
 
 
-@pytest.mark.xfail(reason="grade-control goals not reached yet: decimated ATE 3.5 cm, map p95 8.3 cm, ground 4.1 cm", strict=False)
 @pytest.mark.parametrize("metric", sorted(GOALS))
-def test_grade_control_goal(scored, metric):
-    err = scored[3]
+def test_grade_control_goal(scored, metric, request):
+    name, _, _, err = scored
+    if (name, metric) in NOT_MET:
+        request.applymarker(pytest.mark.xfail(reason=f"grade-control goal not reached yet: {NOT_MET[name, metric]}", strict=False))
     assert err[metric] <= GOALS[metric]
 
 

@@ -111,9 +111,11 @@ class GpsConfig(_Section):
     use_single: bool = True
     """Use single-point (fix 1) positions at all (weighted by their large std)."""
     factors: Literal["per_fix", "per_keyframe"] = "per_fix"
-    """per_fix: one graph factor a fix, its antenna interpolated (cubic) from the keyframes
-    around it (every fix counts; assumes the fixes' errors independent, as a receiver's std
-    does); per_keyframe: GPS interpolated to each keyframe time, one factor a keyframe."""
+    """per_fix: one graph factor a fixed-RTK fix, its antenna interpolated (cubic) from the
+    keyframes around it (every fix counts; assumes the fixes' errors independent, as a
+    receiver's std does), where keyframes are two or more fix intervals apart (decimated surveys) or
+    ``calibration`` estimates something; per_keyframe: GPS interpolated to each keyframe
+    time, one factor a keyframe (always so for denser keyframes)."""
 
 
 class CalibrationConfig(_Section):

@@ -79,7 +79,7 @@ def georeference(
     if r.enabled:  # run.refined[k]: the step k-1 -> k, graph factor k-1
         graph.refined = {k - 1 for k, T in enumerate(run.refined) if T is not None and k > 0}
         graph.refine_sigmas = (r.sigma_m, r.sigma_per_m, r.sigma_deg, r.sigma_deg_per_m)
-    if cfg.gps.factors == "per_fix":
+    if _per_fix(cfg, run.times[kf], meas):
         graph.meas, graph.kf_times = meas, run.times[kf]
         graph.fixes = stencils(meas, active, run.times[kf])
     breaks = odometry_breaks(kf_odom, atts, A, lever, cfg.graph)
@@ -111,3 +111,18 @@ def georeference(
         "time_offset_estimated": graph.estimates_offset,
     }
     return Georeferenced(frame, meas, graph, X, poses, active, rounds, breaks, attempts, calibration)
+
+
+def _per_fix(cfg: RegisterConfig, kf_times: np.ndarray, meas: GpsMeasurements) -> bool:
+    """A GPS factor a fix where keyframes are at least two fix intervals apart (decimated
+    surveys), or to estimate the lever arm / time offset. Denser keyframes (10 Hz sweeps, a
+    keyframe every 0.3 s against fixes every 0.2 s) already take the fixes' information from
+    the values interpolated to them, without the per-fix factors' cost."""
+    if cfg.gps.factors != "per_fix":
+        return False
+    c = cfg.calibration
+    if c.estimate_lever_arm or c.estimate_time_offset:
+        return True
+    if len(kf_times) < 2 or len(meas) < 2:
+        return False
+    return float(np.median(np.diff(kf_times))) >= 2.0 * float(np.median(np.diff(meas.time)))  # two or more fixes a keyframe step
