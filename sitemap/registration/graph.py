@@ -76,7 +76,7 @@ class KeyframeGraph:
             sr = np.radians(self.cfg.break_sigma_deg)
             return gtsam.noiseModel.Diagonal.Sigmas(np.array([sr] * 3 + [self.cfg.break_sigma_m] * 3))
         st, sr = self.odometry_sigmas(T_rel, refined)
-        if warmup and not refined:
+        if warmup and not refined:  # (GICP steps do not wait for KISS-ICP's local map to fill)
             st, sr = st * self.cfg.warmup_scale, sr * self.cfg.warmup_scale
         base = gtsam.noiseModel.Diagonal.Sigmas(np.array([sr, sr, sr, st, st, st]))
         if self.cfg.odom_robust_k is None:
