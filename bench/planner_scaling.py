@@ -172,6 +172,8 @@ def markdown(doc: dict[str, Any]) -> str:
         a = next((by[t][w]["dig_area_m2"] for t in trees if w in by[t] and by[t][w].get("dig_area_m2")), float("nan"))
         lines.append(f"| {w} | {a:.0f} | " + " | ".join(cell(by[t].get(w)) for t in trees) + " |")
     lines.append("")
+    if doc.get("note"):
+        lines += [doc["note"], ""]
     for t in trees:
         s = doc["trees"][t].get("slope")
         lines.append(f"- {t}: planning time ∝ A_d^{s:.2f} over these windows (log-log fit)." if s is not None else f"- {t}: too few windows for a fit.")
