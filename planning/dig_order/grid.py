@@ -150,7 +150,7 @@ class DigOrderCheck:
         key = self._key(x, y, yaw)
         hit = self._reach_cache.get(key)
         if hit is None:
-            idx = np.asarray(self.tree.query_ball_point((x, y), self.reach_m), dtype=np.int32)  # int32: half the cache
+            idx = np.asarray(self.tree.query_ball_point((x, y), self.reach_m), dtype=np.intp)  # intp: numpy indexes with it without a copy
             if len(idx):
                 sure, maybe = self._in_zones(x, y, yaw, self.px[idx], self.py[idx])
                 hit = (idx[sure], idx[maybe])
@@ -196,7 +196,7 @@ class DigOrderCheck:
         key = self._key(x, y, yaw)
         hit = self._under_cache.get(key)
         if hit is None:
-            idx = np.asarray(self.tree.query_ball_point((x, y), self.box.half_diagonal), dtype=np.int32)
+            idx = np.asarray(self.tree.query_ball_point((x, y), self.box.half_diagonal), dtype=np.intp)
             if len(idx):
                 idx = idx[self.box.contains(x, y, yaw, self.px[idx], self.py[idx])]
             hit = idx
