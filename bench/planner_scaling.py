@@ -134,7 +134,7 @@ def slope(rows: list[dict[str, Any]]) -> float | None:
     import numpy as np
 
     pts = [(r["dig_area_m2"], r["plan_time_s"]) for r in rows if r.get("plan_time_s") and r.get("dig_area_m2")]
-    if len(pts) < 3:
+    if len(pts) < 4:  # three windows under a varying load give no meaningful slope
         return None
     a, t = np.log(np.array(pts)).T
     return float(np.polyfit(a, t, 1)[0])
