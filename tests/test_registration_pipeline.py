@@ -62,7 +62,8 @@ def test_gps_faults_paper(tmp_path):
     the loop closed, and the wall is not doubled."""
     import shapely
 
-    truth = make_survey(tmp_path, SynthConfig(laps=1.0, sweep_period_s=0.5, columns=512, design_kml=False, faults=GpsFaults.paper()))
+    # Sweeps 1 s (1.25 m) apart: the decimated case, and half the sweeps of 0.5 s.
+    truth = make_survey(tmp_path, SynthConfig(laps=1.0, sweep_period_s=1.0, columns=512, design_kml=False, faults=GpsFaults.paper()))
     res = register(open_survey(tmp_path))
     rep = res.report
     e = ate(res, truth)
