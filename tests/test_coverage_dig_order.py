@@ -255,7 +255,8 @@ def test_a_cell_no_lane_fits_without_dug_ground_is_left_to_its_neighbours():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("window", "repair"), [("86", "chain"), ("86", "drop"), ("72", "chain")])
+# Window 86 with pairs is left out (the CI budget): 72 tests the pairs where dropping fails, 86 the drop.
+@pytest.mark.parametrize(("window", "repair"), [("86", "drop"), ("72", "chain")])
 def test_lane_end_among_other_areas_reach_is_not_stood_on(window, repair, monkeypatch):
     """Crops window 86 (19 buildings): the last lane of a zig-zag between parking strips
     ended on ground the previous lane and another area's stands had reached (3 stands,

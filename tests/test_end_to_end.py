@@ -1,5 +1,8 @@
 """The main job end to end: `sitemap run` on the shipped sample survey and its design KML,
-checked against the simulator's ground truth (not against the pipeline's own numbers)."""
+checked against the simulator's ground truth (not against the pipeline's own numbers).
+
+The run stops after plan: the excavate stage is tested on generated sites with known
+volumes (tests/test_local_planner.py), and on the sample it costs two CPU minutes."""
 
 from __future__ import annotations
 
@@ -24,7 +27,7 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def site(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("e2e") / "site"
-    cmd = [sys.executable, "-m", "pipelines.cli", "run", str(SAMPLE), str(SAMPLE / "design.kml"), "--site", str(out), "--quiet"]
+    cmd = [sys.executable, "-m", "pipelines.cli", "run", str(SAMPLE), str(SAMPLE / "design.kml"), "--site", str(out), "--quiet", "--until", "plan"]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
     return out
