@@ -17,14 +17,18 @@ from sitemap.types import Sweep
 OUSTER = Path(__file__).parent / "data" / "ouster" / "derived_xyz_frames.npz"
 
 
-def test_ouster_os1_128_relative_poses():
-    """Three consecutive real OS-1-128 frames (no GPS): KISS-ICP recovers the recorded motion."""
+def _ouster():
+    """The three real frames, their start times, the recorded poses (4 x 4) and a fresh KISS-ICP odometry."""
     d = np.load(OUSTER)
-    t = d["frame_start_timestamp_ns"] * 1e-9
     rec = np.tile(np.eye(4), (3, 1, 1))
     rec[:, :3, :] = d["poses_kitti"]
     sc = SurveyConfig()
-    odo = Odometry(OdometryConfig(), sc.min_range_m, sc.max_range_m)
+    return d, d["frame_start_timestamp_ns"] * 1e-9, rec, Odometry(OdometryConfig(), sc.min_range_m, sc.max_range_m)
+
+
+def test_ouster_os1_128_relative_poses():
+    """Three consecutive real OS-1-128 frames (no GPS): KISS-ICP recovers the recorded motion."""
+    d, t, rec, odo = _ouster()
     poses = [odo.register(Sweep(time=float(t[i]), points=d[f"xyz_{i}"].astype(np.float64))).pose for i in range(3)]
     for i in (1, 2):
         want = se3.inv(rec[i - 1]) @ rec[i]
@@ -40,12 +44,7 @@ def test_gicp_step_on_real_ouster_frames():
     from sitemap.registration.config import RefineConfig
     from sitemap.registration.refine import StepRefiner
 
-    d = np.load(OUSTER)
-    t = d["frame_start_timestamp_ns"] * 1e-9
-    rec = np.tile(np.eye(4), (3, 1, 1))
-    rec[:, :3, :] = d["poses_kitti"]
-    sc = SurveyConfig()
-    odo = Odometry(OdometryConfig(), sc.min_range_m, sc.max_range_m)
+    d, t, rec, odo = _ouster()
     # 10 Hz frames, refined here only to test it; 0.5 m voxels: these frames are 5x denser than the simulator's
     ref = StepRefiner(RefineConfig(min_interval_s=0.0, voxel_m=0.5, max_correspondence_m=1.5))
     for i in range(3):

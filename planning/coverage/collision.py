@@ -23,6 +23,13 @@ from sitemap.machine import MachineProfile
 DUG_TOL = 1e-3  # m
 
 
+def _lane_to_world(alpha: float, boxes: np.ndarray) -> np.ndarray:
+    """Lane-frame (angle ``alpha``) geometries in the world frame."""
+    c, s = math.cos(alpha), math.sin(alpha)
+    rot = np.array([[c, s], [-s, c]])  # row vectors: world = lane @ rot
+    return shapely.transform(np.asarray(boxes, dtype=object), lambda xy: xy @ rot)
+
+
 class Blocker:
     """A region poses must not overlap.
 
@@ -66,9 +73,7 @@ class Blocker:
         """Lane-frame (angle ``alpha``) boxes that intersect the region."""
         if self.tree is None or len(boxes) == 0:
             return np.zeros(len(boxes), dtype=bool)
-        c, s = math.cos(alpha), math.sin(alpha)
-        rot = np.array([[c, s], [-s, c]])  # row vectors: world = lane @ rot
-        return self.hits(shapely.transform(np.asarray(boxes, dtype=object), lambda xy: xy @ rot))
+        return self.hits(_lane_to_world(alpha, boxes))
 
     def hits_segments(self, segments: np.ndarray) -> np.ndarray:
         """World-frame segments (or any geometries) that cross the region."""
@@ -140,9 +145,7 @@ class _DugView:
     def hits_boxes(self, alpha: float, boxes: np.ndarray) -> np.ndarray:
         if not self._any or len(boxes) == 0:
             return np.zeros(len(boxes), dtype=bool)
-        c, s = math.cos(alpha), math.sin(alpha)
-        rot = np.array([[c, s], [-s, c]])  # row vectors: world = lane @ rot
-        return self.hits(shapely.transform(np.asarray(boxes, dtype=object), lambda xy: xy @ rot))
+        return self.hits(_lane_to_world(alpha, boxes))
 
     def hits_segments(self, segments: np.ndarray) -> np.ndarray:
         return self.hits(segments)
