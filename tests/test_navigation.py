@@ -156,6 +156,13 @@ def test_legs_read_the_dug_before_region_of_the_dig_order_near_each_leg():
     plan.base_poses = [BasePose(i, x, 0.0, 0.0, 0, 0, 0) for i, x in enumerate([20.0, 17.5, 15.0])]
     for p, g in zip(plan.base_poses, compute_patches(plan)):
         p.dig_patch = g
+    assert dug_before(plan, 0).is_empty  # nothing is dug before the first stand
+    # Monte Carlo with the exact sector test: a point is dug before stand 2 iff stand 0 or 1 reaches it and stand 2 does not.
+    rng = np.random.default_rng(3)
+    px, py = rng.uniform(0, 30, 20000), rng.uniform(-6, 6, 20000)
+    early = points_in_dig_zones(M, 20.0, 0, 0, px, py) | points_in_dig_zones(M, 17.5, 0, 0, px, py)
+    truth_xy = early & ~points_in_dig_zones(M, 15.0, 0, 0, px, py)
+    assert (shapely.contains_xy(dug_before(plan, 2), px, py) != truth_xy).mean() < 0.003  # polygon arcs vs exact sectors
     near = _DugNear(plan)
     assert near(0, (0, -10, 30, 10)) is None
     for bounds in [(0, -10, 30, 10), (16, -10, 30, 0)]:
