@@ -78,6 +78,10 @@ class PlannerConfig(BaseModel):
 
     # Dumping constraint (§III-B6)
     max_lane_extension_m: float = Field(15.0, ge=0)  # how far a lane may be extended to reach a permanent dump
+    # Which stands must reach the dump: one of the lane's last N in driving order. The soil
+    # flows behind the retreating machine, so only the last stands can put it on the dump
+    # before the lane is left (1: the paper's rule); 0 = any stand of the lane.
+    dump_last_stands: int = Field(1, ge=0)
     drive_on_dump: bool = False  # may base poses stand on permanent dump areas (spoil heaps grow there)?
 
     # Areas from the raster

@@ -174,6 +174,29 @@ def test_lane_extended_to_reach_a_dump():
         plan_areas(pit, M, PlannerConfig(optimize_orientation=False, max_lane_extension_m=0.0), dump=dump, crs=UTM)
 
 
+def test_lane_ends_at_the_dump_its_soil_flows_to():
+    """§III-B6: the lane's soil reaches the permanent dump before the machine leaves the
+    lane, so the lane's LAST stand reaches it. The machine digs ahead and retreats (its
+    soil flows behind it): the lane is driven towards the dump, facing away from it."""
+    from planning.workspace import zone_polygon
+
+    pit = _at(box(0, 0, 15.6, 11.5))
+    dump = _at(box(19.0, 0, 29.0, 11.5))  # the sample's "Deponie Ost": 3.4 m beyond the east end
+    cfg = PlannerConfig(optimize_orientation=False)
+    plan = plan_areas(pit, M, cfg, dump=dump, crs=UTM)
+    dump_zones = [z for z in M.zones if z.dump]
+    for ln in plan.lanes:
+        poses = [plan.base_poses[i] for i in ln.pose_ids]
+        last = poses[-1]
+        assert any(zone_polygon(z, last.x, last.y, last.yaw).intersects(dump) for z in dump_zones), ln.id
+        if len(poses) > 1:  # driven east (towards the dump), facing west
+            assert poses[-1].x > poses[0].x and math.cos(last.yaw) < -0.9, ln.id
+    # the old rule (any stand): the first stand at the dump end facing it is enough, and the
+    # lane carries its soil away from the dump - the choice the configuration still offers
+    old = plan_areas(pit, M, PlannerConfig(optimize_orientation=False, dump_last_stands=0), dump=dump, crs=UTM)
+    assert any(old.base_poses[ln.pose_ids[0]].x > old.base_poses[ln.pose_ids[-1]].x for ln in old.lanes if len(ln.pose_ids) > 1)
+
+
 def test_two_areas_are_ordered_and_do_not_stand_on_each_other():
     a = _at(box(0, 0, 30, 14))
     b = _at(box(0, 14.5, 30, 17))  # a strip 0.5 m off: a lane along it would stand on the other area

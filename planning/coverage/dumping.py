@@ -1,13 +1,18 @@
 """Step 7: the dumping constraint (paper §III-B6).
 
-Before the machine leaves a lane, soil it cannot keep beside the lane goes to a
-permanent dump area, so some pose of the lane must have a dump zone (``dump=True``
-in the machine profile: front and back sides) that reaches the dump area. If none
-does, the lane is extended past its last pose, in its driving direction and in
-steps of a quarter pose spacing up to ``max_lane_extension_m``, as long as the
-footprint stays clear; the first extended stand that reaches a dump area fixes
-``Lane.extended_m`` and ``Lane.dump_point``. Otherwise the lane - and with it the
-candidate (start corner, orientation) - is infeasible.
+Before the machine leaves a lane, the lane's soil goes to a permanent dump area.
+The machine digs ahead and retreats, so its soil flows along the lane behind it
+(on ground later stands dig, planning.local's temporary soil) and reaches the dump
+only from the lane's *last* stands: one of the last ``dump_last_stands`` stands in
+driving order (``PlannerConfig.dump_last_stands``, 1 = the paper's rule; 0 = any
+stand, which lets a lane start at the dump and carry its soil away from it) must have
+a dump zone (``dump=True`` in the machine profile: front and back sides) touching
+the dump area. If none does, the lane is extended past its last pose, in its
+driving direction and in steps of a quarter pose spacing up to
+``max_lane_extension_m``, as long as the footprint stays clear; the first extended
+stand that reaches a dump area fixes ``Lane.extended_m`` and ``Lane.dump_point``.
+Otherwise the lane - and with it the candidate (start corner, orientation) - is
+infeasible.
 """
 
 from __future__ import annotations
@@ -35,8 +40,9 @@ class DumpResult:
 class DumpReach:
     """Tests whether lane-frame poses reach a permanent dump area with a dump zone."""
 
-    def __init__(self, machine: MachineProfile, dump: BaseGeometry | None, max_extension: float, step: float) -> None:
+    def __init__(self, machine: MachineProfile, dump: BaseGeometry | None, max_extension: float, step: float, last_stands: int = 1) -> None:
         self.machine = machine
+        self.last_stands = last_stands
         self.zones = [z for z in machine.zones if z.dump]
         self.reach = max((z.r_max for z in self.zones), default=0.0)
         self.dump = None if dump is None or dump.is_empty else dump
@@ -83,8 +89,9 @@ class DumpReach:
         footprints: Footprints,
         blockers: list[Blocker],
     ) -> DumpResult:
-        """Dump reach of a lane's kept poses, extending the lane where needed."""
-        hit = self.first_reaching(alpha, u, v, yaw)
+        """Dump reach of a lane's last stands (driving order), extending the lane where needed."""
+        tail = u if self.last_stands <= 0 else u[-self.last_stands :]
+        hit = self.first_reaching(alpha, tail[::-1], v, yaw)  # the latest stand that reaches
         if hit is not None:
             return DumpResult(True, 0.0, hit[1])
         if len(u) == 0 or self.max_extension <= 0:

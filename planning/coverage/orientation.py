@@ -168,7 +168,7 @@ def _infeasible(ctx: AreaContext, tried: list[ThetaPlan]) -> PlanningInfeasible:
     ex = next(t for t in tried if t.dp.failure and t.dp.failure[0] == constraint)
     _, cell, lane = ex.dp.failure
     what = {
-        "dumping": f"no pose of the lane reaches a permanent dump area, even with the lane extended by up to {ctx.config.max_lane_extension_m:g} m",
+        "dumping": f"the lane's last stand reaches no permanent dump area, even with the lane extended by up to {ctx.config.max_lane_extension_m:g} m",
         "collision": "every stand of the lane would touch an obstacle or non-drivable ground",
         "dug ground": "the lane's stands would have to stand on ground already dug",
     }.get(constraint, constraint)
