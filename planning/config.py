@@ -82,6 +82,9 @@ class PlannerConfig(BaseModel):
     # flows behind the retreating machine, so only the last stands can put it on the dump
     # before the lane is left (1: the paper's rule); 0 = any stand of the lane.
     dump_last_stands: int = Field(1, ge=0)
+    # Height of soil the dump takes within the dump zones of a lane's last stand, for the
+    # lane-soil check (planning/coverage/soil_room.py): the local planner's max_pile_height.
+    dump_room_height_m: float = Field(1.5, gt=0)
     drive_on_dump: bool = False  # may base poses stand on permanent dump areas (spoil heaps grow there)?
 
     # Areas from the raster

@@ -191,6 +191,19 @@ def test_lane_ends_at_the_dump_its_soil_flows_to():
         assert any(zone_polygon(z, last.x, last.y, last.yaw).intersects(dump) for z in dump_zones), ln.id
         if len(poses) > 1:  # driven east (towards the dump), facing west
             assert poses[-1].x > poses[0].x and math.cos(last.yaw) < -0.9, ln.id
+    # the lane-soil check: the soil is the pit's cut the lane's patches hold (depth 1 m), the
+    # room the dump zones' sector area (analytic) where the dump covers them all
+    from planning.coverage.soil_room import lane_soil, soil_room_warnings
+
+    everywhere = box(X0 - 100, Y0 - 100, X0 + 100, Y0 + 100)
+    sectors = sum(0.5 * (z.r_max**2 - z.r_min**2) * (z.angle_max - z.angle_min) for z in dump_zones)
+    soil = lane_soil(plan, everywhere, 1.0, 1.5)
+    assert soil and all(s.room_m3 == pytest.approx(1.5 * sectors, rel=0.01) for s in soil)
+    total = sum(s.soil_m3 for s in soil)
+    assert 0.8 * pit.area <= total <= pit.area * 1.0001  # patches are disjoint parts of the pit
+    # the real dump, 3.4 m off: part of the zones only, far less than the pit's 179 m3
+    warn = soil_room_warnings(plan, dump, 1.0, 1.5)
+    assert warn and all(s.room_m3 < 1.5 * sectors / 2 for s in lane_soil(plan, dump, 1.0, 1.5))
     # the old rule (any stand): the first stand at the dump end facing it is enough, and the
     # lane carries its soil away from the dump - the choice the configuration still offers
     old = plan_areas(pit, M, PlannerConfig(optimize_orientation=False, dump_last_stands=0), dump=dump, crs=UTM)

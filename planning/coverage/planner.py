@@ -42,6 +42,7 @@ from planning.coverage.final_audit import finish_sequence
 from planning.coverage.local_site import LocalSite, local_site
 from planning.coverage.objective import CoverageObjective
 from planning.coverage.orientation import optimise_orientation
+from planning.coverage.soil_room import soil_room_warnings
 from planning.coverage.theta_plan import AreaContext, ThetaPlan, stands_of
 from planning.plan import Plan
 from planning.workspace import footprint_half_extents
@@ -61,13 +62,16 @@ def plan_areas(
     grid_transform: Affine | None = None,
     grid_shape: tuple[int, int] | None = None,
     objective: CoverageObjective | None = None,
+    cut_depth_m: float | None = None,
 ) -> Plan:
     """Plan base poses covering ``dig``.
 
     ``obstacles``: no drive, no dig (the footprint with margin must not touch them);
     ``dump``: permanent dump areas (enables the dumping constraint; None = off);
     ``no_drive``: extra regions where poses must not stand; ``objective``: eq. 3
-    (None: the configuration's weights). Raises
+    (None: the configuration's weights); ``cut_depth_m``: the mean design cut depth, for
+    the warning on lanes whose soil exceeds the dump room of their last stand
+    (:mod:`planning.coverage.soil_room`; None = no check). Raises
     :class:`planning.coverage.PlanningInfeasible` when an area has no feasible candidate.
     """
     t0 = time.perf_counter()
@@ -83,6 +87,7 @@ def plan_areas(
     plans, stands = repair_cross_area(site, machine, config, objective, plans, stands, order)
     final = finish_sequence(machine, config, site.dig, plans, order, site.static)
     plan = assemble_plan(site, machine, config, final, stands, order, crs, grid_transform, grid_shape)
+    plan.warnings.extend(soil_room_warnings(plan, dump, cut_depth_m, config.dump_room_height_m))
     plan.metrics.plan_time_s = time.perf_counter() - t0
     return plan
 
@@ -129,6 +134,7 @@ def plan_site(site: SiteGrid, machine: MachineProfile, config: PlannerConfig) ->
             crs=site.crs,
             grid_transform=site.transform,
             grid_shape=tuple(site.shape),
+            cut_depth_m=mean_cut_depth(site),
         )
     except PlanningInfeasible as e:
         if e.constraint != "collision" or not regions.unknown_share:
@@ -154,4 +160,15 @@ def plan_site(site: SiteGrid, machine: MachineProfile, config: PlannerConfig) ->
     return plan
 
 
-__all__ = ["measure_coverage", "plan_areas", "plan_each_area", "plan_site"]
+def mean_cut_depth(site: SiteGrid) -> float | None:
+    """Mean design cut (elevation − target, m) over the dig cells, None without the bands."""
+    if "elevation" not in site or "target_elevation" not in site:
+        return None
+    mask = np.nan_to_num(np.asarray(site["excavation_mask"], dtype=np.float64), nan=0.0)
+    with np.errstate(invalid="ignore"):
+        d = np.asarray(site["elevation"], dtype=np.float64) - np.asarray(site["target_elevation"], dtype=np.float64)
+    d = d[(mask == 1) & np.isfinite(d)]
+    return float(np.maximum(d, 0.0).mean()) if d.size else None
+
+
+__all__ = ["mean_cut_depth", "measure_coverage", "plan_areas", "plan_each_area", "plan_site"]
