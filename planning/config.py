@@ -82,6 +82,9 @@ class PlannerConfig(BaseModel):
     # flows behind the retreating machine, so only the last stands can put it on the dump
     # before the lane is left (1: the paper's rule); 0 = any stand of the lane.
     dump_last_stands: int = Field(1, ge=0)
+    # ... with at least this much of the dump area inside its dump zones: a zone that only
+    # grazes the dump holds no pile (a bucket's pile with its repose slopes is about 2 m²).
+    dump_min_area_m2: float = Field(2.0, ge=0)
     # Height of soil the dump takes within the dump zones of a lane's last stand, for the
     # lane-soil check (planning/coverage/soil_room.py): the local planner's max_pile_height.
     dump_room_height_m: float = Field(1.5, gt=0)

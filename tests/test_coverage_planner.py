@@ -204,9 +204,10 @@ def test_lane_ends_at_the_dump_its_soil_flows_to():
     # the real dump, 3.4 m off: part of the zones only, far less than the pit's 179 m3
     warn = soil_room_warnings(plan, dump, 1.0, 1.5)
     assert warn and all(s.room_m3 < 1.5 * sectors / 2 for s in lane_soil(plan, dump, 1.0, 1.5))
-    # the old rule (any stand): the first stand at the dump end facing it is enough, and the
-    # lane carries its soil away from the dump - the choice the configuration still offers
-    old = plan_areas(pit, M, PlannerConfig(optimize_orientation=False, dump_last_stands=0), dump=dump, crs=UTM)
+    # the old rule (any stand, a zone touching the dump): the first stand at the dump end, whose
+    # front-side zones graze the dump, is enough, and the lane carries its soil away from it
+    old_rule = PlannerConfig(optimize_orientation=False, dump_last_stands=0, dump_min_area_m2=0.0)
+    old = plan_areas(pit, M, old_rule, dump=dump, crs=UTM)
     assert any(old.base_poses[ln.pose_ids[0]].x > old.base_poses[ln.pose_ids[-1]].x for ln in old.lanes if len(ln.pose_ids) > 1)
 
 

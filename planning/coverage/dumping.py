@@ -6,8 +6,8 @@ The machine digs ahead and retreats, so its soil flows along the lane behind it
 only from the lane's *last* stands: one of the last ``dump_last_stands`` stands in
 driving order (``PlannerConfig.dump_last_stands``, 1 = the paper's rule; 0 = any
 stand, which lets a lane start at the dump and carry its soil away from it) must have
-a dump zone (``dump=True`` in the machine profile: front and back sides) touching
-the dump area. If none does, the lane is extended past its last pose, in its
+dump zones (``dump=True`` in the machine profile: front and back sides) covering at
+least ``PlannerConfig.dump_min_area_m2`` of the dump area. If none does, the lane is extended past its last pose, in its
 driving direction and in steps of a quarter pose spacing up to
 ``max_lane_extension_m``, as long as the footprint stays clear; the first extended
 stand that reaches a dump area fixes ``Lane.extended_m`` and ``Lane.dump_point``.
@@ -40,9 +40,12 @@ class DumpResult:
 class DumpReach:
     """Tests whether lane-frame poses reach a permanent dump area with a dump zone."""
 
-    def __init__(self, machine: MachineProfile, dump: BaseGeometry | None, max_extension: float, step: float, last_stands: int = 1) -> None:
+    def __init__(
+        self, machine: MachineProfile, dump: BaseGeometry | None, max_extension: float, step: float, last_stands: int = 1, min_area: float = 0.0
+    ) -> None:
         self.machine = machine
         self.last_stands = last_stands
+        self.min_area = min_area
         self.zones = [z for z in machine.zones if z.dump]
         self.reach = max((z.r_max for z in self.zones), default=0.0)
         self.dump = None if dump is None or dump.is_empty else dump
@@ -64,19 +67,20 @@ class DumpReach:
         return g
 
     def first_reaching(self, alpha: float, u: np.ndarray, v: float, yaw: float) -> tuple[int, tuple[float, float]] | None:
-        """Index of the first pose (in the given order) with a dump zone touching the dump area."""
+        """Index of the first pose (in the given order) whose dump zones cover at least
+        ``min_area`` of the dump area (a sliver takes no pile), and a point of it there."""
         if len(u) == 0 or not self.zones:
             return None
         g = self._frame(alpha)
         pts = shapely.points(np.column_stack([u, np.full_like(u, v)]))
         near = np.flatnonzero(shapely.distance(g, pts) <= self.reach)
         for i in near:
-            for z in self.zones:
-                zp = zone_polygon(z, float(u[i]), v, yaw, resolution=12)
-                if shapely.intersects(g, zp):
-                    hit = shapely.intersection(g, zp)
-                    rp = hit.representative_point() if not hit.is_empty else zp.representative_point()
-                    return int(i), (float(rp.x), float(rp.y))
+            hits = [shapely.intersection(g, zone_polygon(z, float(u[i]), v, yaw, resolution=12)) for z in self.zones]
+            hits = [h for h in hits if not h.is_empty]
+            if not hits or sum(h.area for h in hits) < self.min_area:
+                continue
+            rp = max(hits, key=lambda h: h.area).representative_point()
+            return int(i), (float(rp.x), float(rp.y))
         return None
 
     def check(

@@ -63,7 +63,11 @@ def local_site(
     # No union of the parts: a surveyed site's no-drive ground is thousands of specks;
     # the Blocker takes the parts one by one (STRtree).
     static = Blocker(shapely.GeometryCollection(static_parts) if static_parts else None)
-    dumpr = DumpReach(machine, dump_l, config.max_lane_extension_m, pose_spacing(machine) / 4, config.dump_last_stands) if dump_l is not None else None
+    dumpr = (
+        DumpReach(machine, dump_l, config.max_lane_extension_m, pose_spacing(machine) / 4, config.dump_last_stands, config.dump_min_area_m2)
+        if dump_l is not None
+        else None
+    )
     return LocalSite(ox, oy, dig_l, areas, static_parts, static, dumpr)
 
 
