@@ -88,6 +88,10 @@ class PlannerConfig(BaseModel):
     # Height of soil the dump takes within the dump zones of a lane's last stand, for the
     # lane-soil check (planning/coverage/soil_room.py): the local planner's max_pile_height.
     dump_room_height_m: float = Field(1.5, gt=0)
+    # eq. 3 plus this per m³ of a lane's soil beyond the dump room of its last stand (its
+    # covered area times the mean cut depth; plan_site knows the depth): layouts whose
+    # lanes end where the dump has room win (m per m³). 0 = off.
+    c_soil: float = Field(0.0, ge=0)
     drive_on_dump: bool = False  # may base poses stand on permanent dump areas (spoil heaps grow there)?
 
     # Areas from the raster

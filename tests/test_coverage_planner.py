@@ -211,6 +211,22 @@ def test_lane_ends_at_the_dump_its_soil_flows_to():
     assert any(old.base_poses[ln.pose_ids[0]].x > old.base_poses[ln.pose_ids[-1]].x for ln in old.lanes if len(ln.pose_ids) > 1)
 
 
+def test_soil_weight_ends_the_lane_at_the_dump_with_room():
+    """c_soil (eq. 3 plus the lane's soil beyond its last stand's dump room): of two dumps
+    the last stand can reach, the lane ends at the one that holds more of its soil."""
+    pit = _at(box(0, 0, 15.6, 5))  # one lane, 78 m3 at 1 m
+    small = _at(box(21.0, 1.0, 23.0, 4.0))  # 6 m2 east
+    large = _at(box(-16.0, -6.0, -6.0, 11.0))  # 170 m2 west
+    dumps = unary_union([small, large])
+    plan = plan_areas(pit, M, PlannerConfig(c_soil=5.0), dump=dumps, crs=UTM, cut_depth_m=1.0)
+    (ln,) = [ln for ln in plan.lanes if len(ln.pose_ids) > 1]
+    first, last = plan.base_poses[ln.pose_ids[0]], plan.base_poses[ln.pose_ids[-1]]
+    assert last.x < first.x  # driven west, towards the large dump
+    assert large.buffer(0.01).contains(Point(ln.dump_point))
+    # the overflow is eq. 3's term: the lane's soil less the room (1.5 m over the dump in reach)
+    assert plan.areas[0].cost["soil_overflow_m3"] < 0.6 * pit.area
+
+
 def test_two_areas_are_ordered_and_do_not_stand_on_each_other():
     a = _at(box(0, 0, 30, 14))
     b = _at(box(0, 14.5, 30, 17))  # a strip 0.5 m off: a lane along it would stand on the other area

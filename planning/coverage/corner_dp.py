@@ -167,7 +167,7 @@ def _finish(ev: RunEval, footprints: Footprints, static: Blocker, dug: Blocker, 
     run = ev.run
     ev.covered = run.covered(float(ev.u[0]), float(ev.u[-1]))
     if dump is not None and dump.active:
-        ev.dump = dump.check(ev.alpha, ev.u, run.v, run.yaw, run.direction, footprints, [static, dug])
+        ev.dump = dump.check(ev.alpha, ev.u, run.v, run.yaw, run.direction, footprints, [static, dug], ev.covered)
         if not ev.dump.feasible:
             ev.feasible, ev.reason = False, "dumping"
 
@@ -187,6 +187,7 @@ class Pattern:
     turns: int = 0
     n_poses: int = 0
     covered_m2: float = 0.0
+    overflow_m3: float = 0.0  # soil of its lanes beyond their last stands' dump room
     entry: tuple[float, float] = (0.0, 0.0)
     exit: tuple[float, float] = (0.0, 0.0)
     corner: int = -1
@@ -201,6 +202,7 @@ class Weights:
     turn_cost_m: float
     step: float  # pose spacing
     detour_factor: float = 1.0 + math.pi / 2
+    c_s: float = 0.0  # per m³ of a lane's soil beyond the dump room of its last stand
 
 
 def _lane_world(pt: tuple[float, float], alpha: float) -> tuple[float, float]:
@@ -261,9 +263,10 @@ def _assemble(cell, subroutine, alpha, runs: list[RunEval], flipped, corner: int
     p.turns = turns
     p.n_poses = sum(r.n for r in runs)
     p.covered_m2 = sum(r.covered for r in runs)
+    p.overflow_m3 = sum(r.dump.overflow_m3 for r in runs if r.dump is not None)
     p.entry = _lane_world(runs[0].start_lane(), alpha)
     p.exit = _lane_world(runs[-1].end_lane(), alpha)
-    p.cost = w.c_p * (path + turns * w.turn_cost_m) + w.c_n * p.n_poses - w.c_a * p.covered_m2
+    p.cost = w.c_p * (path + turns * w.turn_cost_m) + w.c_n * p.n_poses - w.c_a * p.covered_m2 + w.c_s * p.overflow_m3
     return p
 
 

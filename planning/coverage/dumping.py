@@ -35,6 +35,8 @@ class DumpResult:
     feasible: bool
     extended_m: float = 0.0
     point: tuple[float, float] | None = None  # lane frame
+    room_m2: float = 0.0  # dump area inside the dump zones of the reaching stand
+    overflow_m3: float = 0.0  # the lane's soil beyond that room (soil_room.py's estimate; 0 without a cut depth)
 
 
 class DumpReach:
@@ -46,6 +48,8 @@ class DumpReach:
         self.machine = machine
         self.last_stands = last_stands
         self.min_area = min_area
+        self.cut_depth = 0.0  # mean design cut (m): a lane's soil is its covered area times it
+        self.room_height = 1.5  # m of soil the dump takes inside the zones
         self.zones = [z for z in machine.zones if z.dump]
         self.reach = max((z.r_max for z in self.zones), default=0.0)
         self.dump = None if dump is None or dump.is_empty else dump
@@ -66,9 +70,9 @@ class DumpReach:
             self._rot[key] = g
         return g
 
-    def first_reaching(self, alpha: float, u: np.ndarray, v: float, yaw: float) -> tuple[int, tuple[float, float]] | None:
+    def first_reaching(self, alpha: float, u: np.ndarray, v: float, yaw: float) -> tuple[int, tuple[float, float], float] | None:
         """Index of the first pose (in the given order) whose dump zones cover at least
-        ``min_area`` of the dump area (a sliver takes no pile), and a point of it there."""
+        ``min_area`` of the dump area (a sliver takes no pile), a point of it there and that area."""
         if len(u) == 0 or not self.zones:
             return None
         g = self._frame(alpha)
@@ -80,7 +84,7 @@ class DumpReach:
             if not hits or sum(h.area for h in hits) < self.min_area:
                 continue
             rp = max(hits, key=lambda h: h.area).representative_point()
-            return int(i), (float(rp.x), float(rp.y))
+            return int(i), (float(rp.x), float(rp.y)), float(sum(h.area for h in hits))
         return None
 
     def check(
@@ -92,12 +96,14 @@ class DumpReach:
         direction: int,
         footprints: Footprints,
         blockers: list[Blocker],
+        covered_m2: float = 0.0,
     ) -> DumpResult:
-        """Dump reach of a lane's last stands (driving order), extending the lane where needed."""
+        """Dump reach of a lane's last stands (driving order), extending the lane where
+        needed; ``covered_m2``: the lane's dug area, for the soil beyond the dump room."""
         tail = u if self.last_stands <= 0 else u[-self.last_stands :]
         hit = self.first_reaching(alpha, tail[::-1], v, yaw)  # the latest stand that reaches
         if hit is not None:
-            return DumpResult(True, 0.0, hit[1])
+            return self._result(0.0, hit, covered_m2)
         if len(u) == 0 or self.max_extension <= 0:
             return DumpResult(False)
         k = np.arange(1, int(math.floor(self.max_extension / self.step + 1e-9)) + 1)
@@ -113,7 +119,11 @@ class DumpReach:
         hit = self.first_reaching(alpha, cand[:free], v, yaw)
         if hit is None:
             return DumpResult(False)
-        return DumpResult(True, float(ext[hit[0]]), hit[1])
+        return self._result(float(ext[hit[0]]), hit, covered_m2)
+
+    def _result(self, extended: float, hit: tuple[int, tuple[float, float], float], covered_m2: float) -> DumpResult:
+        over = max(0.0, covered_m2 * self.cut_depth - hit[2] * self.room_height)
+        return DumpResult(True, extended, hit[1], hit[2], over)
 
 
 __all__ = ["DumpReach", "DumpResult"]

@@ -45,7 +45,13 @@ def _shift(g: BaseGeometry | None, dx: float, dy: float) -> BaseGeometry | None:
 
 
 def local_site(
-    dig: BaseGeometry, machine: MachineProfile, config: PlannerConfig, obstacles: BaseGeometry | None, dump: BaseGeometry | None, no_drive: BaseGeometry | None
+    dig: BaseGeometry,
+    machine: MachineProfile,
+    config: PlannerConfig,
+    obstacles: BaseGeometry | None,
+    dump: BaseGeometry | None,
+    no_drive: BaseGeometry | None,
+    cut_depth_m: float | None = None,
 ) -> LocalSite:
     """The site in the local frame; PlanningInfeasible if nothing is left to dig."""
     if dig is None or dig.is_empty:
@@ -68,6 +74,8 @@ def local_site(
         if dump_l is not None
         else None
     )
+    if dumpr is not None:
+        dumpr.cut_depth, dumpr.room_height = cut_depth_m or 0.0, config.dump_room_height_m
     return LocalSite(ox, oy, dig_l, areas, static_parts, static, dumpr)
 
 

@@ -45,7 +45,7 @@ def angle_diff(a: float, b: float) -> float:
 def weights_of(machine: MachineProfile, cfg: PlannerConfig) -> Weights:
     """The corner DP's cost weights (eq. 2-3) for a machine and planner configuration."""
     turn = cfg.turn_cost_m if cfg.turn_cost_m is not None else machine.turn_cost_m
-    return Weights(c_p=cfg.c_p, c_n=cfg.c_n, c_a=cfg.c_a, turn_cost_m=turn, step=pose_spacing(machine), detour_factor=cfg.detour_factor)
+    return Weights(c_p=cfg.c_p, c_n=cfg.c_n, c_a=cfg.c_a, turn_cost_m=turn, step=pose_spacing(machine), detour_factor=cfg.detour_factor, c_s=cfg.c_soil)
 
 
 @dataclass(frozen=True)
@@ -70,8 +70,9 @@ class CoverageObjective:
         turns = sum(p.turns for p in dp.patterns) + dp.transition_turns
         n = sum(p.n_poses for p in dp.patterns)
         cov = sum(p.covered_m2 for p in dp.patterns)
+        over = sum(p.overflow_m3 for p in dp.patterns)
         dax = angle_diff(theta, phi)
-        J = self.c_ax * dax + w.c_p * (path + turns * w.turn_cost_m) + w.c_n * n - w.c_a * cov
+        J = self.c_ax * dax + w.c_p * (path + turns * w.turn_cost_m) + w.c_n * n - w.c_a * cov + w.c_s * over
         return {
             "J": J,
             "axis_deviation_rad": dax,
@@ -79,5 +80,6 @@ class CoverageObjective:
             "turns": float(turns),
             "n_workspaces": float(n),
             "covered_area_m2": cov,
+            "soil_overflow_m3": over,
             "area_m2": area_m2,
         }

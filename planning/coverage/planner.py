@@ -76,7 +76,7 @@ def plan_areas(
     """
     t0 = time.perf_counter()
     objective = objective if objective is not None else CoverageObjective.of(machine, config)
-    site = local_site(dig, machine, config, obstacles, dump, no_drive)
+    site = local_site(dig, machine, config, obstacles, dump, no_drive, cut_depth_m)
     plans = plan_each_area(site, machine, config, objective)
     stands: list = [stands_of(tp) if tp is not None else [] for tp in plans]
     planned = [i for i, tp in enumerate(plans) if tp is not None]

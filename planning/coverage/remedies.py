@@ -116,7 +116,7 @@ def with_stands(ctx: AreaContext, ev: RunEval, u: np.ndarray, dug_before: Blocke
     out = RunEval(run=ev.run, alpha=ev.alpha, u=u)
     out.covered = ev.run.covered(float(u[0]), float(u[-1]))
     if ctx.dump is not None and ctx.dump.active:
-        out.dump = ctx.dump.check(ev.alpha, u, ev.run.v, ev.run.yaw, ev.run.direction, ctx.footprints, [ctx.static, dug_before])
+        out.dump = ctx.dump.check(ev.alpha, u, ev.run.v, ev.run.yaw, ev.run.direction, ctx.footprints, [ctx.static, dug_before], out.covered)
         if not out.dump.feasible:
             out.feasible, out.reason = False, "dumping"
     return out
