@@ -149,8 +149,8 @@ def test_strict_coverage_of_simple_shapes(shape):
 def test_dumping_out_of_reach_is_infeasible_with_its_reason():
     pit = _at(box(0, 0, 15.6, 11.5))
     far_dump = _at(box(60, 0, 70, 10))
-    with pytest.raises(PlanningInfeasible) as err:
-        plan_areas(pit, M, PlannerConfig(), dump=far_dump, crs=UTM)
+    with pytest.raises(PlanningInfeasible) as err:  # one θ is enough (CI time): no lane reaches
+        plan_areas(pit, M, PlannerConfig(optimize_orientation=False), dump=far_dump, crs=UTM)
     e = err.value
     assert e.constraint == "dumping" and e.area_id == 0 and e.lane_id is not None
     assert "dump" in str(e) and "lane" in str(e)
