@@ -5,14 +5,16 @@ The machine digs ahead and retreats, so its soil flows along the lane behind it
 (on ground later stands dig, planning.local's temporary soil) and reaches the dump
 only from the lane's *last* stands: one of the last ``dump_last_stands`` stands in
 driving order (``PlannerConfig.dump_last_stands``, 1 = the paper's rule; 0 = any
-stand, which lets a lane start at the dump and carry its soil away from it) must have
-dump zones (``dump=True`` in the machine profile: front and back sides) covering at
-least ``PlannerConfig.dump_min_area_m2`` of the dump area. If none does, the lane is extended past its last pose, in its
-driving direction and in steps of a quarter pose spacing up to
-``max_lane_extension_m``, as long as the footprint stays clear; the first extended
-stand that reaches a dump area fixes ``Lane.extended_m`` and ``Lane.dump_point``.
-Otherwise the lane - and with it the candidate (start corner, orientation) - is
-infeasible.
+stand, which lets a lane start at the dump and carry its soil away from it) must
+have dump zones (``dump=True`` in the machine profile: front and back sides)
+covering at least ``PlannerConfig.dump_min_area_m2`` of the dump area. If none
+does, the lane is extended past its last pose, in its driving direction and in
+steps of a quarter pose spacing up to ``max_lane_extension_m``, as long as the
+footprint stays clear; the first extended stand that reaches a dump area fixes
+``Lane.extended_m`` and ``Lane.dump_point``. Otherwise the lane - and with it the
+candidate (start corner, orientation) - is infeasible. With a cut depth known the
+result also carries the lane's soil beyond the dump room there (``overflow_m3``,
+the optional eq. 3 term ``c_soil``; :mod:`planning.coverage.soil_room`).
 """
 
 from __future__ import annotations
@@ -43,13 +45,21 @@ class DumpReach:
     """Tests whether lane-frame poses reach a permanent dump area with a dump zone."""
 
     def __init__(
-        self, machine: MachineProfile, dump: BaseGeometry | None, max_extension: float, step: float, last_stands: int = 1, min_area: float = 0.0
+        self,
+        machine: MachineProfile,
+        dump: BaseGeometry | None,
+        max_extension: float,
+        step: float,
+        last_stands: int = 1,
+        min_area: float = 0.0,
+        cut_depth: float = 0.0,
+        room_height: float = 1.5,
     ) -> None:
         self.machine = machine
         self.last_stands = last_stands
         self.min_area = min_area
-        self.cut_depth = 0.0  # mean design cut (m): a lane's soil is its covered area times it
-        self.room_height = 1.5  # m of soil the dump takes inside the zones
+        self.cut_depth = cut_depth  # mean design cut (m): a lane's soil is its covered area times it
+        self.room_height = room_height  # m of soil the dump takes inside the zones
         self.zones = [z for z in machine.zones if z.dump]
         self.reach = max((z.r_max for z in self.zones), default=0.0)
         self.dump = None if dump is None or dump.is_empty else dump

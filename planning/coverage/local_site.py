@@ -69,13 +69,12 @@ def local_site(
     # No union of the parts: a surveyed site's no-drive ground is thousands of specks;
     # the Blocker takes the parts one by one (STRtree).
     static = Blocker(shapely.GeometryCollection(static_parts) if static_parts else None)
-    dumpr = (
-        DumpReach(machine, dump_l, config.max_lane_extension_m, pose_spacing(machine) / 4, config.dump_last_stands, config.dump_min_area_m2)
-        if dump_l is not None
-        else None
-    )
-    if dumpr is not None:
-        dumpr.cut_depth, dumpr.room_height = cut_depth_m or 0.0, config.dump_room_height_m
+    dumpr = None
+    if dump_l is not None:
+        c = config
+        dumpr = DumpReach(
+            machine, dump_l, c.max_lane_extension_m, pose_spacing(machine) / 4, c.dump_last_stands, c.dump_min_area_m2, cut_depth_m or 0.0, c.dump_room_height_m
+        )
     return LocalSite(ox, oy, dig_l, areas, static_parts, static, dumpr)
 
 
