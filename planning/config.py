@@ -78,6 +78,20 @@ class PlannerConfig(BaseModel):
 
     # Dumping constraint (§III-B6)
     max_lane_extension_m: float = Field(15.0, ge=0)  # how far a lane may be extended to reach a permanent dump
+    # Which stands must reach the dump: one of the lane's last N in driving order. The soil
+    # flows behind the retreating machine, so only the last stands can put it on the dump
+    # before the lane is left (1: the paper's rule); 0 = any stand of the lane.
+    dump_last_stands: int = Field(1, ge=0)
+    # ... with at least this much of the dump area inside its dump zones: a zone that only
+    # grazes the dump holds no pile (a bucket's pile with its repose slopes is about 2 m²).
+    dump_min_area_m2: float = Field(2.0, ge=0)
+    # Height of soil the dump takes within the dump zones of a lane's last stand, for the
+    # lane-soil check (planning/coverage/soil_room.py): the local planner's max_pile_height.
+    dump_room_height_m: float = Field(1.5, gt=0)
+    # eq. 3 plus this per m³ of a lane's soil beyond the dump room of its last stand (its
+    # covered area times the mean cut depth; plan_site knows the depth): layouts whose
+    # lanes end where the dump has room win (m per m³). 0 = off.
+    c_soil: float = Field(0.0, ge=0)
     drive_on_dump: bool = False  # may base poses stand on permanent dump areas (spoil heaps grow there)?
 
     # Areas from the raster

@@ -149,8 +149,8 @@ def test_strict_coverage_of_simple_shapes(shape):
 def test_dumping_out_of_reach_is_infeasible_with_its_reason():
     pit = _at(box(0, 0, 15.6, 11.5))
     far_dump = _at(box(60, 0, 70, 10))
-    with pytest.raises(PlanningInfeasible) as err:
-        plan_areas(pit, M, PlannerConfig(), dump=far_dump, crs=UTM)
+    with pytest.raises(PlanningInfeasible) as err:  # one θ is enough (CI time): no lane reaches
+        plan_areas(pit, M, PlannerConfig(optimize_orientation=False), dump=far_dump, crs=UTM)
     e = err.value
     assert e.constraint == "dumping" and e.area_id == 0 and e.lane_id is not None
     assert "dump" in str(e) and "lane" in str(e)
@@ -172,6 +172,59 @@ def test_lane_extended_to_reach_a_dump():
         assert not footprint_polygon(M, ln.end[0], ln.end[1], last.yaw).intersects(dump)
     with pytest.raises(PlanningInfeasible):
         plan_areas(pit, M, PlannerConfig(optimize_orientation=False, max_lane_extension_m=0.0), dump=dump, crs=UTM)
+
+
+def test_lane_ends_at_the_dump_its_soil_flows_to():
+    """§III-B6: the lane's soil reaches the permanent dump before the machine leaves the
+    lane, so the lane's LAST stand reaches it. The machine digs ahead and retreats (its
+    soil flows behind it): the lane is driven towards the dump, facing away from it."""
+    from planning.workspace import zone_polygon
+
+    pit = _at(box(0, 0, 15.6, 11.5))
+    dump = _at(box(19.0, 0, 29.0, 11.5))  # the sample's "Deponie Ost": 3.4 m beyond the east end
+    cfg = PlannerConfig(optimize_orientation=False)
+    plan = plan_areas(pit, M, cfg, dump=dump, crs=UTM)
+    dump_zones = [z for z in M.zones if z.dump]
+    for ln in plan.lanes:
+        poses = [plan.base_poses[i] for i in ln.pose_ids]
+        last = poses[-1]
+        assert any(zone_polygon(z, last.x, last.y, last.yaw).intersects(dump) for z in dump_zones), ln.id
+        if len(poses) > 1:  # driven east (towards the dump), facing west
+            assert poses[-1].x > poses[0].x and math.cos(last.yaw) < -0.9, ln.id
+    # the lane-soil check: the soil is the pit's cut the lane's patches hold (depth 1 m), the
+    # room the dump zones' sector area (analytic) where the dump covers them all
+    from planning.coverage.soil_room import lane_soil, soil_room_warnings
+
+    everywhere = box(X0 - 100, Y0 - 100, X0 + 100, Y0 + 100)
+    sectors = sum(0.5 * (z.r_max**2 - z.r_min**2) * (z.angle_max - z.angle_min) for z in dump_zones)
+    soil = lane_soil(plan, everywhere, 1.0, 1.5)
+    assert soil and all(s.room_m3 == pytest.approx(1.5 * sectors, rel=0.01) for s in soil)
+    total = sum(s.soil_m3 for s in soil)
+    assert 0.8 * pit.area <= total <= pit.area * 1.0001  # patches are disjoint parts of the pit
+    # the real dump, 3.4 m off: part of the zones only, far less than the pit's 179 m3
+    warn = soil_room_warnings(plan, dump, 1.0, 1.5)
+    assert warn and all(s.room_m3 < 1.5 * sectors / 2 for s in lane_soil(plan, dump, 1.0, 1.5))
+    # the old rule (any stand, a zone touching the dump): the first stand at the dump end, whose
+    # front-side zones graze the dump, is enough, and the lane carries its soil away from it
+    old_rule = PlannerConfig(optimize_orientation=False, dump_last_stands=0, dump_min_area_m2=0.0)
+    old = plan_areas(pit, M, old_rule, dump=dump, crs=UTM)
+    assert any(old.base_poses[ln.pose_ids[0]].x > old.base_poses[ln.pose_ids[-1]].x for ln in old.lanes if len(ln.pose_ids) > 1)
+
+
+def test_soil_weight_ends_the_lane_at_the_dump_with_room():
+    """c_soil (eq. 3 plus the lane's soil beyond its last stand's dump room): of two dumps
+    the last stand can reach, the lane ends at the one that holds more of its soil."""
+    pit = _at(box(0, 0, 15.6, 5))  # one lane, 78 m3 at 1 m
+    small = _at(box(21.0, 1.0, 23.0, 4.0))  # 6 m2 east
+    large = _at(box(-16.0, -6.0, -6.0, 11.0))  # 170 m2 west
+    dumps = unary_union([small, large])
+    plan = plan_areas(pit, M, PlannerConfig(c_soil=5.0), dump=dumps, crs=UTM, cut_depth_m=1.0)
+    (ln,) = [ln for ln in plan.lanes if len(ln.pose_ids) > 1]
+    first, last = plan.base_poses[ln.pose_ids[0]], plan.base_poses[ln.pose_ids[-1]]
+    assert last.x < first.x  # driven west, towards the large dump
+    assert large.buffer(0.01).contains(Point(ln.dump_point))
+    # the overflow is eq. 3's term: the lane's soil less the room (1.5 m over the dump in reach)
+    assert plan.areas[0].cost["soil_overflow_m3"] < 0.6 * pit.area
 
 
 def test_two_areas_are_ordered_and_do_not_stand_on_each_other():

@@ -45,7 +45,13 @@ def _shift(g: BaseGeometry | None, dx: float, dy: float) -> BaseGeometry | None:
 
 
 def local_site(
-    dig: BaseGeometry, machine: MachineProfile, config: PlannerConfig, obstacles: BaseGeometry | None, dump: BaseGeometry | None, no_drive: BaseGeometry | None
+    dig: BaseGeometry,
+    machine: MachineProfile,
+    config: PlannerConfig,
+    obstacles: BaseGeometry | None,
+    dump: BaseGeometry | None,
+    no_drive: BaseGeometry | None,
+    cut_depth_m: float | None = None,
 ) -> LocalSite:
     """The site in the local frame; PlanningInfeasible if nothing is left to dig."""
     if dig is None or dig.is_empty:
@@ -63,7 +69,12 @@ def local_site(
     # No union of the parts: a surveyed site's no-drive ground is thousands of specks;
     # the Blocker takes the parts one by one (STRtree).
     static = Blocker(shapely.GeometryCollection(static_parts) if static_parts else None)
-    dumpr = DumpReach(machine, dump_l, config.max_lane_extension_m, pose_spacing(machine) / 4) if dump_l is not None else None
+    dumpr = None
+    if dump_l is not None:
+        c = config
+        dumpr = DumpReach(
+            machine, dump_l, c.max_lane_extension_m, pose_spacing(machine) / 4, c.dump_last_stands, c.dump_min_area_m2, cut_depth_m or 0.0, c.dump_room_height_m
+        )
     return LocalSite(ox, oy, dig_l, areas, static_parts, static, dumpr)
 
 
