@@ -109,10 +109,16 @@ class WorldConfig(BaseModel):
     pole_radius: float = 0.1
     pole_height: float = 5.0
     blocks: list[BlockConfig] = list(DEFAULT_BLOCKS)
-    # Design areas (the sample design.kml): dig 15.6 x 11.5 m (the paper's pit), dump beside it.
+    # Design areas (the sample design.kml): dig 15.6 x 11.5 m (the paper's pit), dump east of it.
     design_dig: Rect = Rect(xmin=-2.0, ymin=-21.5, xmax=13.6, ymax=-10.0)
     design_dig_depth: float = 1.0
-    design_dump: Rect = Rect(xmin=17.0, ymin=-21.5, xmax=27.0, ymax=-10.0)
+    # Dump placed as a survey engineer would, from the default machine profile: the lane's last
+    # stand digs the pit's east end with its front zone (r_min 4.5 m), so it stands at x >= 18.1
+    # and its footprint with margin (5.0 / 2 + 0.3 m) ends at 20.9; xmin 21.5 leaves it 0.6 m of
+    # standing room, and its back dump zones (3.5-7.5 m) still reach x 21.5-25. Room:
+    # 9.5 x 17 m x 1.5 m pile height = 242 m3 against the 179 m3 cut (+35 %). Flat ground
+    # (flat_area) ends at x 31; the fence (y -24, x <= 16) stays west of it.
+    design_dump: Rect = Rect(xmin=21.5, ymin=-24.0, xmax=31.0, ymax=-7.0)
     design_neutral: Rect = Rect(xmin=-13.0, ymin=-22.0, xmax=-6.5, ymax=-13.0)
     design_nogo_margin_m: float = 1.0  # no-go = existing pit rim + margin
     survey_mark: tuple[float, float] = (-8.0, -6.0)
