@@ -90,17 +90,8 @@ def test_plan_covers_the_dig_area_and_keeps_clear_of_the_fence(site: Path, truth
         yaw_enu = math.radians(90.0 - p["heading_true_deg"])  # true heading (from north, clockwise) -> ENU yaw
         zones.append(dig_zone_polygon(machine, e, n, yaw_enu))
         feet.append(footprint_polygon(machine, e, n, yaw_enu, margin=False))
-    reached = unary_union(zones)
-    covered = reached.intersection(dig).area / dig.area
-    # The lane ends at the permanent dump (its last stand must reach it, §III-B6), which lies
-    # 3.4 m beyond the pit's east end: closer than the footprint's half length with margin plus
-    # the front zone's r_min, so without standing on the dump no stand reaches the centre of
-    # the pit's last metres there. Everything farther from the dump is covered.
-    dump = truth.world.features["design"]["dump"]
-    front = min((z for z in machine.zones if z.dig), key=lambda z: abs(z.angle_min + z.angle_max))
-    near_dump = dump.buffer(machine.footprint.length / 2 + machine.footprint.margin + front.r_min + 0.5)
-    assert dig.difference(reached).difference(near_dump).area <= 0.01 * dig.area
-    assert covered >= 0.85, covered
+    covered = unary_union(zones).intersection(dig).area / dig.area
+    assert covered >= 0.99, covered
     assert all(not f.intersects(fence) for f in feet)
     # Each pose stands on surveyed ground of the site, inside the simulated world.
     xmin, ymin, xmax, ymax = truth.world.features["bounds"]
