@@ -43,14 +43,23 @@ def _wrap(a: float) -> float:
 
 
 def _ground_max(state: SoilState, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
-    """Highest known ground within ``radius`` of each point (NaN where none is known)."""
-    out = np.full(x.shape, np.nan)
-    for i, (xi, yi) in enumerate(zip(x, y)):
-        rs, cs = state.window(xi - radius, yi - radius, xi + radius, yi + radius)
-        h = state.elevation[rs, cs]
-        if h.size and np.isfinite(h).any():
-            out[i] = np.nanmax(h)
-    return out
+    """Highest known ground within ``radius`` of each point (NaN where none is known).
+
+    The box of each point is :meth:`SoilState.window`'s; all boxes are gathered at once
+    (one padded index block, cells beyond a box's own extent masked), not one window each.
+    """
+    rows, cols = state.grid.shape
+    r0, c0 = state.grid.rowcol(x - radius, y + radius)
+    r1, c1 = state.grid.rowcol(x + radius, y - radius)
+    r0, r1 = np.clip(r0, 0, rows), np.clip(r1 + 1, 0, rows)
+    c0, c1 = np.clip(c0, 0, cols), np.clip(c1 + 1, 0, cols)
+    nr, nc = max(int(np.max(r1 - r0, initial=0)), 1), max(int(np.max(c1 - c0, initial=0)), 1)
+    rr = r0[:, None, None] + np.arange(nr)[None, :, None]
+    cc = c0[:, None, None] + np.arange(nc)[None, None, :]
+    inside = (rr < r1[:, None, None]) & (cc < c1[:, None, None])
+    h = state.elevation[np.minimum(rr, rows - 1), np.minimum(cc, cols - 1)]
+    h = np.where(inside & np.isfinite(h), h, -np.inf).reshape(len(x), -1).max(axis=1)
+    return np.where(np.isfinite(h), h, np.nan)
 
 
 def air_motion(

@@ -19,12 +19,13 @@ from functools import lru_cache
 
 import numpy as np
 from scipy.optimize import minimize
-from scipy.stats import norm
+from scipy.special import ndtr
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
 from threadpoolctl import ThreadpoolController
 
+from planning.digging.gp import GrowingPosterior
 from planning.digging.objective import ScoopObjective
 
 
@@ -35,6 +36,7 @@ class SearchResult:
     volume_m3: float
     evaluations: int
     samples: np.ndarray  # (n, 3): r, theta, volume of every call in order
+    length_scale: tuple[float, float] | None = None  # the GP kernel's last (r, theta) length scales, unit sector
 
 
 def _in_sector(r, t, b) -> np.ndarray:
@@ -110,22 +112,42 @@ N_CANDIDATES = 512  # uniform EI candidates; a quarter as many near the incumben
 
 
 def bayesian_search(
-    obj: ScoopObjective, rng: np.random.Generator, n_init: int = 20, n_iter: int = 10, noise: float = 0.25, n_candidates: int = N_CANDIDATES
+    obj: ScoopObjective,
+    rng: np.random.Generator,
+    n_init: int = 20,
+    n_iter: int = 10,
+    noise: float = 0.25,
+    n_candidates: int = N_CANDIDATES,
+    length_scale: tuple[float, float] | None = None,
 ) -> SearchResult:
-    """Eq. 7 by GP + expected improvement: ``n_init + n_iter`` objective calls."""
+    """Eq. 7 by GP + expected improvement: ``n_init + n_iter`` objective calls.
+
+    ``length_scale``: the kernel's length scales to start the hyperparameter fit from (the
+    last search's in the same zone: the ground changes by one scoop between them, so the
+    fit starts near its optimum); default (0.2, 0.2) of the unit sector."""
     # 30x30 matrices: BLAS threads only add contention.
     with _blas().limit(limits=1):
-        return _bayesian_search(obj, rng, n_init, n_iter, noise, n_candidates)
+        return _bayesian_search(obj, rng, n_init, n_iter, noise, n_candidates, length_scale)
 
 
-def _bayesian_search(obj, rng, n_init, n_iter, noise, n_candidates) -> SearchResult:
+def _fit_kernel(kernel, X: np.ndarray, y: np.ndarray):
+    gp = GaussianProcessRegressor(kernel=kernel, normalize_y=True, optimizer=_lbfgs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        gp.fit(X, y)
+    return gp.kernel_
+
+
+def _bayesian_search(obj, rng, n_init, n_iter, noise, n_candidates, length_scale) -> SearchResult:
     b = obj.bounds()
     X = cartesian_sampler(b, n_init, noise, rng)
     y = obj.many(X[:, 0], X[:, 1])
     # normalize_y scales the volumes to unit variance, so the signal variance is fixed at 1 and
     # a small fixed nugget absorbs the kinks (bucket full, zone edges) of the deterministic
     # objective: only the two length scales are fitted, which keeps the fits cheap.
-    kernel = ConstantKernel(1.0, "fixed") * Matern(length_scale=[0.2, 0.2], length_scale_bounds=(0.02, 3.0), nu=2.5) + WhiteKernel(NUGGET, "fixed")
+    ls = [0.2, 0.2] if length_scale is None else [float(v) for v in length_scale]
+    kernel = ConstantKernel(1.0, "fixed") * Matern(length_scale=ls, length_scale_bounds=(0.02, 3.0), nu=2.5) + WhiteKernel(NUGGET, "fixed")
+    post = None
     for it in range(n_iter):
         if np.ptp(y) <= 1e-12:
             # A flat response (nothing to dig, or the bucket fills everywhere): nothing to model;
@@ -135,26 +157,30 @@ def _bayesian_search(obj, rng, n_init, n_iter, noise, n_candidates) -> SearchRes
             nxt = cand[int(np.argmax(d))]
         else:
             # Hyperparameters are fitted on the first model and once more halfway; in
-            # between the kernel is kept (a refit costs ~10x a fixed-kernel fit).
-            fit_hyper = it in REFIT or kernel is None
-            gp = GaussianProcessRegressor(kernel=kernel, normalize_y=True, optimizer=_lbfgs if fit_hyper else None)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", ConvergenceWarning)
-                gp.fit(_unit(X, b), y)
-            kernel = gp.kernel_
+            # between the kernel is kept and each call only grows the posterior's factor.
+            if it in REFIT:
+                kernel = _fit_kernel(kernel, _unit(X, b), y)
+                post = None
+            if post is None:
+                post = GrowingPosterior(kernel, _unit(X, b), y)
             ib = int(np.argmax(y))
             cand = _candidates(rng, n_candidates, _unit(X[ib], b))
-            mu, sd = gp.predict(cand, return_std=True)
+            mu, sd = post.predict(cand)
             best = y.max()
             xi = 0.01 * max(np.ptp(y), 1e-9)
             z = (mu - best - xi) / np.maximum(sd, 1e-12)
-            ei = (mu - best - xi) * norm.cdf(z) + sd * norm.pdf(z)
+            # the standard normal's cdf and pdf (scipy.stats.norm's, without its per-call argument checks)
+            ei = (mu - best - xi) * ndtr(z) + sd * np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
             nxt = cand[int(np.argmax(ei))]
         p = b[:, 0] + nxt * (b[:, 1] - b[:, 0])
+        v = obj(float(p[0]), float(p[1]))
+        if post is not None:
+            post.add(nxt, v)
         X = np.vstack([X, p])
-        y = np.append(y, obj(float(p[0]), float(p[1])))
+        y = np.append(y, v)
     i = int(np.argmax(y))
-    return SearchResult(float(X[i, 0]), float(X[i, 1]), float(y[i]), len(y), np.column_stack([X, y]))
+    ls_out = tuple(float(v) for v in np.atleast_1d(kernel.k1.k2.length_scale))
+    return SearchResult(float(X[i, 0]), float(X[i, 1]), float(y[i]), len(y), np.column_stack([X, y]), ls_out)
 
 
 def grid_search(obj: ScoopObjective, n_r: int, n_theta: int, centred: bool = True) -> SearchResult:

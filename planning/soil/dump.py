@@ -66,7 +66,14 @@ def relax_repose(
     tolerance: float,
     max_iter: int,
 ) -> float:
-    """Relax ``h`` (and ``loose``) in place; returns the volume moved (m3)."""
+    """Relax ``h`` (and ``loose``) in place; returns the volume moved (m3).
+
+    Each sweep, every cell steeper than the repose slope toward some of its 4-neighbours
+    sheds half its largest excess (at most its loose soil), split over those neighbours in
+    proportion to their excess (the thermal-erosion rule of Musgrave et al. 1989): a single
+    steep pair is levelled to the slope in one sweep, twice what a fixed quarter per edge
+    moves, so a pile settles in about half the sweeps.
+    """
     limit = resolution * math.tan(math.radians(repose_deg))
     area = resolution * resolution
     moved = 0.0
@@ -76,38 +83,44 @@ def relax_repose(
     r0, r1, c0, c1 = 0, h.shape[0], 0, h.shape[1]
     for _ in range(max_iter):
         hh, ll = h[r0:r1, c0:c1], loose[r0:r1, c0:c1]
-        net = np.zeros_like(hh)
-        worst = 0.0
-        step = 0.0
-        for axis in (0, 1):
-            a = hh[:-1, :] if axis == 0 else hh[:, :-1]
-            b = hh[1:, :] if axis == 0 else hh[:, 1:]
-            la = ll[:-1, :] if axis == 0 else ll[:, :-1]
-            lb = ll[1:, :] if axis == 0 else ll[:, 1:]
-            with np.errstate(invalid="ignore"):
-                d = a - b
-                ex = np.abs(d) - limit
-            ex = np.where(np.isfinite(ex) & (ex > 0), ex, 0.0)
-            # A quarter of the excess per edge: a cell drains to at most four neighbours
-            # in one sweep, so it never drops below the cells it feeds. Only loose soil
-            # leaves a cell, at most a quarter of it per edge.
-            q = np.where(d > 0, np.minimum(0.25 * ex, 0.25 * la), -np.minimum(0.25 * ex, 0.25 * lb))
-            # Converged when no edge has both excess and loose soil to shed beyond the tolerance
-            # (a thin loose film on a steep in-situ wall may stay: it is not a pile).
-            src = np.where(d > 0, la, lb)
-            worst = max(worst, float(np.max(np.minimum(ex, src), initial=0.0)))
-            if axis == 0:
-                net[:-1, :] -= q
-                net[1:, :] += q
-            else:
-                net[:, :-1] -= q
-                net[:, 1:] += q
-            step += float(np.abs(q).sum()) * area
-        if worst <= tolerance:
+        with np.errstate(invalid="ignore"):
+            d0 = hh[:-1, :] - hh[1:, :]  # row i above row i+1
+            d1 = hh[:, :-1] - hh[:, 1:]
+        e0 = np.abs(d0) - limit
+        e1 = np.abs(d1) - limit
+        e0 = np.where(e0 > 0, e0, 0.0)  # NaN (no elevation) compares False: no flux
+        e1 = np.where(e1 > 0, e1, 0.0)
+        # excess of each cell toward each neighbour it stands above
+        down0 = np.where(d0 > 0, e0, 0.0)  # cell (i, j) -> (i+1, j)
+        up0 = e0 - down0  # cell (i+1, j) -> (i, j)
+        down1 = np.where(d1 > 0, e1, 0.0)  # cell (i, j) -> (i, j+1)
+        up1 = e1 - down1  # cell (i, j+1) -> (i, j)
+        tot = np.zeros_like(hh)
+        top = np.zeros_like(hh)
+        tot[:-1, :] += down0
+        tot[1:, :] += up0
+        tot[:, :-1] += down1
+        tot[:, 1:] += up1
+        np.maximum(top[:-1, :], down0, out=top[:-1, :])
+        np.maximum(top[1:, :], up0, out=top[1:, :])
+        np.maximum(top[:, :-1], down1, out=top[:, :-1])
+        np.maximum(top[:, 1:], up1, out=top[:, 1:])
+        # Converged when no cell has both excess and loose soil to shed beyond the tolerance
+        # (a thin loose film on a steep in-situ wall may stay: it is not a pile).
+        if float(np.max(np.minimum(top, ll), initial=0.0)) <= tolerance:
             break
+        out = np.minimum(0.5 * top, ll)
+        share = np.divide(out, tot, out=np.zeros_like(tot), where=tot > 0)
+        q0 = down0 * share[:-1, :] - up0 * share[1:, :]  # flux (i, j) -> (i+1, j)
+        q1 = down1 * share[:, :-1] - up1 * share[:, 1:]  # flux (i, j) -> (i, j+1)
+        net = np.zeros_like(hh)
+        net[:-1, :] -= q0
+        net[1:, :] += q0
+        net[:, :-1] -= q1
+        net[:, 1:] += q1
         hh += net
         ll += net
-        moved += step
+        moved += float(out.sum()) * area
         np.maximum(ll, 0.0, out=ll)  # rounding only: outflow never exceeds the loose soil
         rows = np.flatnonzero(net.any(axis=1))
         if not len(rows):
