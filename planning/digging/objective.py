@@ -44,11 +44,17 @@ class ScoopObjective:
         self.width, self.h_max, self.v_max = dp.bucket_width, dp.h_max, dp.v_max
         self.tan_pen = math.tan(dp.gamma_min)
         self.res = state.resolution
+        # The entry may lie up to the penetration length beyond the zone's outer arc (within
+        # the machine's reach): the edge then reaches h_max where the zone begins. Entering on
+        # the arc at most, the ring a penetration length wide inside it is only ever cut by
+        # the wedge (a cell 5 cm inside the arc loses 3 cm per scoop): after the bulk of a
+        # zone is out, scoop after scoop would skim that ring for crumbs.
+        self.r_entry = max(zone.r_max, min(zone.r_max + dp.h_max / self.tan_pen, machine.r_max))
         bx, by, yaw = self.pose
         # Window: the sector from the stop radius out, widened by the bucket's half-width.
         pad = 0.5 * self.width + 2 * self.res
         a = np.linspace(zone.angle_min, zone.angle_max, 33) + yaw
-        rr = np.array([max(self.r_stop - pad, 0.0), zone.r_max + pad])
+        rr = np.array([max(self.r_stop - pad, 0.0), self.r_entry + pad])
         xs = bx + np.outer(rr, np.cos(a)).ravel()
         ys = by + np.outer(rr, np.sin(a)).ravel()
         rs, cs = state.window(xs.min() - pad, ys.min() - pad, xs.max() + pad, ys.max() + pad)
@@ -75,8 +81,9 @@ class ScoopObjective:
 
     # -- geometry -------------------------------------------------------------------------
     def bounds(self) -> np.ndarray:
-        """``[[r_min, r_max], [theta_min, theta_max]]`` of the search (eq. 7's constraints)."""
-        return np.array([[self.zone.r_min, self.zone.r_max], [self.zone.angle_min, self.zone.angle_max]])
+        """``[[r_min, r_entry], [theta_min, theta_max]]`` of the search (eq. 7's constraints;
+        ``r_entry``: the zone's outer radius plus the penetration length, within the reach)."""
+        return np.array([[self.zone.r_min, self.r_entry], [self.zone.angle_min, self.zone.angle_max]])
 
     def sweep(self, r: float, theta: float) -> Sweep:
         """The drag of a scoop started at ``(r, theta)``, in the site CRS."""
