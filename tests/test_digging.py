@@ -261,3 +261,20 @@ def test_table1_values_come_from_the_machine_profile(tmp_path):
     s = scoop_at(st, POSE, "front", 7.0, 0.0, m)
     assert s.expected_volume_m3 == pytest.approx(prism(2.5, 0.8, 0.15, math.tan(0.5)), rel=0.02)
     assert np.all(s.waypoints[:-1, 2] >= H0 - 0.15 - 1e-9)
+
+
+def test_ring_at_the_zone_outer_arc_is_dug_full_depth(machine):
+    # Only a 0.4 m ring inside the front zone's outer arc is to dig (0.3 m = h_max deep). A
+    # scoop entering on the arc would reach it with the penetration wedge only (at most
+    # 0.4^2/2 * tan(gamma_min) = 0.044 m3 a metre of edge); entering a penetration length
+    # beyond the arc, the edge is h_max deep across the ring: its prism, 1.0 x 0.4 x 0.3 m.
+    st = flat(depth=0.0)
+    bx, by, yaw = POSE
+    X, Y = st.centers(slice(0, st.grid.shape[0]), slice(0, st.grid.shape[1]))
+    r = np.hypot(X - bx, Y - by)
+    z = machine.zone("front")
+    ring = (r > z.r_max - 0.4) & (r <= z.r_max)
+    st.target = np.where(ring, H0 - 0.3, H0)
+    s = plan_scoop(st, POSE, "front", machine, seed=3)
+    assert math.hypot(s.start[0] - bx, s.start[1] - by) > z.r_max
+    assert s.expected_volume_m3 == pytest.approx(1.0 * 0.4 * 0.3, rel=0.1)
