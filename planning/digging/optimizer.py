@@ -157,8 +157,9 @@ def _bayesian_search(obj, rng, n_init, n_iter, noise, n_candidates, length_scale
             nxt = cand[int(np.argmax(d))]
         else:
             # Hyperparameters are fitted on the first model (20 points) and kept: each later
-            # call only grows the posterior's factor. A second fit halfway cost a third of
-            # the search; without it no state of a 40-state digging-benchmark check got a worse scoop.
+            # call only grows the posterior's factor. A second fit halfway costs a third of
+            # the search; without it 1 of the digging benchmark's 220 states gets a worse
+            # scoop (0.46 instead of 0.79 m3), the mean error stays 0.002 m3.
             if it in REFIT:
                 kernel = _fit_kernel(kernel, _unit(X, b), y)
                 post = None
