@@ -125,7 +125,17 @@ def test_design_area_is_flat_open_and_paper_sized(world):
     obstacles = [world.features["pit"], world.features["wall"].footprint, world.features["fence"].line]
     obstacles += [p for p, _ in world.features["piles"]] + [Point(p).buffer(0.1) for p in world.features["poles"].xy]
     assert all(not big.intersects(o) for o in obstacles)
-    assert not d["dump"].intersects(dig) and d["dump"].distance(dig) < 5.0  # the dump area beside it
+    # The dump within reach of the pit, with standing room and room for the cut: a stand whose
+    # front zone digs the dig area's edge stands clear of it, its dump zones reach it, and it
+    # holds the cut at the planner's dump-room height with margin.
+    from planning.config import PlannerConfig
+    from sitemap.machine import MachineProfile
+
+    m = MachineProfile()
+    front = min((z for z in m.zones if z.dig), key=lambda z: abs(z.angle_min + z.angle_max))
+    gap = d["dump"].distance(dig)
+    assert m.footprint.length / 2 + m.footprint.margin + front.r_min < gap < front.r_min + max(z.r_max for z in m.zones if z.dump)
+    assert d["dump"].area * PlannerConfig().dump_room_height_m > 1.25 * dig.area * d["dig_depth"]
     assert world.features["fence"].line.distance(dig) < 5.0  # the fence runs along one side
 
 
