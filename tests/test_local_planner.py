@@ -144,6 +144,33 @@ def test_online_planner_loop_returns_scoop_dump_then_done(small_pit):
     assert a.kind == "done" or len(kinds) == 6
 
 
+def test_spill_check_charges_a_dump_only_for_what_it_adds(small_pit):
+    """A forbidden cell (under the next stand) at 0.9 mm, just inside the 1 mm budget, beside an
+    undercut 0.3 m column of loose soil: the column slides onto it whatever a dump does. A dump
+    3-4 m away, whose deposit cannot reach the cell, is accepted (the slide is not its spill);
+    a dump beside the cell is rejected, and the same far dump on clean ground is accepted."""
+    import math
+
+    grid, dig, plan, site, inputs, res, rep = small_pit
+    planner = LocalPlanner(site, inputs, M, seed=1)
+    h = site.elevation0.copy()
+    planner.begin_pose(0, h)
+    allowed = planner._allowed
+    lx, ly = site.X[0] - X0, site.Y[:, 0] - Y0
+    r, c = int(np.argmin(np.abs(ly + 0.5))), int(np.argmin(np.abs(lx - 3.5)))
+    while not allowed[r, c]:  # south to the first cell soil may land on
+        r += 1
+    f, n = (r - 1, c), (r, c)
+    assert not allowed[f] and not site.dig[f] and allowed[n]
+    h[f] += 0.9e-3
+    h[n] += 0.3
+    assert planner._trial_dump_ok(h, X0 - 0.3, Y0 - 3.0, -math.pi / 2, 0.5)
+    rs, cs, after, _ = planner._trial
+    assert after[f[0] - rs.start, f[1] - cs.start] - h[f] > 0.01  # the column did slide onto it
+    assert not planner._trial_dump_ok(h, X0 + 3.5, Y0 - 1.2, -math.pi / 2, 1.0)
+    assert planner._trial_dump_ok(site.elevation0.copy(), X0 - 0.3, Y0 - 3.0, -math.pi / 2, 0.5)
+
+
 def test_eq6_prefers_the_zone_by_the_permanent_dump_and_eq8_the_lowest_ground():
     n = 60
     yy, xx = np.mgrid[0:n, 0:n] * 0.1

@@ -43,6 +43,7 @@ class LocalPlannerConfig(BaseModel):
     # digger comes (the later it is dug, the fewer times the soil is handled). Project choice.
     temporary_cost_m: float = Field(20.0, ge=0)
     temporary_pose_cost_m: float = Field(2.0, ge=0)
+    settle_after_scoop: bool = True  # relax the loose soil around each dig (an undercut pile slides at once); simulation only
     rehandle: bool = True  # move soil from neutral ground on to a permanent dump once one is in reach
     rehandle_min_thickness: float = Field(0.05, ge=0)  # m of loose soil on neutral ground worth re-handling
     # Time estimate

@@ -14,12 +14,13 @@ from affine import Affine
 from planning.digging import air_motion
 from planning.local.dumping import DumpOption, dirt_height, dump_options
 from planning.local.state import Action
-from planning.soil import SoilState, apply_dump
+from planning.soil import SoilState, apply_dump, settle
 from sitemap.errors import SitemapError
 from sitemap.grid import SiteGrid
 
 RETRY_CLEARANCE = 1.0  # m added to the clearance when no first-choice dump point passes the spill check
 SPILL_TOLERANCE = 1e-3  # m: a trial dump raising a forbidden cell above its lowest so far by more is rejected
+SPILL_NOISE = 1e-6  # m: what a dump may add to a forbidden cell already over the budget (rounding of the relaxation)
 
 
 class DumpSelection:
@@ -137,17 +138,30 @@ class DumpSelection:
         h = elevation[rs, cs]
         sub = SoilState(sub_grid, h.copy(), np.full(h.shape, np.inf), dirt_height(h, self.site.elevation0[rs, cs]))
         forbidden = ~self._allowed[rs, cs]
+        # Soil already steeper than the slope here (a pile the cut undercut outside the last
+        # dig's window) slides whatever the dump does: settle it first, so the dump is judged
+        # only by the change it causes. What slid is part of the result.
+        settle(sub, slice(None), slice(None), cfg)
+        before = sub.elevation.copy()
         try:
             apply_dump(sub, x, y, heading, vol, self.machine.digging.bucket_width, cfg, keep_off=forbidden)
         except SitemapError:
             return False
         self._trial = (rs, cs, sub.elevation, sub.loose)
-        # Against each cell's lowest surface so far (the original ground off the dig area), so
-        # Gaussian tails below the tolerance cannot add up over many dumps; a cell that already
-        # carries soil is this pose's patch with the temporary soil of an earlier pose on it
-        # (no other forbidden cell carries any), dug with it: against its surface now.
+        return not np.any(self._spills(rs, cs, before, sub.elevation) & forbidden)
+
+    def _spills(self, rs: slice, cs: slice, before: np.ndarray, after: np.ndarray) -> np.ndarray:
+        """Cells of the window ``(rs, cs)`` where a dump that turned ``before`` into ``after`` spills.
+
+        A cell takes at most ``SPILL_TOLERANCE`` above its lowest surface so far (the original
+        ground off the dig area) over all dumps, so Gaussian tails cannot add up; a cell over
+        that budget already (soil slid there from an undercut pile) may take none: a dump adding
+        more than ``SPILL_NOISE`` to it spills. A patch cell of this pose with soil on it (the
+        temporary soil of an earlier pose, dug with it) is judged against its surface now."""
         floor = self._floor[rs, cs]
         with np.errstate(invalid="ignore"):
-            base = np.where(h - floor > SPILL_TOLERANCE, h, floor)
-            rise = np.where(np.isfinite(h), sub.elevation - base, 0.0)
-        return not np.any((rise > SPILL_TOLERANCE) & forbidden)
+            carries = self._patch[rs, cs] & (before - floor > SPILL_TOLERANCE)
+            base = np.where(carries, before, floor)
+            over = np.where(np.isfinite(before), after - base, 0.0) > SPILL_TOLERANCE
+            adds = np.where(np.isfinite(before), after - before, 0.0) > SPILL_NOISE
+        return over & adds

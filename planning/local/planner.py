@@ -56,6 +56,7 @@ class LocalPlanner(DumpSelection):
         self._loose = np.zeros(site.grid.shape)
         self.pose: PoseState | None = None
         self._allowed: np.ndarray | None = None
+        self._patch = np.zeros(site.grid.shape, dtype=bool)  # this pose's dig patch (whole grid)
         self._floor = site.elevation0.copy()  # lowest surface seen per cell (cut cells go down, never up)
 
     # -- helpers -------------------------------------------------------------------------
@@ -114,6 +115,8 @@ class LocalPlanner(DumpSelection):
         if self.config.temporary_dump:
             self._allowed |= later_dig(self.site, self.inputs, i, pending)
         rs, cs = ws.window
+        self._patch = np.zeros(self.site.grid.shape, dtype=bool)
+        self._patch[rs, cs] = ws.patch
         self._clear = ndimage.distance_transform_edt(ws.soil_allowed) * self.site.grid.resolution
         self._dest, self._need = self._destination(ws)
         with np.errstate(invalid="ignore"):

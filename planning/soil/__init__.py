@@ -39,6 +39,7 @@ __all__ = [
     "Sweep",
     "apply_dump",
     "apply_scoop",
+    "settle",
     "sweep_cut",
     "sweep_volume",
 ]
@@ -79,6 +80,17 @@ def apply_scoop(state: SoilState, scoop) -> ScoopResult:
     lo = state.loose[rs, cs]
     state.loose[rs, cs] = np.maximum(lo - cut, 0.0)
     return ScoopResult(vol, drag, int(hit.sum()))
+
+
+def settle(state: SoilState, rs: slice, cs: slice, config: SoilConfig | None = None) -> float:
+    """Relax the loose soil of the window ``(rs, cs)`` to the angle of repose, in place; returns the
+    volume moved (m3). Volume stays in the window. A scoop that undercuts a pile (the bucket cut
+    the ground it stood on) leaves it steeper than the slope: it slides at once, not at the next dump."""
+    cfg = config or SoilConfig()
+    h, lo = state.elevation[rs, cs], state.loose[rs, cs]
+    if not cfg.relax or h.size == 0:
+        return 0.0
+    return relax_repose(h, lo, state.resolution, cfg.repose_angle_deg, cfg.relax_tolerance, cfg.relax_max_iter)
 
 
 def apply_dump(
