@@ -37,13 +37,13 @@ class LocalPlannerConfig(BaseModel):
     # later pose digs (off every future stand and corridor); that pose digs it again with
     # its patch. False: the strict rule, soil never lands on a dig cell.
     temporary_dump: bool = True
+    temporary_runout: bool = True  # temporary piles keep the run-out of the ground dug before them (planner._runout_clear)
     temporary_clearance: float = Field(0.5, ge=0)  # m a dump point on temporary ground keeps from cells soil must not reach
     # Eq. 6/8 on temporary ground: instead of the SDF to the permanent dump (the soil moves
     # again) a cost of temporary_cost_m plus temporary_pose_cost_m per pose until the cell's
     # digger comes (the later it is dug, the fewer times the soil is handled). Project choice.
     temporary_cost_m: float = Field(20.0, ge=0)
     temporary_pose_cost_m: float = Field(2.0, ge=0)
-    settle_after_scoop: bool = True  # relax the loose soil around each dig (an undercut pile slides at once); simulation only
     rehandle: bool = True  # move soil from neutral ground on to a permanent dump once one is in reach
     rehandle_min_thickness: float = Field(0.05, ge=0)  # m of loose soil on neutral ground worth re-handling
     # Time estimate

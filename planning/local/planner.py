@@ -118,6 +118,8 @@ class LocalPlanner(DumpSelection):
         self._patch = np.zeros(self.site.grid.shape, dtype=bool)
         self._patch[rs, cs] = ws.patch
         self._clear = ndimage.distance_transform_edt(ws.soil_allowed) * self.site.grid.resolution
+        if ws.temporary.any() and self.config.temporary_runout:
+            self._clear = self._runout_clear(ws, elevation, pending)
         self._dest, self._need = self._destination(ws)
         with np.errstate(invalid="ignore"):
             d = np.where(ws.patch, elevation[rs, cs] - self.site.target[rs, cs], 0.0)
@@ -133,6 +135,29 @@ class LocalPlanner(DumpSelection):
             self.pose.phase = "rehandle" if self.config.rehandle else "done"
             self.pose.corner.append("nothing_to_dig")
         return ws
+
+    def _runout_clear(self, ws: Workspace, elevation: np.ndarray, pending: np.ndarray) -> np.ndarray:
+        """The clearance term of the dump points with the run-out of a pile once the ground
+        beside it is dug: a temporary cell of pose ``j`` keeps from the pending dig ground that
+        this and the poses before ``j`` dig as if that ground stood at its target already (its
+        depth / tan(repose) nearer), so no pile there is undercut and slides into a dug patch."""
+        rs, cs = ws.window
+        own = self.inputs.owner[rs, cs]
+        res = self.site.grid.resolution
+        with np.errstate(invalid="ignore"):
+            depth = np.where(pending[rs, cs], elevation[rs, cs] - self.site.target[rs, cs], 0.0)
+        slope = np.tan(np.radians(self.config.soil.repose_angle_deg))
+        clear = self._clear.copy()
+        earlier = pending[rs, cs] & ((own >= ws.index) | ws.patch)
+        for j in np.unique(own[ws.temporary]):
+            low = earlier & (own < j)
+            if not low.any():
+                continue
+            d, (ri, ci) = ndimage.distance_transform_edt(~low, return_indices=True)
+            cells = ws.temporary & (own == j)
+            runout = d * res - depth[ri, ci] / slope
+            clear[cells] = np.minimum(clear[cells], runout[cells])
+        return clear
 
     def _destination(self, ws: Workspace) -> tuple[np.ndarray, np.ndarray | float]:
         """Eq. 6/8's destination term and the clearance per cell of the window.

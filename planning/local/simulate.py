@@ -21,7 +21,7 @@ from planning.local.config import LocalPlannerConfig
 from planning.local.mask import DIG, DUMP, NEUTRAL, OUTSIDE, SiteInputs, Workspace
 from planning.local.plan_inputs import PoseInputs
 from planning.local.planner import Action, LocalPlanner
-from planning.soil import SoilState, apply_dump, apply_scoop, settle
+from planning.soil import SoilState, apply_dump, apply_scoop
 from planning.workspace import footprint_polygon
 from sitemap.machine import MachineProfile
 
@@ -101,10 +101,6 @@ def _apply_dig(rec: PoseRecord, a: Action, planner: LocalPlanner, state: SoilSta
     rs, cs = state.window(s.sweep.x0 - reach, s.sweep.y0 - reach, s.sweep.x0 + reach, s.sweep.y0 + reach)
     loose0 = float(state.loose[rs, cs].sum())
     got = apply_scoop(planner.dig_state(state), a.scoop)
-    if planner.config.settle_after_scoop:
-        # Loose soil the cut undercut slides now, within the window the planner can undo
-        # (soil that slides into the patch is this pose's to dig again, not the next dump's spill).
-        settle(state, rs, cs, planner.config.soil)
     planner.executed(got.volume_m3)
     loose_taken = min(max((loose0 - float(state.loose[rs, cs].sum())) * state.cell_area, 0.0), got.volume_m3)
     rehandled = got.volume_m3 if a.rehandle else loose_taken

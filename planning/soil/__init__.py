@@ -85,7 +85,8 @@ def apply_scoop(state: SoilState, scoop) -> ScoopResult:
 def settle(state: SoilState, rs: slice, cs: slice, config: SoilConfig | None = None) -> float:
     """Relax the loose soil of the window ``(rs, cs)`` to the angle of repose, in place; returns the
     volume moved (m3). Volume stays in the window. A scoop that undercuts a pile (the bucket cut
-    the ground it stood on) leaves it steeper than the slope: it slides at once, not at the next dump."""
+    the ground it stood on) leaves it steeper than the slope; the local planner's spill check
+    settles such soil before judging a dump (planning.local.dump_selection)."""
     cfg = config or SoilConfig()
     h, lo = state.elevation[rs, cs], state.loose[rs, cs]
     if not cfg.relax or h.size == 0:
