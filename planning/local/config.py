@@ -38,6 +38,7 @@ class LocalPlannerConfig(BaseModel):
     # its patch. False: the strict rule, soil never lands on a dig cell.
     temporary_dump: bool = True
     temporary_runout: bool = True  # temporary piles keep the run-out of the ground dug before them (planner._runout_clear)
+    temporary_edge: bool = True  # temporary piles keep the clearance from the dig area's edge too
     temporary_clearance: float = Field(0.5, ge=0)  # m a dump point on temporary ground keeps from cells soil must not reach
     # Eq. 6/8 on temporary ground: instead of the SDF to the permanent dump (the soil moves
     # again) a cost of temporary_cost_m plus temporary_pose_cost_m per pose until the cell's

@@ -140,7 +140,9 @@ class LocalPlanner(DumpSelection):
         """The clearance term of the dump points with the run-out of a pile once the ground
         beside it is dug: a temporary cell of pose ``j`` keeps from the pending dig ground that
         this and the poses before ``j`` dig as if that ground stood at its target already (its
-        depth / tan(repose) nearer), so no pile there is undercut and slides into a dug patch."""
+        depth / tan(repose) nearer), so no pile there is undercut and slides into a dug patch.
+        (Ground off the dig area keeps only its clearance: the same run-out from all pending
+        dig ground left the paper pit's poses 1-5 without a dump point in reach.)"""
         rs, cs = ws.window
         own = self.inputs.owner[rs, cs]
         res = self.site.grid.resolution
@@ -148,6 +150,11 @@ class LocalPlanner(DumpSelection):
             depth = np.where(pending[rs, cs], elevation[rs, cs] - self.site.target[rs, cs], 0.0)
         slope = np.tan(np.radians(self.config.soil.repose_angle_deg))
         clear = self._clear.copy()
+        if self.config.temporary_edge:
+            # Off the dig area's edge too: the lateral zones reach an edge strip only with small
+            # corner scoops, and a pile left there is never dug again.
+            edge = ndimage.distance_transform_edt(self.site.dig[rs, cs]) * res
+            clear = np.where(ws.temporary, np.minimum(clear, edge), clear)
         earlier = pending[rs, cs] & ((own >= ws.index) | ws.patch)
         for j in np.unique(own[ws.temporary]):
             low = earlier & (own < j)
