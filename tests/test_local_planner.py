@@ -171,6 +171,23 @@ def test_spill_check_charges_a_dump_only_for_what_it_adds(small_pit):
     assert planner._trial_dump_ok(site.elevation0.copy(), X0 - 0.3, Y0 - 3.0, -math.pi / 2, 0.5)
 
 
+def test_temporary_dump_points_keep_the_run_out_of_the_ground_dug_before_them(small_pit):
+    """Pose 0's soil may wait on pose 1's ground, but no nearer to pose 0's patch (0.3 m deep)
+    than the clearance plus the run-out 0.3 m / tan 35 deg of a pile once that patch is dug."""
+    from scipy.spatial import cKDTree
+
+    grid, dig, plan, site, inputs, res, rep = small_pit
+    cfg = LocalPlannerConfig()
+    planner = LocalPlanner(site, inputs, M, cfg, seed=1)
+    ws = planner.begin_pose(0, site.elevation0.copy())
+    rs, cs = ws.window
+    X, Y = site.X[rs, cs], site.Y[rs, cs]
+    usable = ws.temporary & (planner._clear >= cfg.temporary_clearance)
+    assert usable.any() and ws.patch.any()
+    d, _ = cKDTree(np.c_[X[ws.patch], Y[ws.patch]]).query(np.c_[X[usable], Y[usable]])
+    assert d.min() >= cfg.temporary_clearance + 0.3 / np.tan(np.radians(35.0)) - 1e-6
+
+
 def test_eq6_prefers_the_zone_by_the_permanent_dump_and_eq8_the_lowest_ground():
     n = 60
     yy, xx = np.mgrid[0:n, 0:n] * 0.1
