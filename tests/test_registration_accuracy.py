@@ -46,9 +46,8 @@ BOUNDS = {
 GOALS = {"ate_rmse_m": 0.025, "map_p95_m": 0.05, "ground_rmse_m": 0.02}
 # Goals not reached yet, with the measured value (bench/register.md).
 NOT_MET = {
-    ("consecutive_10hz", "ate_rmse_m"): "10 Hz straight 5 m: ATE 7.1 cm",
-    ("consecutive_10hz", "map_p95_m"): "10 Hz straight 5 m: roll unobservable, map p95 44 cm",
-    ("consecutive_10hz", "ground_rmse_m"): "10 Hz straight 5 m: roll unobservable, ground 24 cm",
+    ("consecutive_10hz", "map_p95_m"): "10 Hz straight 5 m: roll unobservable (kept level: the terrain's 0.9 deg), map p95 29 cm",
+    ("consecutive_10hz", "ground_rmse_m"): "10 Hz straight 5 m: roll unobservable (kept level: the terrain's 0.9 deg), ground 19 cm",
 }
 
 

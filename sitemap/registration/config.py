@@ -31,6 +31,12 @@ class OdometryConfig(_Section):
     """0: all cores."""
     deskew: bool = True
     """Motion-compensate sweeps that carry per-point times."""
+    min_step_s: float = Field(0.25, ge=0.0)
+    """A sweep less than this after the last one KISS-ICP registered (10 Hz sweeps: two of every
+    three) skips it: its pose is interpolated between the registered sweeps around it (then
+    corrected with them by the graph) and it still goes into the map. On 10 Hz sweeps KISS-ICP's
+    steps are off by centimetres (bench/register.md) and the GICP-refined keyframes every 0.3 s
+    carry the trajectory, so its work on the sweeps between was only cost. 0: every sweep."""
     min_points: int = Field(100, ge=1)
     """A sweep with fewer points inside the range limits is dropped."""
     gps_seed: bool = True
@@ -60,8 +66,17 @@ class RefineConfig(_Section):
     the graph's odometry steps."""
 
     enabled: bool = True
-    min_interval_s: float = Field(0.5, ge=0.0)
-    """Only steps at least this long (decimated surveys; 10 Hz steps keep KISS-ICP's)."""
+    min_interval_s: float = Field(0.0, ge=0.0)
+    """Only steps at least this long (0: every keyframe step, 10 Hz ones too)."""
+    deskew_iterations: int = Field(4, ge=1)
+    """GICP runs a step at most, the sweep deskewed again with each result (1: KISS-ICP's deskew only)."""
+    deskew_tolerance_m: float = Field(0.002, gt=0.0)
+    """Stop when the new step moves the deskew by less than this over the sweep."""
+    constant_velocity_max_s: float = Field(0.5, ge=0.0)
+    """Steps up to this long start GICP from the previous refined step (constant velocity) before
+    KISS-ICP's; longer ones (decimated) from KISS-ICP's, GPS-guided."""
+    deskew_lever_m: float = Field(10.0, gt=0.0)
+    """Range at which a rotation change counts in that test (a typical point's)."""
     voxel_m: float = Field(0.3, gt=0.0)
     neighbors: int = Field(20, ge=3)
     """Points in each point's covariance (GICP's local plane)."""
@@ -170,6 +185,10 @@ class GraphConfig(_Section):
     gap between the sweeps around it: poses between sparse sweeps are interpolated."""
     max_rounds: int = Field(4, ge=1)
     """Rejection rounds at most."""
+    straight_level_sigma_deg: float = Field(0.5, gt=0.0)
+    """On a track too straight for GPS to fix the roll about it (a short 10 Hz survey), the first
+    keyframe's tilt keeps the level start (``gps.align``: the odometry frame's z up) to this std
+    instead of the 10 degrees of the gauge prior: GPS cannot tell the roll there (bench/register.md)."""
     optimizer: Literal["lm", "isam2"] = "lm"
     max_iterations: int = Field(100, ge=1)
 

@@ -13,7 +13,7 @@ from sitemap.io.survey import Survey
 from sitemap.registration import se3
 from sitemap.registration.config import RegisterConfig
 from sitemap.registration.fixfactor import stencils
-from sitemap.registration.gps import GpsMeasurements, align, to_keyframes
+from sitemap.registration.gps import GpsMeasurements, align, fixes_roll, to_keyframes
 from sitemap.registration.graph import KeyframeGraph, odometry_breaks, solve
 from sitemap.registration.loops import close_loops
 from sitemap.registration.odometry_pass import OdometryRun
@@ -75,6 +75,10 @@ def georeference(
     ant = np.stack([se3.apply(kf_odom[a.keyframe], lever[None])[0] for a in atts])
     A = align(ant, enu, sig)
     graph = KeyframeGraph(kf_odom, cfg.graph, lever, atts, loop_sigma=(cfg.loops.sigma_m, float(np.radians(cfg.loops.sigma_deg))), calib=cfg.calibration)
+    if not fixes_roll(ant, sig):
+        # A straight track: the roll about it is a free direction of the GPS factors (the lever
+        # arm's share moves with a shift of the track); keep align's level start instead of noise.
+        graph.level_sigma = float(np.radians(cfg.graph.straight_level_sigma_deg))
     r = cfg.refine
     if r.enabled:  # run.refined[k]: the step k-1 -> k, graph factor k-1
         graph.refined = {k - 1 for k, T in enumerate(run.refined) if T is not None and k > 0}

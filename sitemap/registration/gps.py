@@ -192,6 +192,19 @@ def align(odo_antenna: np.ndarray, enu: np.ndarray, sigma: np.ndarray) -> np.nda
     return T
 
 
+def fixes_roll(odo_antenna: np.ndarray, sigma: np.ndarray) -> bool:
+    """Whether the antenna track bends enough for GPS to fix the roll about it (``align``'s test)."""
+    w = 1.0 / np.maximum(sigma.mean(axis=1), 1e-3) ** 2
+    w = w / w.sum()
+    A = odo_antenna - w @ odo_antenna
+    sv = np.linalg.svd(A * np.sqrt(w)[:, None], compute_uv=False)
+    return bool(sv.size >= 2 and sv[1] >= _BEND_M)
+
+
+_BEND_M = 0.3
+"""Weighted spread (m) of the track off its line below which the roll about it is not fixed."""
+
+
 def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
@@ -200,9 +213,9 @@ def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> np.ndarray:
     A, B = src - cs, dst - cd
     sv = np.linalg.svd(A * np.sqrt(w)[:, None], compute_uv=False)
     T = np.eye(4)
-    if sv.size >= 2 and sv[1] >= 0.3:
+    if sv.size >= 2 and sv[1] >= _BEND_M:
         T[:3, :3] = Rotation.align_vectors(B, A, weights=w)[0].as_matrix()
-    elif sv.size and sv[0] >= 0.3:
+    elif sv.size and sv[0] >= _BEND_M:
         # A straight track fixes the heading only: the 2-D rotation angle in closed form.
         yaw = np.arctan2(w @ (A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0]), w @ (A[:, 0] * B[:, 0] + A[:, 1] * B[:, 1]))
         T[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()

@@ -68,6 +68,8 @@ class KeyframeGraph:
     lever_est: np.ndarray | None = None
     """The lever arm of the last solution (the configured one when not estimated)."""
     dt_est: float = 0.0
+    level_sigma: float | None = None
+    """Std (rad) of the first keyframe's tilt about its start where the track is too straight to fix the roll."""
     """Correction to the configured GPS time offset of the last solution (s)."""
 
     # -- factors -------------------------------------------------------------
@@ -133,8 +135,10 @@ class KeyframeGraph:
         K = len(self.odom)
         for k in range(K):
             values.insert(X(k), gtsam.Pose3(initial[k]))
-        # Gauge only: 10 m / 10 deg, so it never competes with GPS.
-        g.add(gtsam.PriorFactorPose3(X(0), gtsam.Pose3(initial[0]), gtsam.noiseModel.Diagonal.Sigmas(np.array([0.17] * 3 + [10.0] * 3))))
+        # Gauge only: 10 m / 10 deg, so it never competes with GPS (on a straight track the
+        # tilt about the body's x and y axes: ``level_sigma``).
+        tilt = 0.17 if self.level_sigma is None else self.level_sigma
+        g.add(gtsam.PriorFactorPose3(X(0), gtsam.Pose3(initial[0]), gtsam.noiseModel.Diagonal.Sigmas(np.array([tilt, tilt, 0.17] + [10.0] * 3))))
         path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.odom[:, :3, 3], axis=0), axis=1))])
         for k in range(K - 1):
             T_rel = se3.inv(self.odom[k]) @ self.odom[k + 1]
@@ -279,7 +283,7 @@ def solve(
         if np.allclose(graph.rescale_odometry(X), before, rtol=0.1):
             break
         X = graph.optimize(X)
-    poses = correct_sweeps(times, odom, keyframes, X, graph.breaks)
+    poses = correct_sweeps(times, odom, keyframes, X, graph.breaks | graph.refined)
     rounds = 1
     while cfg.graph.reject_outliers and rounds < cfg.graph.max_rounds:
         w = np.linalg.norm(fix_residuals(graph.shifted(meas), times, poses, graph.lever_arm_now()) / sigma, axis=1)
@@ -291,7 +295,7 @@ def solve(
         if graph.fixes is not None:
             graph.fixes = stencils(meas, active, kf_times)
         X = graph.optimize(X)
-        poses = correct_sweeps(times, odom, keyframes, X, graph.breaks)
+        poses = correct_sweeps(times, odom, keyframes, X, graph.breaks | graph.refined)
         rounds += 1
     return X, poses, active, rounds
 
@@ -302,7 +306,10 @@ def correct_sweeps(times: np.ndarray, odom: np.ndarray, keyframes: np.ndarray, X
     Between keyframes a and b the sweep follows the odometry from a, and the
     mismatch E between that odometry and the optimised b is spread along the
     segment (a fraction of E by time), so the poses meet X at both ends. Across an
-    odometry break the odometry is worthless: poses are interpolated from a to b.
+    odometry break the odometry is worthless, and across a GICP-refined 10 Hz step
+    (``refine``) KISS-ICP's steps inside it are worse than the vehicle's smooth motion
+    (centimetres against millimetres over 0.3 s, bench/register.md): poses in those
+    ``breaks`` are interpolated from a to b.
     """
     out = np.empty_like(odom)
     out[keyframes[0]] = X[0]

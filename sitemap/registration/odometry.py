@@ -110,6 +110,13 @@ def reference_offset(sweep: Sweep, enabled: bool = True) -> float:
     return max(float(sweep.times.max()), 0.0)
 
 
+def sweep_span(sweep: Sweep, enabled: bool = True) -> float:
+    """Seconds from the sweep's first point to its last (0 without per-point times or deskewing)."""
+    if reference_offset(sweep, enabled) <= 0.0:
+        return 0.0
+    return float(np.ptp(sweep.times))
+
+
 def to_sweep_times(ref_times: np.ndarray, poses: np.ndarray, sweep_times: np.ndarray) -> np.ndarray:
     """Poses at the sweep times from poses at the reference times (constant velocity over each step)."""
     out = np.array(poses, dtype=np.float64, copy=True)
@@ -191,13 +198,7 @@ class Odometry:
         delta, dt = self._predicted_delta(t_ref)
         if guess is not None and self._prev_time is not None:
             delta = se3.inv(k.last_pose) @ guess
-        empty = np.empty(0, dtype=np.float64)
-        span = float(np.ptp(sweep.times)) if t_ref > sweep.time else 0.0
-        if dt and span > 1e-6:
-            # KISS-ICP's preprocessor: points to the last point's frame with the motion over the sweep.
-            frame = k.preprocessor.preprocess(sweep.points, sweep.times.astype(np.float64), se3.scale(delta, span / dt))
-        else:
-            frame = k.preprocessor.preprocess(sweep.points, empty, np.eye(4))
+        frame = self.deskewed(sweep, delta, dt)
         if frame.shape[0] < self.cfg.min_points:
             return None
         source, frame_downsample = k.voxelize(frame)
@@ -244,6 +245,16 @@ class Odometry:
         self._prev_dt = dt
         self._prev_time = t_ref
         return OdometryStep(pose=np.asarray(new_pose, dtype=np.float64), points=frame, time=t_ref, reseeded=reseeded)
+
+    def deskewed(self, sweep: Sweep, motion: np.ndarray, dt: float | None) -> np.ndarray:
+        """``sweep``'s range-filtered points in the sensor frame at its reference time, deskewed
+        with ``motion`` (the sensor's over the ``dt`` seconds before that time)."""
+        pre = self.kiss.preprocessor
+        span = sweep_span(sweep, self.cfg.deskew)
+        if dt and span > 1e-6:
+            # KISS-ICP's preprocessor: points to the last point's frame with the motion over the sweep.
+            return pre.preprocess(sweep.points, sweep.times.astype(np.float64), se3.scale(motion, span / dt))
+        return pre.preprocess(sweep.points, np.empty(0, dtype=np.float64), np.eye(4))
 
     def _guided(self):  # noqa: ANN202 - kiss_icp Registration
         """KISS-ICP's registration with the looser convergence test of GPS-guided steps."""

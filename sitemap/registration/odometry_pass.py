@@ -17,7 +17,7 @@ from sitemap.registration import se3
 from sitemap.registration.config import RegisterConfig
 from sitemap.registration.gps import GpsMeasurements, align, interpolate, spikes
 from sitemap.registration.loops import Submap
-from sitemap.registration.odometry import Odometry, reference_offset
+from sitemap.registration.odometry import Odometry, reference_offset, sweep_span
 from sitemap.registration.progress import ProgressFn, no_progress
 from sitemap.registration.refine import StepRefiner
 from sitemap.registration.sweepcache import SweepCache
@@ -79,20 +79,32 @@ def odometry_pass(
     guided = 0
     refiner = StepRefiner(cfg.refine)
     refined: list[np.ndarray | None] = []
+    last_t: float | None = None  # reference time of the last sweep KISS-ICP registered
+    between: list[int] = []  # rows of the sweeps it skipped (poses interpolated below)
     for sweep in survey.sweeps():
+        t_ref = sweep.time + reference_offset(sweep, cfg.odometry.deskew)
+        if last_t is not None and t_ref - last_t < cfg.odometry.min_step_s and sweep.index < n - 1:
+            between.append(len(times))
+            times.append(t_ref)
+            sweep_times.append(sweep.time)
+            poses.append(poses[-1])
+            indices.append(sweep.index)
+            if cache is not None and sweep.index % cfg.mapping.sweep_step == 0:
+                cache.put(sweep)
+            progress("odometry", sweep.index + 1, n)
+            continue
         gps_step = None
         gps_now = None
         guess = None
         if (cfg.odometry.gps_seed or cfg.odometry.gps_guess) and meas is not None:
-            t_ref = sweep.time + reference_offset(sweep, cfg.odometry.deskew)
             enu, sig, ok, _ = interpolate(meas, seed_fixes, np.array([t_ref]), cfg.gps.max_gap_s)
             if ok[0]:
                 gps_now = (enu[0], sig[0])
                 if prev_gps is not None and cfg.odometry.gps_seed:
                     tol = cfg.graph.break_threshold_m + 3.0 * float(np.linalg.norm(np.hypot(sig[0], prev_gps[1])))
                     gps_step = (float(np.linalg.norm(enu[0] - prev_gps[0])), tol)
-                if prev_gps is not None and cfg.odometry.gps_guess and times:
-                    guess = guide.guess(odo, sweep, t_ref - times[-1], prev_gps, gps_now)
+                if prev_gps is not None and cfg.odometry.gps_guess and last_t is not None:
+                    guess = guide.guess(odo, sweep, t_ref - last_t, prev_gps, gps_now)
         step = odo.register(sweep, gps_step, guess, cfg.odometry.gps_guess_threshold_m if guess is not None else None)
         if step is None:
             dropped.append(
@@ -103,6 +115,7 @@ def odometry_pass(
             )
         else:
             i = len(times)
+            last_t = step.time
             if i:
                 path += float(np.linalg.norm(step.pose[:3, 3] - poses[-1][:3, 3]))
             prev_gps = gps_now
@@ -122,7 +135,7 @@ def odometry_pass(
                 new_kf = (
                     np.linalg.norm(rel[:3, 3]) >= kcfg.distance_m
                     or se3.angle_deg(rel) >= kcfg.angle_deg
-                    or step.time - times[keyframes[-1]] >= kcfg.max_interval_s
+                    or step.time - times[keyframes[-1]] >= kcfg.max_interval_s - 1e-6
                 )
             if pending is not None:
                 pending.add(step.pose, step.points, path)
@@ -131,7 +144,7 @@ def odometry_pass(
                     pending = None
             if new_kf:
                 keyframes.append(i)
-                refined.append(refiner.add(step.pose, step.points, step.time))
+                refined.append(refiner.add(step.pose, step.points, step.time, _redeskew(odo, sweep), sweep_span(sweep, cfg.odometry.deskew)))
                 if cfg.loops.enabled and pending is None and path - last_submap_path >= lcfg.submap_spacing_m:
                     pending = _PendingSubmap(len(keyframes) - 1, step.time, path, step.pose, lcfg)
                     pending.add(step.pose, step.points, path)
@@ -145,14 +158,35 @@ def odometry_pass(
         _too_many_bad(survey, dropped, n, cfg.max_bad_fraction)
     if pending is not None and pending.count > 1:
         submaps.append(pending.submap())
-    if len(times) < 2:
-        raise SitemapError(f"fewer than 2 usable sweeps ({len(times)} of {n})", survey.source)
+    if len(times) - len(between) < 2:
+        raise SitemapError(f"fewer than 2 usable sweeps ({len(times) - len(between)} of {n})", survey.source)
+    _interpolate_between(times, poses, between)
     if keyframes[-1] != len(times) - 1:
         keyframes.append(len(times) - 1)
         refined.append(None)
     return OdometryRun(
         np.array(times), np.stack(poses), np.array(sweep_times), np.array(indices), np.array(keyframes), submaps, dropped, path, reseeded, guided, refined
     )
+
+
+def _interpolate_between(times: list[float], poses: list[np.ndarray], between: list[int]) -> None:
+    """Poses of the sweeps KISS-ICP skipped (``odometry.min_step_s``): on the geodesic between
+    the registered sweeps around them (past the last one: its last step, extended)."""
+    if not between:
+        return
+    skip = set(between)
+    reg = [i for i in range(len(times)) if i not in skip]
+    for i in between:
+        j = int(np.searchsorted(reg, i))
+        a, b = (reg[j - 1], reg[j]) if j < len(reg) else (reg[-2], reg[-1])
+        poses[i] = se3.interpolate(poses[a], poses[b], (times[i] - times[a]) / (times[b] - times[a]))
+
+
+def _redeskew(odo: Odometry, sweep):  # noqa: ANN001, ANN202 - Sweep, the refiner's callback
+    """The refiner's re-deskew of ``sweep`` (None without per-point times or deskewing)."""
+    if sweep_span(sweep, odo.cfg.deskew) <= 1e-6:
+        return None
+    return lambda motion, dt: odo.deskewed(sweep, motion, dt)
 
 
 class GpsGuess:
