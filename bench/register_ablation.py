@@ -19,7 +19,9 @@ Variants: the true poses (each point at its own firing time: the floor of map + 
 odometry only (one rigid fit to GPS), GPS only (positions from the fixes, attitude from
 the fitted odometry), fused (the default pipeline), deskew off, KISS-ICP voxel size, map
 voxel 0.01 m (about every point) instead of 0.05 m centroids, KISS-ICP's steps instead of
-the GICP-refined ones, GPS as one value a keyframe instead of a factor a fix, and the lever
+the GICP-refined ones, GPS as one value a keyframe instead of a factor a fix, GICP on
+KISS-ICP's deskew (not iterated), KISS-ICP on every 10 Hz sweep, the tilt left to GPS on a
+straight track, and the lever
 arm / time offset estimated by the graph or kept fixed, at the right values and 5 cm / 30 ms
 off.
 """
@@ -124,7 +126,9 @@ def run_variant(case: Case, cfg, mode: str, survey_override: dict | None, odo_ca
     frame = anchor_frame(s.gps)
     meas = measurements(s.gps, frame, s.config.time_offset_s, cfg.gps)
     lever = np.asarray(s.config.lever_arm, np.float64)
-    key = (cfg.odometry.model_dump_json(),)  # (a 30 ms offset error barely moves the GPS-guided odometry: shared)
+    # (a 30 ms offset error barely moves the GPS-guided odometry: shared; refine.enabled only
+    # changes what the graph takes from the same pass)
+    key = (cfg.odometry.model_dump_json(), cfg.refine.model_copy(update={"enabled": True}).model_dump_json())
     odo = Odometry(cfg.odometry, s.config.min_range_m, s.config.max_range_m)
     if key not in odo_cache:
         cache = SweepCache(s.config.min_range_m, s.config.max_range_m)
@@ -177,6 +181,9 @@ def variants() -> list[tuple[str, dict, str, dict | None]]:
         ("fused, map voxel 0.01 m (~every point)", {"mapping": {"voxel_m": 0.01}}, "fused", None),
         ("fused, KISS-ICP steps (no GICP refinement)", {"refine": {"enabled": False}}, "fused", None),
         ("fused, GPS one value a keyframe (not a factor a fix)", {"gps": {"factors": "per_keyframe"}}, "fused", None),
+        ("fused, deskew not iterated (KISS-ICP's deskew for GICP)", {"refine": {"deskew_iterations": 1}}, "fused", None),
+        ("fused, KISS-ICP on every sweep (odometry.min_step_s 0)", {"odometry": {"min_step_s": 0.0}}, "fused", None),
+        ("fused, tilt free on a straight track (level prior 10 deg)", {"graph": {"straight_level_sigma_deg": 10.0}}, "fused", None),
         ("fused, lever arm & time offset estimated (right values)", {"calibration": _ESTIMATE}, "fused", None),
         ("fused, lever arm +5 cm & time offset +30 ms, fixed", {}, "fused", {"perturb": True}),
         ("fused, lever arm +5 cm & time offset +30 ms, estimated", {"calibration": _ESTIMATE}, "fused", {"perturb": True}),

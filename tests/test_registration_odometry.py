@@ -156,3 +156,33 @@ def test_loop_candidates_are_revisits_only():
         assert s[j] - s[i] >= cfg.min_path_m
         assert np.linalg.norm(poses[i, :3, 3] - poses[j, :3, 3]) <= cfg.search_radius_m
         assert s[j] > 90  # only on the second pass over the start
+
+
+def test_gicp_keyframe_steps_on_10hz_sweeps_match_the_truth(tmp_path):
+    """Consecutive 10 Hz sweeps: KISS-ICP registers one sweep every 0.3 s (the others are
+    interpolated) and each keyframe step is refined by GICP with the deskew iterated; the
+    refined steps match the simulator's true motion between the keyframes' reference times
+    to millimetres, several times closer than KISS-ICP's own."""
+    from sitemap.io import open_survey
+    from sitemap.registration.config import RegisterConfig
+    from sitemap.registration.odometry_pass import odometry_pass
+    from sitemap.synth import SynthConfig, make_survey
+
+    truth = make_survey(tmp_path, SynthConfig(duration_s=1.3, sweep_period_s=0.1, columns=512, design_kml=False, seed=21))
+    s = open_survey(tmp_path)
+    cfg = RegisterConfig()
+    run = odometry_pass(s, Odometry(cfg.odometry, s.config.min_range_m, s.config.max_range_m), cfg)
+    assert len(run.times) == len(truth.times) and run.interpolated >= len(truth.times) // 2
+    kf = run.keyframes
+    T = truth.pose_enu_at(run.times[kf])
+    got, kiss = [], []
+    for k in range(1, len(kf)):
+        true_rel = se3.inv(T[k - 1]) @ T[k]
+        kiss.append(np.linalg.norm((se3.inv(true_rel) @ se3.inv(run.poses[kf[k - 1]]) @ run.poses[kf[k]])[:3, 3]))
+        if run.refined[k] is not None:
+            err = se3.inv(true_rel) @ run.refined[k]
+            got.append((np.linalg.norm(err[:3, 3]), se3.angle_deg(err)))
+    got = np.array(got)
+    assert len(got) >= len(kf) - 3  # (the first step, before a motion prior, and the appended last may keep KISS-ICP's)
+    assert np.sqrt(np.mean(got[:, 0] ** 2)) < 0.01 and got[:, 1].max() < 0.1
+    assert np.sqrt(np.mean(got[:, 0] ** 2)) < 0.5 * np.sqrt(np.mean(np.square(kiss)))

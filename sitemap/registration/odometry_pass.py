@@ -44,6 +44,8 @@ class OdometryRun:
     """Sweeps whose ICP started from the GPS displacement (``GpsGuess``)."""
     refined: list = field(default_factory=list)
     """Per keyframe: its pose in the previous keyframe's frame from GICP (``refine``), or None."""
+    interpolated: int = 0
+    """Sweeps KISS-ICP skipped (``odometry.min_step_s``), their poses interpolated."""
 
 
 def odometry_pass(
@@ -165,7 +167,18 @@ def odometry_pass(
         keyframes.append(len(times) - 1)
         refined.append(None)
     return OdometryRun(
-        np.array(times), np.stack(poses), np.array(sweep_times), np.array(indices), np.array(keyframes), submaps, dropped, path, reseeded, guided, refined
+        np.array(times),
+        np.stack(poses),
+        np.array(sweep_times),
+        np.array(indices),
+        np.array(keyframes),
+        submaps,
+        dropped,
+        path,
+        reseeded,
+        guided,
+        refined,
+        len(between),
     )
 
 

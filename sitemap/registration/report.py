@@ -47,6 +47,8 @@ def report(
         },
         "odometry_reseeded_from_gps": run.reseeded,
         "odometry_gps_guided": run.gps_guided,
+        "odometry_interpolated": run.interpolated,
+        "keyframe_steps_refined": sum(T is not None for T in run.refined),
         "keyframes": int(len(run.keyframes)),
         "keyframes_with_gps": len(graph.gps),
         "path_length_m": round(run.path_m, 3),
