@@ -36,11 +36,12 @@ def scored(request, tmp_path_factory):
 
 
 # What the code reaches today on these two surveys (one run each), with a margin: a
-# regression guard. The 10 Hz survey drives 5 m in a straight line, where roll about the
-# track is not observable from GPS (docs/registration.md, Limits), hence its large map error.
+# regression guard. The 10 Hz survey drives 5 m nearly straight, where roll about the track
+# is not observable from GPS (docs/registration.md, Limits): it is kept level, and the map
+# carries the terrain's 0.9 deg cross slope, hence its large map error.
 BOUNDS = {
-    "decimated_2m": {"ate_rmse_m": 0.025, "map_p95_m": 0.06, "ground_rmse_m": 0.028},  # measured 0.016, 0.043, 0.019
-    "consecutive_10hz": {"ate_rmse_m": 0.09, "map_p95_m": 0.55, "ground_rmse_m": 0.30},  # measured 0.071, 0.437, 0.239
+    "decimated_2m": {"ate_rmse_m": 0.025, "map_p95_m": 0.06, "ground_rmse_m": 0.028},  # measured 0.015, 0.040, 0.019
+    "consecutive_10hz": {"ate_rmse_m": 0.025, "map_p95_m": 0.40, "ground_rmse_m": 0.27},  # measured 0.010, 0.285, 0.192 (was 0.071, 0.437, 0.239)
 }
 # The grade-control goals.
 GOALS = {"ate_rmse_m": 0.025, "map_p95_m": 0.05, "ground_rmse_m": 0.02}
