@@ -68,9 +68,9 @@ class KeyframeGraph:
     lever_est: np.ndarray | None = None
     """The lever arm of the last solution (the configured one when not estimated)."""
     dt_est: float = 0.0
+    """Correction to the configured GPS time offset of the last solution (s)."""
     level_sigma: float | None = None
     """Std (rad) of the first keyframe's tilt about its start where the track is too straight to fix the roll."""
-    """Correction to the configured GPS time offset of the last solution (s)."""
 
     # -- factors -------------------------------------------------------------
     def _odometry_noise(self, T_rel: np.ndarray, broken: bool = False, warmup: bool = False, refined: bool = False) -> gtsam.noiseModel.Base:
