@@ -174,6 +174,16 @@ def _exterior_crop(window: str):
     return _crop_site("exterior-crops", window)
 
 
+def _cut(site, region):
+    """``site`` with its dig ground cut to ``region`` (obstacles and map unchanged): the
+    part of a crop window that reproduces a failure, at a fraction of the window's cost."""
+    from planning.bench.datasets import BenchSite
+
+    return BenchSite(
+        id=f"{site.id}-cut", dataset=site.dataset, crs=site.crs, dig=site.dig.intersection(region), obstacles=site.obstacles, map_extent=site.map_extent
+    )
+
+
 @pytest.mark.slow
 def test_street_network_of_narrow_strips_never_stands_on_dug_ground():
     """Exterior Crops window 46, its street network's eastern 160 m (11 800 m², 100+
@@ -243,15 +253,16 @@ def test_a_strip_is_visited_before_the_one_reaching_under_its_lane_ends():
 
 @pytest.mark.slow
 def test_a_cell_no_lane_fits_without_dug_ground_is_left_to_its_neighbours():
-    """Exterior Crops window 73 with θ = φ: one cell's lanes all either collide or stand
-    on cells dug before it, so the only orientation was infeasible and the site failed.
-    In the lenient retry the cell is left to its neighbours and the gap stands."""
-    site = _exterior_crop("73")
+    """Exterior Crops window 73 with θ = φ, its north-east quarter (7700 m²; the whole
+    window costs ten times more): one cell's lanes all either collide or stand on cells
+    dug before it, so the only orientation was infeasible and the site failed. In the
+    lenient retry the cell is left to its neighbours and the gap stands."""
+    site = _cut(_exterior_crop("73"), box(464285, 5246355, 464394, 5246463))  # smaller cuts plan even without the fix
     plan = plan_areas(site.dig, M, PlannerConfig(optimize_orientation=False), obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs)
     assert plan.metrics.n_on_dug_ground == 0
     assert any("left to their neighbours' stands and the gap stands" in w for w in plan.warnings)
     m = _bench_check(site, plan)
-    assert m.coverage >= 0.98, m.coverage  # 0.992 measured
+    assert m.coverage >= 0.98, m.coverage  # 0.997 measured on the cut (0.992 on the whole window)
 
 
 @pytest.mark.slow
