@@ -1,7 +1,7 @@
 """Same plans before and after a change: dump the benchmark plans, compare two dumps.
 
     python -m bench.compare_plans dump OUT.jsonl [--set subset|foundations] [--workers N] [--milp-time-limit S]
-    python -m bench.compare_plans compare BEFORE.jsonl AFTER.jsonl [--common]
+    python -m bench.compare_plans compare BEFORE.jsonl AFTER.jsonl [--common] [--record JSON --note TEXT]
 
 ``dump`` plans the sites of the planner benchmark (``subset``: the default run of
 ``bench.bench_planner`` - the first 20 sites of each building dataset and the 2
@@ -113,19 +113,37 @@ def differences(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
     return out
 
 
-def compare(before: str, after: str, common: bool = False) -> int:
-    """Print what differs; ``common``: only the plans both dumps hold (runs stopped early)."""
+def compare(before: str, after: str, common: bool = False, record: str | None = None, note: str = "") -> int:
+    """Print what differs; ``common``: only the plans both dumps hold (runs stopped early).
+    ``record``: also write the counts and differences as JSON (``bench/results/plan_identity.json``
+    is shown in the planner's BENCHMARKS section), with ``note`` (trees, command, load)."""
     a, b = _load(before), _load(after)
     if common:
         a = {k: v for k, v in a.items() if k in b}
-    bad = 0
+    bad: list[tuple[tuple, list[str]]] = []
     for k in a:
         d = ["missing"] if k not in b else differences(a[k], b[k])
         if d:
-            bad += 1
+            bad.append((k, d))
             print(f"{k}: {'; '.join(d)}")
     same_bits = sum(1 for k in a if k in b and a[k].get("poses") == b[k].get("poses"))
-    print(f"{len(a)} plans compared: {len(a) - bad} the same (poses to 1 mm, scores equal; {same_bits} with bit-identical poses), {bad} differ")
+    print(f"{len(a)} plans compared: {len(a) - len(bad)} the same (poses to 1 mm, scores equal; {same_bits} with bit-identical poses), {len(bad)} differ")
+    if record:
+        from pathlib import Path
+
+        from sitemap.io.atomic import write_text_atomic
+
+        doc = {
+            "benchmark": "plan_identity",
+            "note": note,
+            "compared": len(a),
+            "same": len(a) - len(bad),
+            "bit_identical": same_bits,
+            "differ": len(bad),
+            "differences": [{"plan": list(k), "what": d} for k, d in bad],
+            "when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        }
+        write_text_atomic(Path(record), json.dumps(doc, indent=1) + "\n")
     return 1 if bad else 0
 
 
@@ -141,11 +159,13 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("before")
     c.add_argument("after")
     c.add_argument("--common", action="store_true", help="compare only the plans both dumps hold")
+    c.add_argument("--record", default=None, metavar="JSON", help="also write the counts here (bench/results/plan_identity.json: shown in bench/planner.md)")
+    c.add_argument("--note", default="", help="with --record: the trees compared, the command and the load")
     args = ap.parse_args(argv)
     if args.cmd == "dump":
         dump(args.out, args.set, args.workers, args.milp_time_limit)
         return 0
-    return compare(args.before, args.after, args.common)
+    return compare(args.before, args.after, args.common, args.record, args.note)
 
 
 if __name__ == "__main__":

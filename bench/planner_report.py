@@ -303,4 +303,21 @@ def render(md: Path = SECTION, primary: Path | None = None) -> None:
     first = default if default.exists() else (primary or docs[0][0])
     main_doc = next((d for f, d in docs if f.resolve() == Path(first).resolve()), docs[0][1])
     others = [d for _, d in docs if d is not main_doc]
-    write_text_atomic(md, markdown(main_doc["runs"], main_doc, others))
+    write_text_atomic(md, markdown(main_doc["runs"], main_doc, others) + _identity_text(folder / "plan_identity.json"))
+
+
+def _identity_text(path: Path) -> str:
+    """The recorded same-plans check (``python -m bench.compare_plans compare --record``), or nothing."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return ""
+    lines = [
+        "",
+        "### Same plans before and after a restructure (`bench/results/plan_identity.json`)",
+        "",
+        f"{doc['note']} Recorded {doc['when']}: {doc['compared']} plans compared, {doc['same']} the same (poses to 1 mm, "
+        f"ids and benchmark scores equal; {doc['bit_identical']} with bit-identical poses), {doc['differ']} differ.",
+    ]
+    lines += [f"- {' / '.join(map(str, d['plan']))}: {'; '.join(d['what'])}" for d in doc["differences"][:20]]
+    return "\n".join(lines) + "\n"
