@@ -38,6 +38,11 @@ class PlannerConfig(BaseModel):
     optimize_orientation: bool = True  # False: θ = φ, the area's main axis (the paper's ablation)
     theta_step_deg: float = Field(15.0, gt=0, le=90)  # coarse sampling of [0°, 180°) (plus φ and φ + 90°)
     theta_refine_deg: float = Field(3.0, ge=0)  # then refine around the best coarse θ at this step (0 = off)
+    # An orientation is cut short once a lower bound of its J (the cells planned so far
+    # plus a geometric bound of the rest) exceeds the J of this many better ones; the
+    # dig-order repair plans a cut one in full if it gets that far down the ranking.
+    # ≥ 3 keeps the three best θ (the cross-area re-plans' hints) exact; 0 = no cut.
+    theta_prune_rank: int = Field(3, ge=0)
 
     # Corner DP (eq. 2)
     turn_cost_m: float | None = Field(None, ge=0, description="path-metre cost of a lane turn; None = machine profile")

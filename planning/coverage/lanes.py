@@ -146,6 +146,28 @@ def _poses(a: float, b: float, step: float) -> np.ndarray:
     return b - step * np.arange(n)[::-1]
 
 
+def _samples(p: Polygon, lane_spacing: float, sample: float) -> tuple[float, int, float, float, np.ndarray]:
+    """The lateral sampling of a cell in its lane frame: (v of its −v edge, number of
+    lanes, their spacing, the sample step dv, the sample positions)."""
+    _, ymin, _, ymax = p.bounds
+    width = ymax - ymin
+    n = max(1, int(math.ceil(width / lane_spacing - 1e-9)))
+    m = max(n, int(math.ceil(width / sample)))
+    dv = width / m
+    return ymin, n, width / n, dv, ymin + (np.arange(m) + 0.5) * dv
+
+
+def sampled_area(cell: Polygon, alpha: float, lane_spacing: float, sample: float) -> tuple[float, int, float, float]:
+    """The cell's area as its lanes along α sample it - the sum of its cross-sections
+    times dv, at least what any pattern of those lanes covers (the lanes' bands are
+    disjoint, a run covers at most each cross-section) - the number of lanes, their
+    spacing and the sample step dv."""
+    p = to_lane_frame(cell, alpha)
+    _, n, sp, dv, ys = _samples(p, lane_spacing, sample)
+    _, _, length = cross_sections(p, ys)
+    return float(np.nansum(length) * dv), n, sp, dv
+
+
 def cell_lanes(cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: float, sample: float, side: float = 0) -> CellLanes | None:
     """Lanes along direction α (rad, in the cell's frame) covering ``cell``.
 
@@ -157,19 +179,13 @@ def cell_lanes(cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: f
     ``MIN_SHIFT``.
     """
     p = to_lane_frame(cell, alpha)
-    _, ymin, _, ymax = p.bounds
-    width = ymax - ymin
-    n = max(1, int(math.ceil(width / lane_spacing - 1e-9)))
-    sp = width / n
+    ymin, n, sp, dv, ys = _samples(p, lane_spacing, sample)
     shift = 0.0
     if side:
         room = lane_spacing / 2 - sp / 2 - SHIFT_SAFETY
         if abs(side) * room < MIN_SHIFT:
             return None
         shift = side * room
-    m = max(n, int(math.ceil(width / sample)))
-    dv = width / m
-    ys = ymin + (np.arange(m) + 0.5) * dv
     xl, xh, length = cross_sections(p, ys)
     with np.errstate(invalid="ignore", divide="ignore"):
         fill = np.where(xh - xl > 1e-9, length / (xh - xl), 0.0)
@@ -201,4 +217,4 @@ def cell_lanes(cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: f
     return CellLanes(alpha=alpha, cell_lane=p, spacing=sp, runs=runs, shift=shift)
 
 
-__all__ = ["CellLanes", "LaneRun", "cell_lanes", "cross_sections", "lane_to_world", "to_lane_frame"]
+__all__ = ["CellLanes", "LaneRun", "cell_lanes", "cross_sections", "lane_to_world", "sampled_area", "to_lane_frame"]

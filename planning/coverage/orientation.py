@@ -12,6 +12,7 @@ repair (:func:`planning.coverage.repair.verify_dig_order`) until one passes.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import replace
 
 import numpy as np
@@ -72,9 +73,12 @@ def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = N
                 if ok is not None:
                     return ok
         return _search(ctx, state)
-    leaders = _Leaders(ctx, cfg.verify_max_thetas)
-    for t in candidate_thetas(ctx):
-        leaders.add(evaluate_theta(ctx, t, left=state.left))
+    leaders = _Leaders(ctx, cfg.verify_max_thetas, cfg.theta_prune_rank)
+    # The main axes first: usually the best, so the cut (``leaders.bound``) is tight from
+    # the start; the ranking is by (J, θ), so the order changes no plan.
+    axes = {round(ctx.phi % math.pi, 10), round((ctx.phi + math.pi / 2) % math.pi, 10)}
+    for t in sorted(candidate_thetas(ctx), key=lambda t: (t not in axes, t)):
+        leaders.add(evaluate_theta(ctx, t, left=state.left, bound=leaders.bound))
     tried, feasible = leaders.tried, leaders.feasible
     if feasible and cfg.optimize_orientation and cfg.theta_refine_deg > 0:
         # Refine on a grid of theta_refine_deg around the best coarse θ (a halving local
@@ -83,11 +87,11 @@ def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = N
         seen = {round(t.theta % math.pi, 10) for t in tried}
         step = math.radians(cfg.theta_step_deg)
         fine = math.radians(cfg.theta_refine_deg)
-        for d in np.arange(-step + fine, step - 1e-9, fine):
+        for d in sorted(np.arange(-step + fine, step - 1e-9, fine), key=lambda d: (abs(d), d)):  # nearest first (as above)
             t = round((best.theta + d) % math.pi, 10)
             if t not in seen:
                 seen.add(t)
-                leaders.add(evaluate_theta(ctx, t, left=state.left))
+                leaders.add(evaluate_theta(ctx, t, left=state.left, bound=leaders.bound))
     if not feasible and state.left is LeftCells.COLLIDING:
         # No θ lays lanes in every cell: some cell's stands all collide or stand on
         # cells dug before it (one orientation only - the θ = φ ablation - or a street
@@ -99,10 +103,10 @@ def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = N
             retry.add(evaluate_theta(ctx, t.theta, left=state.left))
         feasible = retry.feasible
     if not feasible:
-        raise _infeasible(ctx, tried)
+        raise _infeasible(ctx, sorted(tried, key=lambda t: t.theta))
     ranked = sorted(feasible, key=lambda t: (t.J, t.theta))
     top = tuple(t.theta for t in ranked[:3])
-    for tp in ranked[: cfg.verify_max_thetas]:
+    for tp in _in_order(ctx, ranked, [t for t in tried if t.pruned], state, cfg.verify_max_thetas):
         ok = verify_dig_order(ctx, tp, cfg.verify_max_rounds, state)
         if ok is not None:
             return replace(ok, ranked_thetas=top)
@@ -124,6 +128,22 @@ def _search(ctx: AreaContext, state: SearchState, thetas: list[float] | None = N
     return replace(best, warnings=(*best.warnings, msg))
 
 
+def _in_order(ctx: AreaContext, ranked: list[ThetaPlan], pruned: list[ThetaPlan], state: SearchState, n: int) -> Iterator[ThetaPlan]:
+    """The first ``n`` θ plans by (J, θ) - what the exhaustive search ranks - lazily:
+    an orientation cut short by the bound is planned in full only once the plans
+    ahead of it (those of lower J) have all been tried."""
+    ranked = list(ranked)
+    waiting = sorted(pruned, key=lambda t: (t.j_lower, t.theta))
+    for _ in range(n):
+        while waiting and (not ranked or waiting[0].j_lower <= ranked[0].J):
+            tp = evaluate_theta(ctx, waiting.pop(0).theta, left=state.left)
+            if tp.feasible:
+                ranked = sorted([*ranked, tp], key=lambda t: (t.J, t.theta))
+        if not ranked:
+            return
+        yield ranked.pop(0)
+
+
 class _Leaders:
     """The θ plans of a search, in the order evaluated; only the ``keep`` best feasible
     ones by (J, θ) - those the dig-order repair may try - keep their candidate patterns
@@ -131,10 +151,18 @@ class _Leaders:
     the K-th best J only falls), so the search holds ``keep`` plans' patterns, not
     every θ's; its J, DP solution and failure stay for the ranking and the messages."""
 
-    def __init__(self, ctx: AreaContext, keep: int) -> None:
-        self.ctx, self.keep = ctx, keep
+    def __init__(self, ctx: AreaContext, keep: int, rank: int = 0) -> None:
+        self.ctx, self.keep, self.rank = ctx, keep, rank
         self.tried: list[ThetaPlan] = []
         self.feasible: list[ThetaPlan] = []
+
+    @property
+    def bound(self) -> float:
+        """J of the ``rank``-th best feasible plan so far: an orientation whose J is
+        bound to exceed it cannot rank among the first ``rank`` (inf: no cut)."""
+        if self.rank <= 0 or len(self.feasible) < self.rank:
+            return math.inf
+        return sorted(t.J for t in self.feasible)[self.rank - 1]
 
     def add(self, tp: ThetaPlan) -> None:
         self.tried.append(tp)

@@ -25,8 +25,8 @@ from planning.coverage.collision import Blocker, DugCells, Footprints
 from planning.coverage.corner_dp import DPResult, Pattern, RunEval, Weights, build_patterns, corner_dp, evaluate_runs
 from planning.coverage.decomposition import boustrophedon_cells, cell_corners, merge_small_cells
 from planning.coverage.dumping import DumpReach
-from planning.coverage.lanes import CellLanes, cell_lanes, lane_to_world
-from planning.coverage.objective import CoverageObjective, main_axis
+from planning.coverage.lanes import CellLanes, cell_lanes, lane_to_world, sampled_area
+from planning.coverage.objective import CoverageObjective, angle_diff, main_axis
 from planning.coverage.quotient_graph import quotient_graph
 from planning.coverage.spanning_tree import branch_vertices, min_branch_spanning_tree, post_order
 from planning.dig_order.grid import DigOrderCheck
@@ -104,6 +104,12 @@ class ThetaPlan:
     warnings: tuple[str, ...] = ()
     ranked_thetas: tuple[float, ...] = ()  # the best feasible θ of the search, best first
     left: LeftCells = field(default_factory=lambda: LeftCells.COLLIDING)  # which cells without a pattern were left to neighbours
+    j_lower: float = -math.inf  # a pruned plan's lower bound of J (the search's cut); -inf otherwise
+
+    @property
+    def pruned(self) -> bool:
+        """Cut short by the θ search's bound: J ≥ ``j_lower``, not computed."""
+        return math.isfinite(self.j_lower)
 
     @property
     def feasible(self) -> bool:
@@ -150,10 +156,16 @@ def _needs_shift(hit) -> bool:
     return lanes.n_lanes == 1 or any(not ev.feasible or ev.trimmed for pair in evals for ev in pair)
 
 
-def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = None, left: LeftCells | None = None) -> ThetaPlan:
+def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = None, left: LeftCells | None = None, bound: float = math.inf) -> ThetaPlan:
     """Steps 2-5 and 7 for one orientation (``order``: visit the cells in this order
     instead of the spanning tree's post-order - the dug-ground repair's reordering;
-    ``left``: which cells without a feasible pattern are left to their neighbours)."""
+    ``left``: which cells without a feasible pattern are left to their neighbours).
+
+    Stops early, with an infeasible plan, at the first cell no pattern fits (the DP
+    could not pass it; the plan's failure is the one the DP would report) and, with a
+    finite ``bound``, as soon as a lower bound of J exceeds it (:func:`j_lower_bound`:
+    the θ search's cut of orientations that cannot rank where it looks; the plan is
+    ``pruned`` and carries that bound)."""
     left = LeftCells.COLLIDING if left is None else left
     cfg = ctx.config
     # The geometry of a θ (cells, corners, tree, lanes) does not depend on the visiting
@@ -175,6 +187,8 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
     # collide (a passage between buildings); with LeftCells.COLLIDING_OR_DUG also those
     # whose stands would stand on cells dug before them (the θ search's retry).
     leave = left.value
+    rest = _CellBounds(ctx, theta, cells, order) if math.isfinite(bound) else None
+    done = ctx.objective.c_ax * angle_diff(theta, ctx.phi)  # J's exact part so far: the axis term, the cells' cheapest patterns
     for c in order:
         cand = _cell_candidates(ctx, tkey, theta, cells[c], c, corners[c], dug)
         if not any(p.feasible for p in cand) and all(p.reason is None or p.reason[0] in leave for p in cand):
@@ -188,6 +202,15 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
         # Ground dug so far (shrunk: standing on a dug cell's edge is fine, on it is not).
         dug = dug_cells.dig(c)
         blockers_after.append([dug, ctx.static])
+        if not any(p.feasible for p in cand):
+            break  # the DP fails here whatever the cells after it get (its failure names this cell)
+        if rest is not None:
+            # The DP's cost is its patterns' costs plus transitions (≥ 0): a cell adds at
+            # least its cheapest pattern, a cell not reached yet at least its bound.
+            done += min(p.cost for p in cand if p.feasible)
+            lower = done + rest.after(c)
+            if lower > bound:
+                return _pruned(ctx, theta, cells, corners, tree, order, skipped, left, lower)
     order = [c for c in order if c not in skipped]
     if candidates:
         dp = corner_dp(candidates, blockers_after, ctx.weights)
@@ -205,6 +228,55 @@ def evaluate_theta(ctx: AreaContext, theta: float, order: list[int] | None = Non
         blockers_after=blockers_after,
         left=left,
     )
+
+
+def _pruned(ctx: AreaContext, theta: float, cells, corners, tree, order: list[int], skipped: list[int], left: LeftCells, lower: float) -> ThetaPlan:
+    """The plan of an orientation cut short by the search's bound: infeasible, no failure, J ≥ ``lower``."""
+    dp = DPResult([], math.inf, 0.0, 0, [], None)
+    kept = [c for c in order if c not in skipped]
+    return ThetaPlan(theta, cells, corners, kept, branch_vertices(tree), dp, terms={}, left=left, j_lower=lower)
+
+
+class _CellBounds:
+    """Lower bounds of what each cell adds to J at orientation θ, for the cells not
+    planned yet (:func:`cell_lower_bound`), summed from a cell's position on."""
+
+    def __init__(self, ctx: AreaContext, theta: float, cells: list[Polygon], order: list[int]) -> None:
+        lb = [cell_lower_bound(ctx, theta, cells[c]) for c in order]
+        tail = np.concatenate([np.cumsum(lb[::-1])[::-1], [0.0]]) if lb else np.zeros(1)
+        self._after = {c: float(tail[k + 1]) for k, c in enumerate(order)}
+
+    def after(self, c: int) -> float:
+        return self._after[c]
+
+
+def cell_lower_bound(ctx: AreaContext, theta: float, cell: Polygon) -> float:
+    """A lower bound of the cost of any pattern the cell can get at θ (or 0: a cell
+    left to its neighbours adds nothing), from its geometry alone - no footprint test.
+
+    Per lane direction α the cell can get (θ, θ + 90°, its own axis), with n lanes
+    spaced s and the sampled area R (:func:`planning.coverage.lanes.sampled_area`,
+    ≥ what its runs cover, shifted or not): a run of k stands, at most ``step``
+    apart and exactly ``step`` but for pulled-in end stands, covers at most
+    ((k − 1)·step + W)·(s + dv) of its band (W the longest reach of the dig profile
+    along the lane), so k ≥ 1 + (covered/(s + dv) − W)/step, its length is at least
+    (k − 3)·step, and the pattern joins its n lanes s apart. Summed over the runs:
+    ``cost ≥ c_p·(n − 1)·s − (c_a − (c_n/step + c_p)/(s + dv))·R + n·(c_n·(1 − W/step) − c_p·(W + 2·step))``
+    (R → 0 if the bracket is negative; turns and transitions ≥ 0). The search's cut
+    is exact as long as this holds for every pattern (the tests check it against the
+    DP's patterns)."""
+    cfg, w, prof = ctx.config, ctx.weights, ctx.profile
+    alphas = {round(_alpha(sub, theta) % math.pi, 12) for sub in cfg.subroutines}
+    if cfg.cell_axis_lanes:
+        alphas.add(round(main_axis(cell) % math.pi, 12))
+    reach, step = float(np.nanmax(prof.hi - prof.lo)), prof.spacing
+    per_lane = min(0.0, w.c_n * (1.0 - reach / step) - w.c_p * (reach + 2.0 * step))
+    best = 0.0
+    for a in alphas:
+        r, n, sp, dv = sampled_area(cell, a, ctx.lane_spacing, cfg.lane_sample_m)
+        per_m2 = max(0.0, w.c_a - (w.c_n / step + w.c_p) / (sp + dv))
+        best = min(best, w.c_p * (n - 1) * sp - per_m2 * r + n * per_lane)
+    return best
 
 
 def _cell_candidates(ctx: AreaContext, tkey: float, theta: float, cell: Polygon, c: int, corners: list[tuple[float, float]], dug: Blocker) -> list[Pattern]:
@@ -264,4 +336,4 @@ def stands_of(tp: ThetaPlan) -> list[list[Stand]]:
     return out
 
 
-__all__ = ["AreaContext", "LeftCells", "Stand", "ThetaPlan", "evaluate_theta", "rescored", "stands_of"]
+__all__ = ["AreaContext", "LeftCells", "Stand", "ThetaPlan", "cell_lower_bound", "evaluate_theta", "rescored", "stands_of"]
