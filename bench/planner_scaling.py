@@ -1,17 +1,22 @@
 """How the global planner's time and memory grow with the dig area: crop windows of increasing size.
 
-    python -m bench.planner_scaling [--dataset exterior-crops] [--windows 63,52,73,...] [--tree LABEL=PATH ...] [--out FILE]
+    python -m bench.planner_scaling [--dataset exterior-crops] [--windows 63,52,73,...|all] [--tree LABEL=PATH ...] [--out FILE]
     python -m bench.planner_scaling --streets 70,140,280,560 [--tree LABEL=PATH ...]
 
 Each window is planned in a fresh process (so its peak RSS is its own: the child
 reports ``ru_maxrss``), with the full planner and the benchmark's scoring
-(:func:`planning.bench.runner.run_site`). ``--tree`` runs the same windows with the
+(:func:`planning.bench.runner.run_site`), then by the zig-zag baseline (cheap; its
+success and scores go beside the full planner's). ``--tree`` runs the same windows with the
 code of other source trees as well (``before=/path/to/checkout``), interleaved window by
 window, so two versions are compared in one run under the same load. Prints per
-window the dig area, planning time, seconds per 1,000 m², peak RSS, success and
-coverage, and per tree the log-log slope of time over dig area; writes JSON and
-the markdown section ``bench/planner_scaling.md`` (``--render``: only the markdown,
-from the JSON).
+window the dig area, planning time (wall and the child's CPU time: on a shared
+machine only the latter means much), seconds per 1,000 m², peak RSS, success and
+coverage, and per tree the log-log slope of time over dig area; ``--windows all``
+runs every window of the dataset, smallest first. Every finished window goes to a
+journal (``--out`` with ``.journal.jsonl``) and the JSON and markdown section
+(``bench/planner_scaling.md``: every ``planner_scaling*.json`` recorded) are rewritten
+after each window, so a run stopped at any point has recorded what it finished and
+a second run resumes (``--render``: only the markdown, from the JSON).
 """
 
 from __future__ import annotations
@@ -40,9 +45,13 @@ fp, win = _windows_by_size(slice(None))
 k = win.ids.index(wid)
 win.ids, win.polygons = [win.ids[k]], [win.polygons[k]]
 site = build_sites(ds, fp, win)[0]
+t = time.process_time()
 row = run_site(site, RunSpec())
+row["cpu_s"] = time.process_time() - t
 row["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 row.pop("traceback", None)
+zz = run_site(site, RunSpec("zigzag"))
+row["zigzag"] = {k: zz.get(k) for k in ("success", "coverage", "coverage_strict", "S_p", "S_w_digbench", "plan_time_s")}
 print("ROW " + json.dumps(row, default=float))
 """
 
@@ -133,7 +142,8 @@ def slope(rows: list[dict[str, Any]]) -> float | None:
     """The least-squares slope of log(time) over log(dig area)."""
     import numpy as np
 
-    pts = [(r["dig_area_m2"], r["plan_time_s"]) for r in rows if r.get("plan_time_s") and r.get("dig_area_m2")]
+    key = "cpu_s" if rows and all(r.get("cpu_s") for r in rows if r.get("plan_time_s")) else "plan_time_s"
+    pts = [(r["dig_area_m2"], r[key]) for r in rows if r.get(key) and r.get("dig_area_m2")]
     if len(pts) < 4:  # three windows under a varying load give no meaningful slope
         return None
     a, t = np.log(np.array(pts)).T
@@ -141,42 +151,66 @@ def slope(rows: list[dict[str, Any]]) -> float | None:
 
 
 def markdown(doc: dict[str, Any]) -> str:
-    """The BENCHMARKS section of a recorded run: one row per window, trees side by side."""
+    """The BENCHMARKS subsection of a recorded run: one row per window, trees side by side,
+    the zig-zag baseline (first tree) at the end."""
     trees = list(doc["trees"])
     by = {t: {r["id"]: r for r in doc["trees"][t]["rows"]} for t in trees}
 
     def cell(r: dict[str, Any] | None) -> str:
         if r is None:
-            return "not run | | | "
+            return "not run | | | | "
         if r.get("plan_time_s") is None:
-            return f"{r.get('error') or 'failed'} | | | "
-        t, a = r["plan_time_s"], r["dig_area_m2"]
+            return f"{r.get('error') or 'failed'} | | | | "
+        t, a, cpu = r["plan_time_s"], r["dig_area_m2"], r.get("cpu_s")
         ok = "yes" if r.get("success") else "no"
-        return f"{t:.1f} | {1000 * t / a:.2f} | {r.get('peak_rss_mb', float('nan')):.0f} | {ok}, {r.get('coverage', float('nan')):.3f}"
+        cpus = f"{cpu:.1f} | {1000 * cpu / a:.2f}" if cpu else f"– | {1000 * t / a:.2f} (wall)"
+        return f"{cpus} | {t:.1f} | {r.get('peak_rss_mb', float('nan')):.0f} | {ok}, {r.get('coverage', float('nan')):.3f}"
 
-    head = " | ".join(f"{t}: time [s] | s per 1,000 m² | peak RSS [MB] | success, coverage" for t in trees)
+    def zz(r: dict[str, Any] | None) -> str:
+        z = (r or {}).get("zigzag")
+        if not z:
+            return "– | – | –"
+        nan = float("nan")
+        ok = "yes" if z.get("success") else "no"
+        return f"{ok}, {z.get('coverage') or nan:.3f} | {z.get('S_p') or nan:.2f} | {z.get('S_w_digbench') or nan:.2f}"
+
+    head = " | ".join(f"{t}: CPU [s] | CPU s per 1,000 m² | wall [s] | peak RSS [MB] | success, coverage" for t in trees)
+    done = [w for w in doc["windows"] if any(w in by[t] for t in trees)]
+    total = doc.get("windows_total")
+    scope = f"{len(done)} of the dataset's {total} windows, smallest first" if total else f"{len(done)} windows"
+    if total and len(done) < total:
+        scope += " (a subset: the run was stopped there)"
+    cmd = f"python -m bench.planner_scaling --dataset {doc['dataset']} --windows {doc.get('windows_arg') or ','.join(doc['windows'])}"
     lines = [
-        "## Global planner: time and memory over the dig area",
+        f"### {doc['dataset']}: {scope}",
         "",
-        f"`python -m bench.planner_scaling --dataset {doc['dataset']} --windows {','.join(doc['windows'])}"
+        f"`{cmd}"
         + "".join(f" --tree {t}=PATH" for t in trees[1:])
-        + f"` — {doc['when']}, {doc.get('cpu_count')} cores shared with other jobs (the load varied; compare the trees within a row, "
-        f"where the windows ran one after the other), {doc['wall_s'] / 60:.0f} min wall. Each window planned in its own process "
-        "(full planner, default configuration; peak RSS is that process's); `this` is the code of this checkout"
-        + (", the other trees older checkouts run in the same session." if len(trees) > 1 else "."),
+        + f"` — {doc['when']}, {doc.get('cpu_count')} cores shared with other jobs"
+        + (f" (load average {doc['load']})" if doc.get("load") else "")
+        + f", {doc['wall_s'] / 60:.0f} min wall. Each window planned in its own process (full planner, default configuration; "
+        "CPU time and peak RSS are that process's, the wall time swings with the load); `this` is the code of this checkout"
+        + (", the other trees older checkouts run in the same session." if len(trees) > 1 else ".")
+        + " Zig-zag: the baseline on the same window (success, paper coverage, S_p, S_w digbench form).",
         "",
-        f"| window | dig area [m²] | {head} |",
-        "|---|---:|" + "---:|---:|---:|---|" * len(trees),
+        f"| window | dig area [m²] | {head} | zig-zag: success, coverage | S_p | S_w |",
+        "|---|---:|" + "---:|---:|---:|---:|---|" * len(trees) + "---|---:|---:|",
     ]
-    for w in doc["windows"]:
+    for w in done:
         a = next((by[t][w]["dig_area_m2"] for t in trees if w in by[t] and by[t][w].get("dig_area_m2")), float("nan"))
-        lines.append(f"| {w} | {a:.0f} | " + " | ".join(cell(by[t].get(w)) for t in trees) + " |")
+        lines.append(f"| {w} | {a:.0f} | " + " | ".join(cell(by[t].get(w)) for t in trees) + f" | {zz(by[trees[0]].get(w))} |")
     lines.append("")
     if doc.get("note"):
         lines += [doc["note"], ""]
     for t in trees:
-        s = doc["trees"][t].get("slope")
-        lines.append(f"- {t}: planning time ∝ A_d^{s:.2f} over these windows (log-log fit)." if s is not None else f"- {t}: too few windows for a fit.")
+        rs = [r for r in doc["trees"][t]["rows"] if r.get("plan_time_s") is not None]
+        s = slope(rs)
+        what = "CPU time" if rs and all(r.get("cpu_s") for r in rs) else "planning time"
+        ok = sum(bool(r.get("success")) for r in rs)
+        worst = max((r["peak_rss_mb"] for r in rs if r.get("peak_rss_mb")), default=None)
+        facts = f"{ok} of {len(rs)} planned" + (f", peak RSS at most {worst:.0f} MB" if worst else "")
+        fit = f"{what} ∝ A_d^{s:.2f} over these windows (log-log fit)" if s is not None else "too few windows for a fit"
+        lines.append(f"- {t}: {facts}; {fit}.")
     return "\n".join(lines) + "\n"
 
 
@@ -217,40 +251,80 @@ def main(argv: list[str] | None = None) -> int:
         write_text_atomic(args.streets_out, json.dumps(sdoc, indent=1, default=float))
         write_text_atomic(args.md, _section(args.out, args.streets_out))
         return 0
+    windows = _all_windows() if args.windows == "all" else args.windows.split(",")
+    journal = args.out.with_suffix(".journal.jsonl")
+    done = _read_journal(journal)
     rows: dict[str, list[dict[str, Any]]] = {label: [] for label, _ in trees}
     t0 = time.perf_counter()
-    print(f"{'tree':>8} {'window':>6} {'A_d [m2]':>9} {'t [s]':>8} {'s/1000m2':>8} {'RSS [MB]':>8} {'ok':>3} {'coverage':>8}", flush=True)
-    for w in args.windows.split(","):
+    print(f"{'tree':>8} {'window':>6} {'A_d [m2]':>9} {'t [s]':>8} {'CPU [s]':>8} {'s/1000m2':>8} {'RSS [MB]':>8} {'ok':>3} {'coverage':>8}", flush=True)
+    for w in windows:
         for label, tree in trees:
-            r = run_window(tree, args.dataset, w, args.timeout)
+            r = done.get((label, w))
+            if r is None:
+                r = run_window(tree, args.dataset, w, args.timeout)
+                with journal.open("a", encoding="utf-8") as f:  # one line a window: a kill loses at most the one running
+                    f.write(json.dumps({"tree": label, "row": r}, default=float) + "\n")
             rows[label].append(r)
-            a, t = r.get("dig_area_m2") or math.nan, r.get("plan_time_s") or math.nan
+            a, t, cpu = r.get("dig_area_m2") or math.nan, r.get("plan_time_s") or math.nan, r.get("cpu_s") or math.nan
             print(
-                f"{label:>8} {w:>6} {a:9.0f} {t:8.1f} {1000 * t / a:8.2f} {r.get('peak_rss_mb') or math.nan:8.0f} "
+                f"{label:>8} {w:>6} {a:9.0f} {t:8.1f} {cpu:8.1f} {1000 * cpu / a:8.2f} {r.get('peak_rss_mb') or math.nan:8.0f} "
                 f"{'yes' if r.get('success') else 'no':>3} {r.get('coverage') or math.nan:8.3f} {r.get('error') or ''}",
                 flush=True,
             )
+        doc = {
+            "benchmark": "planner_scaling",
+            "dataset": args.dataset,
+            "windows": windows,
+            "windows_arg": args.windows if args.windows == "all" else None,
+            "windows_total": len(_all_windows()) if args.windows == "all" else None,
+            "when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            "cpu_count": os.cpu_count(),
+            "load": " / ".join(f"{x:.1f}" for x in os.getloadavg()),
+            "wall_s": time.perf_counter() - t0,
+            "trees": {label: {"slope": slope(rs), "rows": rs} for label, rs in rows.items()},
+        }
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(args.out, json.dumps(doc, indent=1, default=float))
+        write_text_atomic(args.md, _section(args.out, args.streets_out))
     for label in rows:
         s = slope(rows[label])
         print(f"{label}: log-log slope of time over dig area {s:.2f}" if s is not None else f"{label}: too few windows for a slope")
-    doc = {
-        "benchmark": "planner_scaling",
-        "dataset": args.dataset,
-        "windows": args.windows.split(","),
-        "when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-        "cpu_count": os.cpu_count(),
-        "wall_s": time.perf_counter() - t0,
-        "trees": {label: {"slope": slope(rs), "rows": rs} for label, rs in rows.items()},
-    }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(args.out, json.dumps(doc, indent=1, default=float))
-    write_text_atomic(args.md, _section(args.out, args.streets_out))
     return 0
 
 
+def _all_windows() -> list[str]:
+    """Every crop window's id, smallest first (the order of :func:`bench.bench_planner._windows_by_size`)."""
+    from planning.bench.datasets import read_footprints
+
+    win = read_footprints(ROOT / "data" / "benchmarks" / "zurich_crops_dev.geojson")
+    return [win.ids[i] for i in sorted(range(len(win.polygons)), key=lambda i: win.polygons[i].area)]
+
+
+def _read_journal(path: Path) -> dict[tuple[str, str], dict[str, Any]]:
+    """(tree, window) -> the row of a window a run finished before (delete the journal when the planner changes)."""
+    if not path.exists():
+        return {}
+    out = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            e = json.loads(line)
+        except json.JSONDecodeError:  # a line cut by a kill
+            continue
+        out[(e["tree"], e["row"]["id"])] = e["row"]
+    return out
+
+
 def _section(windows: Path, streets: Path) -> str:
-    """The markdown section from whichever records exist."""
-    out = markdown(json.loads(windows.read_text(encoding="utf-8"))) if windows.exists() else "## Global planner: time and memory over the dig area\n"
+    """The markdown section from whichever records exist: ``windows`` and every other
+    ``planner_scaling*.json`` window record beside it (by file name: two runs writing
+    at once render the same section), then the street grids."""
+    out = "## Global planner: time and memory over the dig area\n"
+    others = sorted(p for p in windows.parent.glob("planner_scaling*.json") if p.resolve() != windows.resolve() and p.resolve() != streets.resolve())
+    for p in sorted({windows, *others}):
+        if p.exists():
+            doc = json.loads(p.read_text(encoding="utf-8"))
+            if doc.get("benchmark") == "planner_scaling":
+                out += "\n" + markdown(doc)
     if streets.exists():
         out += "\n".join(streets_markdown(json.loads(streets.read_text(encoding="utf-8")))) + "\n"
     return out
