@@ -40,9 +40,12 @@ class PlannerConfig(BaseModel):
     theta_refine_deg: float = Field(3.0, ge=0)  # then refine around the best coarse θ at this step (0 = off)
     # An orientation is cut short once a lower bound of its J (the cells planned so far
     # plus a geometric bound of the rest) exceeds the J of this many better ones; the
-    # dig-order repair plans a cut one in full if it gets that far down the ranking.
-    # ≥ 3 keeps the three best θ (the cross-area re-plans' hints) exact; 0 = no cut.
-    theta_prune_rank: int = Field(3, ge=0)
+    # dig-order repair plans a cut one in full if it gets that far down the ranking, so
+    # the chosen plan is the exhaustive search's (≥ 3: the three best θ, the cross-area
+    # re-plans' hints, too). 0 = no cut, the default: the bound is loose on real sites
+    # (lane ends, obstacles), so cuts come late - 2-10 % fewer footprint tests at 1,
+    # about what the bounds cost (bench/planner_scaling.md).
+    theta_prune_rank: int = Field(0, ge=0)
 
     # Corner DP (eq. 2)
     turn_cost_m: float | None = Field(None, ge=0, description="path-metre cost of a lane turn; None = machine profile")
