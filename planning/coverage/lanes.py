@@ -157,18 +157,39 @@ def _samples(p: Polygon, lane_spacing: float, sample: float) -> tuple[float, int
     return ymin, n, width / n, dv, ymin + (np.arange(m) + 0.5) * dv
 
 
-def sampled_area(cell: Polygon, alpha: float, lane_spacing: float, sample: float) -> tuple[float, int, float, float]:
-    """The cell's area as its lanes along α sample it - the sum of its cross-sections
-    times dv, at least what any pattern of those lanes covers (the lanes' bands are
-    disjoint, a run covers at most each cross-section) - the number of lanes, their
-    spacing and the sample step dv."""
+@dataclass(frozen=True)
+class LaneFrame:
+    """A cell in the frame of lane direction α, with its lateral samples and their
+    cross-sections: what the lanes along α need whatever their sideways shift (the
+    shifts of :func:`cell_lanes` differ in v only; one frame serves them all)."""
+
+    cell_lane: Polygon  # the cell in the lane frame
+    ymin: float
+    n: int  # lanes
+    spacing: float
+    dv: float
+    ys: np.ndarray  # sample positions across the cell
+    xl: np.ndarray
+    xh: np.ndarray
+    length: np.ndarray  # true length of each cross-section
+
+    @property
+    def sampled_area(self) -> float:
+        """The sum of the cross-sections times dv: at least what any pattern of these lanes
+        covers (their bands are disjoint, a run covers at most each cross-section)."""
+        return float(np.nansum(self.length) * self.dv)
+
+
+def lane_frame(cell: Polygon, alpha: float, lane_spacing: float, sample: float) -> LaneFrame:
     p = to_lane_frame(cell, alpha)
-    _, n, sp, dv, ys = _samples(p, lane_spacing, sample)
-    _, _, length = cross_sections(p, ys)
-    return float(np.nansum(length) * dv), n, sp, dv
+    ymin, n, sp, dv, ys = _samples(p, lane_spacing, sample)
+    xl, xh, length = cross_sections(p, ys)
+    return LaneFrame(p, ymin, n, sp, dv, ys, xl, xh, length)
 
 
-def cell_lanes(cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: float, sample: float, side: float = 0) -> CellLanes | None:
+def cell_lanes(
+    cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: float, sample: float, side: float = 0, frame: LaneFrame | None = None
+) -> CellLanes | None:
     """Lanes along direction α (rad, in the cell's frame) covering ``cell``.
 
     ``side`` = ±1 shifts all lanes sideways (towards ±v) as far as their bands stay
@@ -176,17 +197,17 @@ def cell_lanes(cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: f
     wall, a ring round a building) the machine can then stand beside the cell
     instead of on it; ±0.5 half as far (the full shift can put the stands off the
     map while no shift puts them on the wall). None if that shift would be under
-    ``MIN_SHIFT``.
+    ``MIN_SHIFT``. ``frame``: the cell's :func:`lane_frame` for α, if at hand.
     """
-    p = to_lane_frame(cell, alpha)
-    ymin, n, sp, dv, ys = _samples(p, lane_spacing, sample)
+    f = frame if frame is not None else lane_frame(cell, alpha, lane_spacing, sample)
+    p, ymin, n, sp, dv, ys = f.cell_lane, f.ymin, f.n, f.spacing, f.dv, f.ys
     shift = 0.0
     if side:
         room = lane_spacing / 2 - sp / 2 - SHIFT_SAFETY
         if abs(side) * room < MIN_SHIFT:
             return None
         shift = side * room
-    xl, xh, length = cross_sections(p, ys)
+    xl, xh, length = f.xl, f.xh, f.length
     with np.errstate(invalid="ignore", divide="ignore"):
         fill = np.where(xh - xl > 1e-9, length / (xh - xl), 0.0)
     ok = np.isfinite(xl) & np.isfinite(xh)
@@ -217,4 +238,4 @@ def cell_lanes(cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: f
     return CellLanes(alpha=alpha, cell_lane=p, spacing=sp, runs=runs, shift=shift)
 
 
-__all__ = ["CellLanes", "LaneRun", "cell_lanes", "cross_sections", "lane_to_world", "sampled_area", "to_lane_frame"]
+__all__ = ["CellLanes", "LaneFrame", "LaneRun", "cell_lanes", "cross_sections", "lane_frame", "lane_to_world", "to_lane_frame"]

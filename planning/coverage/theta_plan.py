@@ -25,7 +25,7 @@ from planning.coverage.collision import Blocker, DugCells, Footprints
 from planning.coverage.corner_dp import DPResult, Pattern, RunEval, Weights, build_patterns, corner_dp, evaluate_runs
 from planning.coverage.decomposition import boustrophedon_cells, cell_corners, merge_small_cells
 from planning.coverage.dumping import DumpReach
-from planning.coverage.lanes import CellLanes, cell_lanes, lane_to_world, sampled_area
+from planning.coverage.lanes import CellLanes, LaneFrame, cell_lanes, lane_frame, lane_to_world
 from planning.coverage.objective import CoverageObjective, angle_diff, main_axis
 from planning.coverage.quotient_graph import quotient_graph
 from planning.coverage.spanning_tree import branch_vertices, min_branch_spanning_tree, post_order
@@ -255,7 +255,7 @@ def cell_lower_bound(ctx: AreaContext, theta: float, cell: Polygon) -> float:
     left to its neighbours adds nothing), from its geometry alone - no footprint test.
 
     Per lane direction α the cell can get (θ, θ + 90°, its own axis), with n lanes
-    spaced s and the sampled area R (:func:`planning.coverage.lanes.sampled_area`,
+    spaced s and the sampled area R (:attr:`planning.coverage.lanes.LaneFrame.sampled_area`,
     ≥ what its runs cover, shifted or not): a run of k stands, at most ``step``
     apart and exactly ``step`` but for pulled-in end stands, covers at most
     ((k − 1)·step + W)·(s + dv) of its band (W the longest reach of the dig profile
@@ -273,7 +273,8 @@ def cell_lower_bound(ctx: AreaContext, theta: float, cell: Polygon) -> float:
     per_lane = min(0.0, w.c_n * (1.0 - reach / step) - w.c_p * (reach + 2.0 * step))
     best = 0.0
     for a in alphas:
-        r, n, sp, dv = sampled_area(cell, a, ctx.lane_spacing, cfg.lane_sample_m)
+        f = lane_frame(cell, a, ctx.lane_spacing, cfg.lane_sample_m)
+        r, n, sp, dv = f.sampled_area, f.n, f.spacing, f.dv
         per_m2 = max(0.0, w.c_a - (w.c_n / step + w.c_p) / (sp + dv))
         best = min(best, w.c_p * (n - 1) * sp - per_m2 * r + n * per_lane)
     return best
@@ -284,6 +285,7 @@ def _cell_candidates(ctx: AreaContext, tkey: float, theta: float, cell: Polygon,
     none fits), its stands tested against the static blocker and the cells ``dug`` before."""
     cfg = ctx.config
     cache: dict[tuple[float, int], tuple[CellLanes, list[tuple[RunEval, RunEval]]] | None] = {}
+    frames: dict[float, LaneFrame] = {}  # per lane direction: the cross-sections every shift of it shares
     cand: list[Pattern] = []
     subs = [(sub, _alpha(sub, theta)) for sub in cfg.subroutines]
     for sub, a in itertools.chain(subs, _own_axis(cfg, cell, theta, cand)):
@@ -293,7 +295,9 @@ def _cell_candidates(ctx: AreaContext, tkey: float, theta: float, cell: Polygon,
             if (a, side) not in cache:
                 lkey = (tkey, c, round(a, 12), side)
                 if lkey not in ctx.lanes_cache:
-                    ctx.lanes_cache[lkey] = cell_lanes(cell, a, ctx.profile, ctx.lane_spacing, cfg.lane_sample_m, side)
+                    if a not in frames:
+                        frames[a] = lane_frame(cell, a, ctx.lane_spacing, cfg.lane_sample_m)
+                    ctx.lanes_cache[lkey] = cell_lanes(cell, a, ctx.profile, ctx.lane_spacing, cfg.lane_sample_m, side, frames[a])
                 lanes = ctx.lanes_cache[lkey]
                 if lanes is None:
                     cache[(a, side)] = None
