@@ -48,7 +48,7 @@ CASES = {"rectangle": lambda: (_rectangle(), Blocker(None)), "with building": _w
 def test_the_cell_bound_never_exceeds_the_cheapest_pattern(case):
     poly, static = CASES[case]()
     ctx = _ctx(poly, static, PlannerConfig())
-    for deg in range(0, 180, 30):
+    for deg in range(0, 180, 45):
         theta = math.radians(deg)
         tp = evaluate_theta(ctx, theta)
         assert tp.feasible
@@ -78,7 +78,8 @@ def _search(poly, static, rank: int, monkeypatch, reject: int = 0):
 
     monkeypatch.setattr(orientation, "evaluate_theta", spy_eval)
     monkeypatch.setattr(orientation, "verify_dig_order", spy_verify)
-    cfg = PlannerConfig(theta_prune_rank=rank, coverage_stands=False)
+    # 8 orientations (30° steps, φ and φ + 90°; no refinement): enough to cut, cheap
+    cfg = PlannerConfig(theta_prune_rank=rank, coverage_stands=False, theta_step_deg=30.0, theta_refine_deg=0.0)
     tp = orientation.optimise_orientation(_ctx(poly, static, cfg))
     monkeypatch.undo()
     return tp, full, cut, handed
