@@ -43,8 +43,8 @@ class PlannerConfig(BaseModel):
     # dig-order repair plans a cut one in full if it gets that far down the ranking, so
     # the chosen plan is the exhaustive search's (≥ 3: the three best θ, the cross-area
     # re-plans' hints, too). 0 = no cut, the default: the bound is loose on real sites
-    # (lane ends, obstacles), so cuts come late - 2-10 % fewer footprint tests at 1,
-    # about what the bounds cost (bench/planner_scaling.md).
+    # (lane ends, obstacles), so cuts come late - 0-3 % fewer footprint tests at 1 on
+    # the benchmark subset, about what the bounds cost (bench/theta_cut.md).
     theta_prune_rank: int = Field(0, ge=0)
 
     # Corner DP (eq. 2)
