@@ -146,7 +146,50 @@ def _poses(a: float, b: float, step: float) -> np.ndarray:
     return b - step * np.arange(n)[::-1]
 
 
-def cell_lanes(cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: float, sample: float, side: float = 0) -> CellLanes | None:
+def _samples(p: Polygon, lane_spacing: float, sample: float) -> tuple[float, int, float, float, np.ndarray]:
+    """The lateral sampling of a cell in its lane frame: (v of its −v edge, number of
+    lanes, their spacing, the sample step dv, the sample positions)."""
+    _, ymin, _, ymax = p.bounds
+    width = ymax - ymin
+    n = max(1, int(math.ceil(width / lane_spacing - 1e-9)))
+    m = max(n, int(math.ceil(width / sample)))
+    dv = width / m
+    return ymin, n, width / n, dv, ymin + (np.arange(m) + 0.5) * dv
+
+
+@dataclass(frozen=True)
+class LaneFrame:
+    """A cell in the frame of lane direction α, with its lateral samples and their
+    cross-sections: what the lanes along α need whatever their sideways shift (the
+    shifts of :func:`cell_lanes` differ in v only; one frame serves them all)."""
+
+    cell_lane: Polygon  # the cell in the lane frame
+    ymin: float
+    n: int  # lanes
+    spacing: float
+    dv: float
+    ys: np.ndarray  # sample positions across the cell
+    xl: np.ndarray
+    xh: np.ndarray
+    length: np.ndarray  # true length of each cross-section
+
+    @property
+    def sampled_area(self) -> float:
+        """The sum of the cross-sections times dv: at least what any pattern of these lanes
+        covers (their bands are disjoint, a run covers at most each cross-section)."""
+        return float(np.nansum(self.length) * self.dv)
+
+
+def lane_frame(cell: Polygon, alpha: float, lane_spacing: float, sample: float) -> LaneFrame:
+    p = to_lane_frame(cell, alpha)
+    ymin, n, sp, dv, ys = _samples(p, lane_spacing, sample)
+    xl, xh, length = cross_sections(p, ys)
+    return LaneFrame(p, ymin, n, sp, dv, ys, xl, xh, length)
+
+
+def cell_lanes(
+    cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: float, sample: float, side: float = 0, frame: LaneFrame | None = None
+) -> CellLanes | None:
     """Lanes along direction α (rad, in the cell's frame) covering ``cell``.
 
     ``side`` = ±1 shifts all lanes sideways (towards ±v) as far as their bands stay
@@ -154,23 +197,17 @@ def cell_lanes(cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: f
     wall, a ring round a building) the machine can then stand beside the cell
     instead of on it; ±0.5 half as far (the full shift can put the stands off the
     map while no shift puts them on the wall). None if that shift would be under
-    ``MIN_SHIFT``.
+    ``MIN_SHIFT``. ``frame``: the cell's :func:`lane_frame` for α, if at hand.
     """
-    p = to_lane_frame(cell, alpha)
-    _, ymin, _, ymax = p.bounds
-    width = ymax - ymin
-    n = max(1, int(math.ceil(width / lane_spacing - 1e-9)))
-    sp = width / n
+    f = frame if frame is not None else lane_frame(cell, alpha, lane_spacing, sample)
+    p, ymin, n, sp, dv, ys = f.cell_lane, f.ymin, f.n, f.spacing, f.dv, f.ys
     shift = 0.0
     if side:
         room = lane_spacing / 2 - sp / 2 - SHIFT_SAFETY
         if abs(side) * room < MIN_SHIFT:
             return None
         shift = side * room
-    m = max(n, int(math.ceil(width / sample)))
-    dv = width / m
-    ys = ymin + (np.arange(m) + 0.5) * dv
-    xl, xh, length = cross_sections(p, ys)
+    xl, xh, length = f.xl, f.xh, f.length
     with np.errstate(invalid="ignore", divide="ignore"):
         fill = np.where(xh - xl > 1e-9, length / (xh - xl), 0.0)
     ok = np.isfinite(xl) & np.isfinite(xh)
@@ -201,4 +238,4 @@ def cell_lanes(cell: Polygon, alpha: float, profile: DigProfile, lane_spacing: f
     return CellLanes(alpha=alpha, cell_lane=p, spacing=sp, runs=runs, shift=shift)
 
 
-__all__ = ["CellLanes", "LaneRun", "cell_lanes", "cross_sections", "lane_to_world", "to_lane_frame"]
+__all__ = ["CellLanes", "LaneFrame", "LaneRun", "cell_lanes", "cross_sections", "lane_frame", "lane_to_world", "to_lane_frame"]
