@@ -17,6 +17,7 @@ building and the K smallest windows (the large Exterior Crops windows take hours
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -464,6 +465,11 @@ def main(argv: list[str] | None = None) -> int:
         "--paths-reference", type=int, default=0, metavar="K", help="with --paths: re-plan K RRT* legs with one 20 s run each and record the length ratios"
     )
     ap.add_argument(
+        "--assemble",
+        action="store_true",
+        help="plan nothing: write the results and markdown from the sites in the journal (an interrupted --full run; the journal stays: a later run resumes)",
+    )
+    ap.add_argument(
         "--poses-cache", type=Path, default=None, metavar="DIR", help="keep the full planner's base poses here; later runs reuse them (navigation re-runs)"
     )
     args = ap.parse_args(argv)
@@ -519,8 +525,9 @@ def main(argv: list[str] | None = None) -> int:
     summaries: list[dict[str, Any]] = []
     notes: list[str | None] = []
     site_lists: dict[str, list[Any]] = {}
+    partial = False
     t_all = time.perf_counter()
-    with local_cluster(args.workers) as client:
+    with contextlib.nullcontext() if args.assemble else local_cluster(args.workers) as client:
         for ds in datasets:
             sites, sources = _sites(ds, args.limit, args.crop_limit, args.full)
             site_lists[ds] = sites
@@ -537,8 +544,8 @@ def main(argv: list[str] | None = None) -> int:
                     spec.poses_cache = str(args.poses_cache)
                 t0 = time.perf_counter()
                 have = done.get((ds, label), {})
-                todo = [x for x in sites if x.id not in have]
-                new = run_sites(todo, spec, client=client, on_done=_journal_writer(journal, ds, label))
+                todo = [] if args.assemble else [x for x in sites if x.id not in have]
+                new = run_sites(todo, spec, client=client, on_done=_journal_writer(journal, ds, label)) if todo else []
                 by_id = {**have, **{r["id"]: r for r in new}}
                 res = [by_id[x.id] for x in sites if x.id in by_id]
                 s = summarize(res, ds, spec, notes[-1])
@@ -548,6 +555,9 @@ def main(argv: list[str] | None = None) -> int:
                 resumed = sum(x.id in have for x in sites)
                 if resumed:
                     s["resumed_sites"] = resumed  # from the journal: wall_s covers the rest only
+                if len(res) < len(sites):  # --assemble of an unfinished run: say which sites
+                    partial = True
+                    s["sites_total"], s["site_ids"] = len(sites), [r["id"] for r in res]
                 summaries.append(s)
                 console.print(f"{TITLES[ds]:<34} {label:<12} {len(sites):>4} sites  success {100 * (s['success_rate'] or 0):5.1f} %  {s['wall_s']:6.1f} s wall")
     wall = time.perf_counter() - t_all
@@ -588,10 +598,11 @@ def main(argv: list[str] | None = None) -> int:
         "ratios": ratios,
         "attribution": note,
         "datasets": datasets,
+        "partial": partial,
     }
     doc = {"benchmark": "planner", **{k: v for k, v in meta.items()}, "machine_profile": machine.model_dump(mode="json"), "paper": PAPER, "runs": summaries}
     write_text_atomic(args.out, json.dumps(json_safe(doc), indent=1, allow_nan=False) + "\n")
-    if journal is not None and journal.exists() and not (args.full and args.crop_limit):
+    if journal is not None and journal.exists() and not partial and not (args.full and args.crop_limit):
         # Every site is in the results now; a stale journal would skip them next time.
         # A run limited to the smallest windows keeps it: a larger --crop-limit resumes.
         journal.unlink()

@@ -158,3 +158,6 @@ class Plan:
     # the legs themselves in paths.json's form (kept in memory for the drawings).
     paths: dict[str, Any] | None = None
     legs: list[dict[str, Any]] = field(default_factory=list)
+    # The θ search's best orientations of each dig area (index in the site's areas, not the
+    # execution order), best first: a re-plan at the next-ranked θ (planning.coverage.leg_feedback).
+    theta_rankings: dict[int, tuple[float, ...]] = field(default_factory=dict, repr=False)

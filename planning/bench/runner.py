@@ -47,6 +47,9 @@ class RunSpec:
     paths: bool = False  # also plan and re-check every leg between the poses (planning.navigation)
     navigation: Any = None  # planning.navigation.NavigationConfig (None: defaults)
     poses_cache: str | None = None  # a folder of base poses (DATASET/ID.npy) reused instead of planning again
+    # With paths: a plan with undrivable legs is planned again at the next-ranked θ
+    # (planning.coverage.leg_feedback), as `sitemap plan` does; the results are those plans'.
+    leg_feedback: bool = True
 
     @property
     def orientation_optimization(self) -> bool:
@@ -121,11 +124,47 @@ def run_site(site: BenchSite, spec: RunSpec) -> dict[str, Any]:
         from planning.bench.navigation import navigate_poses
 
         try:
-            row["navigation"] = navigate_poses(site, poses, spec.machine, spec.navigation)
+            nav = navigate_poses(site, poses, spec.machine, spec.navigation)
+            if nav["solved"] < nav["legs"] and spec.leg_feedback and spec.planner == "full":
+                t1 = time.perf_counter()
+                poses, nav, row["leg_feedback"] = _feedback(site, spec, poses, nav)
+                row["plan_time_s"] += time.perf_counter() - t1
+                m = evaluate(site, poses, spec.machine, spec.metrics)  # the scores of the plan shipped
+                row.update(m.as_dict())
+                row["error"] = "; ".join(m.reasons) if m.reasons else None
+            row["navigation"] = nav
         except Exception as exc:  # noqa: BLE001 - recorded, the site's planner result stands
             row["navigation_error"] = f"{type(exc).__name__}: {exc}"
             row["traceback"] = traceback.format_exc(limit=8)
     return row
+
+
+def _feedback(site: BenchSite, spec: RunSpec, poses: np.ndarray, nav: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any], dict[str, Any]]:
+    """The poses, navigation and feedback record of the plan ``plan_checked`` ships for a
+    site whose plan (``poses``, navigated in ``nav``) has undrivable legs."""
+    from planning.bench.navigation import navigate_poses
+    from planning.config import PlannerConfig
+    from planning.coverage.leg_feedback import plan_checked
+    from planning.coverage.planner import plan_areas
+
+    cfg = spec.planner_config if spec.planner_config is not None else PlannerConfig()
+    runs = {poses.tobytes(): nav}  # a plan's navigation, by its poses: each plan is navigated once
+
+    def poses_of(plan: Any) -> np.ndarray:
+        return np.array([[p.x, p.y, p.yaw] for p in plan.base_poses], dtype=np.float64).reshape(-1, 3)
+
+    def check(plan: Any) -> list[int]:
+        xy = poses_of(plan)
+        if xy.tobytes() not in runs:
+            runs[xy.tobytes()] = navigate_poses(site, xy, spec.machine, spec.navigation)
+        return [leg["from"] for leg in runs[xy.tobytes()]["per_leg"] if not leg["solved"]]
+
+    c0 = time.process_time()
+    plan = plan_checked(lambda **kw: plan_areas(site.dig, spec.machine, cfg, obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs, **kw), check)
+    shipped = poses_of(plan)
+    record = dict(plan.metrics.extra.get("leg_feedback", {}))
+    record["cpu_s_total"] = time.process_time() - c0  # the re-plans and their navigation, the first plan's again included
+    return shipped, runs[shipped.tobytes()], record
 
 
 def run_sites(

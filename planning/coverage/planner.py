@@ -61,19 +61,21 @@ def plan_areas(
     grid_transform: Affine | None = None,
     grid_shape: tuple[int, int] | None = None,
     objective: CoverageObjective | None = None,
+    thetas: dict[int, list[float]] | None = None,
 ) -> Plan:
     """Plan base poses covering ``dig``.
 
     ``obstacles``: no drive, no dig (the footprint with margin must not touch them);
     ``dump``: permanent dump areas (enables the dumping constraint; None = off);
     ``no_drive``: extra regions where poses must not stand; ``objective``: eq. 3
-    (None: the configuration's weights). Raises
+    (None: the configuration's weights); ``thetas``: area index -> the orientations to
+    try for it (a re-plan at a next-ranked θ; the full search if none is feasible). Raises
     :class:`planning.coverage.PlanningInfeasible` when an area has no feasible candidate.
     """
     t0 = time.perf_counter()
     objective = objective if objective is not None else CoverageObjective.of(machine, config)
     site = local_site(dig, machine, config, obstacles, dump, no_drive)
-    plans = plan_each_area(site, machine, config, objective)
+    plans = plan_each_area(site, machine, config, objective, thetas)
     stands: list = [stands_of(tp) if tp is not None else [] for tp in plans]
     planned = [i for i, tp in enumerate(plans) if tp is not None]
     entries = [(stands[i][0][0].x, stands[i][0][0].y) for i in planned]
@@ -83,17 +85,22 @@ def plan_areas(
     plans, stands = repair_cross_area(site, machine, config, objective, plans, stands, order)
     final = finish_sequence(machine, config, site.dig, plans, order, site.static)
     plan = assemble_plan(site, machine, config, final, stands, order, crs, grid_transform, grid_shape)
+    plan.theta_rankings = {i: tuple(tp.ranked_thetas) or (tp.theta,) for i, tp in enumerate(plans) if tp is not None}
     plan.metrics.plan_time_s = time.perf_counter() - t0
     return plan
 
 
-def plan_each_area(site: LocalSite, machine: MachineProfile, config: PlannerConfig, objective: CoverageObjective) -> list[ThetaPlan | None]:
-    """The θ plan of every dig area on its own (None for an area no stand fits in)."""
+def plan_each_area(
+    site: LocalSite, machine: MachineProfile, config: PlannerConfig, objective: CoverageObjective, thetas: dict[int, list[float]] | None = None
+) -> list[ThetaPlan | None]:
+    """The θ plan of every dig area on its own (None for an area no stand fits in);
+    ``thetas``: the orientations to try for some areas (else the full θ search)."""
     plans: list[ThetaPlan | None] = []
     errors: list[PlanningInfeasible] = []
     for i, poly in enumerate(site.areas):
         try:
-            plans.append(optimise_orientation(AreaContext(i, poly, machine, config, site.static, site.dump, objective=objective)))
+            ctx = AreaContext(i, poly, machine, config, site.static, site.dump, objective=objective)
+            plans.append(optimise_orientation(ctx, (thetas or {}).get(i)))
         except PlanningInfeasible as e:
             e.polygon = affinity.translate(poly, site.ox, site.oy)  # the area in site coordinates, for messages naming the placemark
             # An area where no stand fits at all and narrower than the footprint with

@@ -40,6 +40,11 @@ class NavigationConfig(BaseModel):
         False, description="RRT* rewires to its k nearest neighbours (OMPL's default) instead of those within its shrinking radius (fewer candidates: faster)"
     )
     range_m: float = Field(3.0, gt=0, description="RRT* extension length (short edges: fewer Python validity calls, better in narrow passages)")
+    # Legs RRT* did not solve go to RRT-Connect (planning.navigation.connect): boxed-in
+    # stands leave through narrow many-cusp manoeuvres a bidirectional search finds.
+    connect_trials: int = Field(3, ge=0, le=10, description="RRT-Connect trials after the RRT* trials failed (0: none)")
+    connect_checks: int = Field(20000, ge=100, description="validity checks an RRT-Connect trial may spend (counted, so a trial is the same on any machine)")
+    connect_range_m: float = Field(1.0, gt=0, description="RRT-Connect extension length (short: the manoeuvres between walls)")
     direct_first: bool = Field(True, description="use the obstacle-free Reeds–Shepp curve when it is valid (the length lower bound)")
 
     # Geometry of the checks

@@ -71,7 +71,7 @@ class LegResult:
     cpu_s: float | None = None  # CPU time of the planning thread (the machine may be shared: wall time is not the cost)
     trials: int = 0
     reason: str | None = None
-    method: str | None = None  # "direct" (the Reeds–Shepp curve) or "rrtstar"
+    method: str | None = None  # "direct" (the Reeds–Shepp curve), "rrtstar" or "rrtconnect" (the fallback)
     reeds_shepp_m: float | None = None  # obstacle-free lower bound on the length
     iterations: int = 0  # RRT* iterations over all trials
     time_capped: int = 0  # trials stopped by the wall-clock safety cap (their result depends on the load)
@@ -317,9 +317,24 @@ def plan_leg(
             break
         last = "every path found grazed an obstacle between its checked states"
     else:
-        res.reason = last + _flush_note(nav, start, goal, machine)
+        if not _connect(res, setups[_trial_margin(cfg, cfg.trials)], cfg):
+            if cfg.connect_trials:
+                last += f", nor in {cfg.connect_trials} RRT-Connect trial(s) of {cfg.connect_checks} checks"
+            res.reason = last + _flush_note(nav, start, goal, machine)
     res.time_s, res.cpu_s = time.perf_counter() - t0, time.thread_time() - c0
     return res
+
+
+def _connect(res: LegResult, setup: _Setup, cfg: NavigationConfig) -> bool:
+    """The RRT-Connect fallback (planning.navigation.connect) on the widest region; fills ``res`` if solved."""
+    from planning.navigation.connect import connect_trial
+
+    for k in range(1, cfg.connect_trials + 1):
+        run = connect_trial(setup, cfg)
+        res.time_capped += run.time_capped
+        if run.waypoints is not None and _finish(res, setup, run.waypoints, "rrtconnect", cfg.trials + k, cfg):
+            return True
+    return False
 
 
 FLUSH_M = 0.01  # a stand closer than this to what it may not overlap is "flush" against it
