@@ -125,14 +125,14 @@ def run_site(site: BenchSite, spec: RunSpec) -> dict[str, Any]:
 
         try:
             nav = navigate_poses(site, poses, spec.machine, spec.navigation)
+            row["navigation"] = nav
             if nav["solved"] < nav["legs"] and spec.leg_feedback and spec.planner == "full":
                 t1 = time.perf_counter()
-                poses, nav, row["leg_feedback"] = _feedback(site, spec, poses, nav)
+                poses, row["navigation"], row["leg_feedback"] = _feedback(site, spec, poses, nav)
                 row["plan_time_s"] += time.perf_counter() - t1
                 m = evaluate(site, poses, spec.machine, spec.metrics)  # the scores of the plan shipped
                 row.update(m.as_dict())
                 row["error"] = "; ".join(m.reasons) if m.reasons else None
-            row["navigation"] = nav
         except Exception as exc:  # noqa: BLE001 - recorded, the site's planner result stands
             row["navigation_error"] = f"{type(exc).__name__}: {exc}"
             row["traceback"] = traceback.format_exc(limit=8)
