@@ -69,7 +69,7 @@ def test_an_unsolved_leg_says_when_a_stand_is_flush_against_a_wall():
     # The goal's side along the wall: reachable only by driving straight along it.
     wall = box(-10.0, 3.537, 10.0, 12.0)
     nav = map_from_geometry((-20, -20, 20, 20), 0.1, obstacles=wall)
-    cfg = NavigationConfig(trials=1, max_iterations=50)
+    cfg = NavigationConfig(trials=1, max_iterations=50, connect_trials=0)  # the budget leaves it unsolved: the message is the test
     res = plan_leg(nav, (-4.0, -2.0, 0.5), (4.0, 3.537 - HW, 0.0), M, cfg)
     assert not res.solved and res.reason.endswith("(goal stand flush against an obstacle, dug ground or the map's edge)")
     res = plan_leg(nav, (-4.0, -2.0, 0.5), (4.0, 3.537 - HW - 0.05, 0.0), M, cfg)

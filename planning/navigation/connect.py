@@ -39,12 +39,17 @@ def connect_trial(setup: Any, cfg: NavigationConfig) -> Trial:
     check = setup.check
     c0, t0 = check.calls, time.thread_time()
     capped = [False]
+    idle = [0, c0]  # stop calls without a validity check since the last, the check count then
 
-    def stop(check: Any = check, c0: int = c0, t0: float = t0, capped: list = capped) -> bool:
+    def stop(check: Any = check, c0: int = c0, t0: float = t0, capped: list = capped, idle: list = idle) -> bool:
         if time.thread_time() - t0 > cfg.time_budget_s:
             capped[0] = True
             return True
-        return check.calls - c0 >= cfg.connect_checks
+        # RRT-Connect sleeps while it waits for a valid goal state (none comes: OMPL
+        # samples a single goal once); neither checks nor CPU time count up then.
+        idle[0] = idle[0] + 1 if check.calls == idle[1] else 0
+        idle[1] = check.calls
+        return check.calls - c0 >= cfg.connect_checks or idle[0] > 1000
 
     planner.solve(ob.PlannerTerminationCondition(stop))
     spent = check.calls - c0
@@ -53,8 +58,9 @@ def connect_trial(setup: Any, cfg: NavigationConfig) -> Trial:
     path = pdef.getSolutionPath()
     simp = og.PathSimplifier(setup.si, pdef.getGoal(), obj)
     # A joined pair of trees zig-zags: dropping vertices whose neighbours connect
-    # directly, then the rope shortcut (vertices pulled along the path), removes most of the detour.
+    # directly removes most of the detour. (OMPL's rope shortcut and B-spline smoothing
+    # subdivide the path: minutes of Python validity calls on a long leg.)
     simp.reduceVertices(path)
-    simp.ropeShortcutPath(path)
+    simp.collapseCloseVertices(path)
     simp.reduceVertices(path)
     return Trial([setup.space.cloneState(path.getState(i)) for i in range(path.getStateCount())], check.calls - c0, capped[0])

@@ -167,7 +167,9 @@ class _Setup:
         s = self.space.allocState()
         s.setX(float(x))
         s.setY(float(y))
-        s.setYaw(float(yaw))
+        # OMPL's bounds hold yaw in [-π, π]: π plus a rounding error is out of them, and
+        # RRT-Connect then waits for a goal inside them (planning.navigation.connect).
+        s.setYaw(float(math.remainder(yaw, 2 * math.pi)))
         return s
 
     def motion_cost(self, a: tuple[float, float, float], b: tuple[float, float, float], d: float) -> float:
