@@ -200,7 +200,7 @@ def test_same_leg_same_path_whatever_ran_before():
 def test_the_safety_cap_is_reported_when_it_stops_a_trial():
     wall = box(-1.0, -8.0, 1.0, 30.0)
     nav = map_from_geometry((-25, -25, 25, 25), 0.1, obstacles=wall)
-    res = plan_leg(nav, (-10.0, 0.0, 0.0), (10.0, 0.0, 0.0), M, NavigationConfig(trials=2, time_budget_s=1e-4))
+    res = plan_leg(nav, (-10.0, 0.0, 0.0), (10.0, 0.0, 0.0), M, NavigationConfig(trials=2, time_budget_s=1e-4, connect_trials=0))
     assert not res.solved and res.time_capped == 2 and 0 < res.iterations < 2 * 1500
     assert "2 stopped by the 0.0001 s cap" in res.reason
 

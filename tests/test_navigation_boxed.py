@@ -3,6 +3,8 @@ planner's re-plan at the next-ranked θ when a leg stays undrivable (docs/naviga
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 
 import numpy as np
@@ -39,23 +41,21 @@ def _drive(pose: tuple[float, float, float], moves: list[tuple[float, float]], s
 
 
 def _pocket() -> tuple[np.ndarray, shapely.Geometry, object]:
-    """A stand flush against the map's edge (y = 0) whose only way out is a three-point
-    turn: the free ground is what the footprint sweeps along that turn, 0.3 m wider,
-    cut at the edge. The known path is the truth that a path exists."""
-    start = (0.0, HW, 0.0)  # the footprint's side (with margin) on the edge
+    """A stand whose only way out is a three-point turn: the free ground is what the
+    footprint (with margin) sweeps along that turn, 0.5 m wider; the rest is blocked.
+    The known path is the truth that a path exists."""
     arc = math.pi / 3 * RHO  # 60° of the 4 m circle
-    path = _drive(start, [(2.0, 0.0), (arc, 1 / RHO), (-arc, -1 / RHO), (arc, 1 / RHO)])
-    swept = shapely.union_all([footprint_polygon(M, x, y, a) for x, y, a in path[::4]] + [footprint_polygon(M, *path[-1])])
-    free = swept.buffer(0.3).intersection(box(-30, 0.0, 30, 30))
-    world = box(-20, -1, 25, 25)
-    nav = map_from_geometry(world.bounds, 0.1, obstacles=world.difference(free), extent=box(-20, 0.0, 25, 25))
-    return path, world.difference(free), nav
+    path = _drive((0.0, 0.0, 0.0), [(2.0, 0.0), (arc, 1 / RHO), (-arc, -1 / RHO), (arc, 1 / RHO)])
+    swept = shapely.union_all([footprint_polygon(M, x, y, a) for x, y, a in path[::2]] + [footprint_polygon(M, *path[-1])])
+    world = box(-20, -20, 25, 25)
+    blocked = world.difference(swept.buffer(0.5))
+    return path, blocked, map_from_geometry(world.bounds, 0.1, obstacles=blocked)
 
 
 def test_a_boxed_in_stand_leaves_by_the_rrt_connect_fallback_and_every_state_is_valid():
     path, blocked, nav = _pocket()
     start, goal = tuple(path[0]), tuple(path[-1])
-    assert abs(goal[2] - math.pi) < 1e-6  # turned round
+    assert abs(goal[2] - math.pi) < 1e-6 and not any(footprint_polygon(M, *p).buffer(-1e-6).intersects(blocked) for p in path[::10])  # turned round, inside
     # RRT* with a budget too small for the passage: the fallback's leg.
     cfg = NavigationConfig(trials=1, max_iterations=10, connect_trials=3)
     res = plan_leg(nav, start, goal, M, cfg)
@@ -73,12 +73,18 @@ def test_a_boxed_in_stand_leaves_by_the_rrt_connect_fallback_and_every_state_is_
 # -- the global planner's re-plan when a leg stays undrivable ------------------------------------------
 
 
-def _site_plan(**kw):
+@functools.cache
+def _planned(thetas: tuple[float, ...] = ()):
     from planning.config import PlannerConfig
     from planning.coverage.planner import plan_areas
 
     dig = shapely.Polygon([(0, 0), (18, 0), (18, 9), (7, 14), (0, 9)])  # no θ ties: a ranked list of distinct orientations
-    return plan_areas(dig, M, PlannerConfig(), **kw)
+    return plan_areas(dig, M, PlannerConfig(), thetas={0: list(thetas)} if thetas else None)
+
+
+def _site_plan(thetas: dict[int, list[float]] | None = None):
+    """The global planner on a small site; each θ planned once (it is deterministic), a copy each call."""
+    return copy.deepcopy(_planned(tuple(thetas[0]) if thetas else ()))
 
 
 def _poses(plan) -> np.ndarray:
