@@ -13,32 +13,57 @@ from typing import Any
 from sitemap.errors import SitemapError
 
 
-def plan_paths(plan: Any, grid: Any, planner_cfg: Any, config: Path | None, site_tif: Path, allow_partial: bool, ui: Any) -> str:
-    """Plan every leg, attach the legs and the plan.json reference to ``plan``; paths.json's text.
+class LegChecker:
+    """The navigation feedback of ``sitemap plan`` (planning.coverage.leg_feedback): called
+    with a plan, plans its legs and returns the undrivable ones; keeps each plan's legs, so
+    :func:`plan_paths` does not plan the shipped plan's legs again."""
+
+    def __init__(self, grid: Any, planner_cfg: Any, config: Path | None, ui: Any) -> None:
+        from planning.navigation import NavigationConfig, map_from_site_grid
+        from sitemap.config import load_model
+
+        self.cfg = load_model(NavigationConfig, config, section="navigation")
+        self.nav = map_from_site_grid(
+            grid, drive_on_dump=planner_cfg.drive_on_dump, block_boundary=self.cfg.block_boundary, bridge_gaps_m=planner_cfg.bridge_scan_gaps_m
+        )
+        self.ui = ui
+        self.legs: dict[int, list[Any]] = {}  # id(plan) -> its legs
+
+    def __call__(self, plan: Any) -> list[int]:
+        return [leg.from_index for leg in self.legs_of(plan) if not leg.result.solved]
+
+    def legs_of(self, plan: Any) -> list[Any]:
+        from planning.navigation import plan_legs
+
+        if id(plan) not in self.legs:
+            with self.ui.progress() as prog:
+                task = prog.add_task("navigation", total=max(len(plan.base_poses) - 1, 0))
+                self.legs[id(plan)] = plan_legs(plan, self.nav, self.cfg, on_leg=lambda leg: prog.advance(task))
+        return self.legs[id(plan)]
+
+
+def plan_paths(
+    plan: Any, grid: Any, planner_cfg: Any, config: Path | None, site_tif: Path, allow_partial: bool, ui: Any, checker: LegChecker | None = None
+) -> str:
+    """Plan every leg (or take those ``checker`` planned), attach the legs and the plan.json
+    reference to ``plan``; paths.json's text.
 
     An unsolved leg raises a one-line SitemapError naming it, unless ``allow_partial``.
     """
     from planning.io.paths_json import paths_doc, paths_text
-    from planning.navigation import NavigationConfig, map_from_site_grid, plan_legs
     from planning.navigation.check import Recheck, recheck_states
     from planning.navigation.planner import seed_ompl
-    from sitemap.config import load_model
 
-    cfg = load_model(NavigationConfig, config, section="navigation")
-    nav = map_from_site_grid(grid, drive_on_dump=planner_cfg.drive_on_dump, block_boundary=cfg.block_boundary, bridge_gaps_m=planner_cfg.bridge_scan_gaps_m)
+    checker = checker or LegChecker(grid, planner_cfg, config, ui)
+    cfg, nav = checker.cfg, checker.nav
     seed = seed_ompl(cfg.seed)
     checked = Recheck()
-
-    def on_leg(leg) -> None:
-        nonlocal checked
+    legs = checker.legs_of(plan)
+    for leg in legs:
         r = leg.result
         if r.solved:
             checked += recheck_states(r.states, nav, leg.dug, plan.machine, leg.dug_tolerance_m, dug_core=leg.dug_core)
         ui.debug(f"leg {leg.from_index} -> {leg.to_index}: {'solved' if r.solved else 'UNSOLVED'} ({r.method or r.reason}), {r.time_s:.2f} s")
-
-    with ui.progress() as prog:
-        task = prog.add_task("navigation", total=max(len(plan.base_poses) - 1, 0))
-        legs = plan_legs(plan, nav, cfg, on_leg=lambda leg: (on_leg(leg), prog.advance(task)))
     bad = [leg for leg in legs if not leg.result.solved]
     if checked.invalid:
         # The planner's checker is conservative; a re-check failure is a bug, never shipped.

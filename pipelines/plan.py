@@ -66,6 +66,7 @@ def command(
     from planning.io.plan_json import json_safe, to_json
     from planning.io.plan_kml import plan_to_kml
     from planning.io.plan_png import render_plan
+    from planning.plan import Plan
     from sitemap.config import load_model
     from sitemap.errors import SitemapError
     from sitemap.grid import SiteGrid
@@ -96,14 +97,29 @@ def command(
             f"no feasible plan: {dump_problems[0]}" + (f" (and {len(dump_problems) - 1} more area(s))" if len(dump_problems) > 1 else ""), site_tif
         )
 
+    def planned(**kw) -> Plan:  # noqa: ANN003 - plan_site's θ override
+        with ui.progress() as prog:
+            task = prog.add_task("planning", total=None)
+            try:
+                plan = plan_site(grid, machine, cfg, **kw)
+            except PlanningInfeasible as exc:
+                if kw:
+                    raise  # a re-plan at another θ: plan_checked tries the next
+                raise SitemapError(f"no feasible plan: {infeasible_text(exc, grid)}", site_tif) from None
+            prog.update(task, total=1, completed=1)
+        return plan
+
     t0 = time.perf_counter()
-    with ui.progress() as prog:
-        task = prog.add_task("planning", total=None)
-        try:
-            plan = plan_site(grid, machine, cfg)
-        except PlanningInfeasible as exc:
-            raise SitemapError(f"no feasible plan: {infeasible_text(exc, grid)}", site_tif) from None
-        prog.update(task, total=1, completed=1)
+    checker = None
+    if no_paths:
+        plan = planned()
+    else:
+        # A leg no path drives: the plan again at the next-ranked θ (docs/navigation.md).
+        from pipelines.navigate import LegChecker
+        from planning.coverage.leg_feedback import plan_checked
+
+        checker = LegChecker(grid, cfg, config, ui)
+        plan = plan_checked(planned, checker, checker.cfg.replan_alternatives)
     plan_time = time.perf_counter() - t0
     if not plan.base_poses:
         raise SitemapError("the planner returned no base poses", site_tif)
@@ -132,7 +148,7 @@ def command(
     if not no_paths:
         from pipelines.navigate import plan_paths
 
-        paths_text = plan_paths(plan, grid, cfg, config, site_tif, allow_partial, ui)
+        paths_text = plan_paths(plan, grid, cfg, config, site_tif, allow_partial, ui, checker)
 
     # Everything is rendered before anything is written: no partial plan directory.
     from pipelines.provenance import plan_options

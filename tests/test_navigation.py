@@ -227,8 +227,9 @@ def _run(args: list[str]):
     return CliRunner().invoke(app, args)
 
 
-# A bounded RRT* keeps the CLI tests quick; a leg it cannot solve is allowed (and checked below).
-NAV_YAML = "navigation:\n  trials: 2\n  max_iterations: 600\n"
+# A bounded RRT* keeps the CLI tests quick; a leg it cannot solve is allowed (and checked below),
+# without the RRT-Connect fallback and the re-plans (tests/test_navigation_boxed.py tests those).
+NAV_YAML = "navigation:\n  trials: 2\n  max_iterations: 600\n  connect_trials: 0\n  replan_alternatives: 0\n"
 
 
 def _config(d: Path) -> str:

@@ -146,6 +146,7 @@ def _feedback(site: BenchSite, spec: RunSpec, poses: np.ndarray, nav: dict[str, 
     from planning.config import PlannerConfig
     from planning.coverage.leg_feedback import plan_checked
     from planning.coverage.planner import plan_areas
+    from planning.navigation import NavigationConfig
 
     cfg = spec.planner_config if spec.planner_config is not None else PlannerConfig()
     runs = {poses.tobytes(): nav}  # a plan's navigation, by its poses: each plan is navigated once
@@ -160,7 +161,10 @@ def _feedback(site: BenchSite, spec: RunSpec, poses: np.ndarray, nav: dict[str, 
         return [leg["from"] for leg in runs[xy.tobytes()]["per_leg"] if not leg["solved"]]
 
     c0 = time.process_time()
-    plan = plan_checked(lambda **kw: plan_areas(site.dig, spec.machine, cfg, obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs, **kw), check)
+    alternatives = (spec.navigation or NavigationConfig()).replan_alternatives
+    plan = plan_checked(
+        lambda **kw: plan_areas(site.dig, spec.machine, cfg, obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs, **kw), check, alternatives
+    )
     shipped = poses_of(plan)
     record = dict(plan.metrics.extra.get("leg_feedback", {}))
     record["cpu_s_total"] = time.process_time() - c0  # the re-plans and their navigation, the first plan's again included

@@ -117,8 +117,9 @@ def plan_each_area(
     return plans
 
 
-def plan_site(site: SiteGrid, machine: MachineProfile, config: PlannerConfig) -> Plan:
-    """Plan from a site grid's bands (``excavation_mask``, ``occupancy``, optional ``traversable``)."""
+def plan_site(site: SiteGrid, machine: MachineProfile, config: PlannerConfig, thetas: dict[int, list[float]] | None = None) -> Plan:
+    """Plan from a site grid's bands (``excavation_mask``, ``occupancy``, optional ``traversable``);
+    ``thetas`` as :func:`plan_areas`'s."""
     # Region of interest: what any stand, its reach and its drive to a dump can touch.
     hl, hw = footprint_half_extents(machine, margin=True)
     margin = machine.r_max + math.hypot(hl, hw) + config.max_lane_extension_m + config.site_margin_m
@@ -136,6 +137,7 @@ def plan_site(site: SiteGrid, machine: MachineProfile, config: PlannerConfig) ->
             crs=site.crs,
             grid_transform=site.transform,
             grid_shape=tuple(site.shape),
+            thetas=thetas,
         )
     except PlanningInfeasible as e:
         if e.constraint != "collision" or not regions.unknown_share:

@@ -45,6 +45,12 @@ class NavigationConfig(BaseModel):
     connect_trials: int = Field(3, ge=0, le=10, description="RRT-Connect trials after the RRT* trials failed (0: none)")
     connect_checks: int = Field(20000, ge=100, description="validity checks an RRT-Connect trial may spend (counted, so a trial is the same on any machine)")
     connect_range_m: float = Field(1.0, gt=0, description="RRT-Connect extension length (short: the manoeuvres between walls)")
+    replan_alternatives: int = Field(
+        2,
+        ge=0,
+        le=2,
+        description="a plan with a leg no path drives is planned again at up to this many next-ranked θ (coverage.leg_feedback; 0: never)",
+    )
     direct_first: bool = Field(True, description="use the obstacle-free Reeds–Shepp curve when it is valid (the length lower bound)")
 
     # Geometry of the checks
