@@ -100,14 +100,14 @@ def test_a_plan_whose_legs_all_drive_ships_as_planned_and_a_boxed_in_one_at_the_
     calls = []
     same = plan_checked(_site_plan, lambda p: calls.append(p) or [])
     assert len(calls) == 1 and np.array_equal(_poses(same), _poses(first))  # bit-identical, one check
-    assert "leg_feedback" not in same.metrics.extra
+    assert "undrivable_legs" not in same.metrics.extra
     # A check that finds the best θ's plan boxing in a stand (leg 3 -> 4): the next-ranked θ ships.
     boxed = plan_checked(_site_plan, lambda p: [3] if p.areas[0].theta == ranked[0] else [])
     assert boxed.areas[0].theta == ranked[1]
-    fb = boxed.metrics.extra["leg_feedback"]
-    assert fb["undrivable_legs_first"] == [3] and fb["undrivable_legs"] == [] and fb["cpu_s"] >= 0
+    fb = boxed.metrics.extra
+    assert fb["undrivable_legs_first"] == 1 and fb["undrivable_legs"] == 0 and fb["replans"] == 1 and fb["replan_cpu_s"] >= 0
     assert not any("no drivable path" in w for w in boxed.warnings)
     # Boxed in at every θ tried: the plan with the fewest undrivable legs, with a warning.
     worst = plan_checked(_site_plan, lambda p: [1, 2] if p.areas[0].theta == ranked[0] else [5], alternatives=1)
-    assert worst.areas[0].theta == ranked[1] and worst.metrics.extra["leg_feedback"]["undrivable_legs"] == [5]
-    assert any("no drivable path at any of the 2 best orientations" in w for w in worst.warnings)
+    assert worst.areas[0].theta == ranked[1] and worst.metrics.extra["undrivable_legs"] == 1
+    assert any("no drivable path for leg(s) 5 -> 6 at any of the 2 best orientations" in w for w in worst.warnings)

@@ -166,7 +166,8 @@ def _feedback(site: BenchSite, spec: RunSpec, poses: np.ndarray, nav: dict[str, 
         lambda **kw: plan_areas(site.dig, spec.machine, cfg, obstacles=site.obstacles, no_drive=site.no_drive(), crs=site.crs, **kw), check, alternatives
     )
     shipped = poses_of(plan)
-    record = dict(plan.metrics.extra.get("leg_feedback", {}))
+    keys = ("undrivable_legs_first", "undrivable_legs", "replans", "replan_cpu_s")
+    record: dict[str, Any] = {k: plan.metrics.extra[k] for k in keys if k in plan.metrics.extra}
     record["cpu_s_total"] = time.process_time() - c0  # the re-plans and their navigation, the first plan's again included
     return shipped, runs[shipped.tobytes()], record
 

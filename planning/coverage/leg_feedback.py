@@ -27,38 +27,35 @@ LegCheck = Callable[[Plan], Sequence[int]]
 def plan_checked(plan_fn: Callable[..., Plan], check: LegCheck, alternatives: int = 2) -> Plan:
     """``plan_fn()`` (the global planner), or, when ``check`` finds undrivable legs in
     it, the first of ``plan_fn(thetas=...)`` at the areas' next ``alternatives``
-    ranked θ with fewer of them (all, ideally); ``plan.metrics.extra["leg_feedback"]``
-    says what was tried and its CPU time."""
+    ranked θ with fewer of them (all, ideally). The shipped plan's ``metrics.extra``
+    says how many legs were undrivable first and are now, how many re-plans ran and
+    their CPU time (plan.json's metrics are numbers); ``plan.warnings`` names the legs left."""
     plan = plan_fn()
     bad = list(check(plan))
     if not bad:
         return plan
     c0 = time.process_time()
     best, best_bad = plan, bad
-    tried: list[dict[str, object]] = []
+    tried: list[int] = []  # the ranks re-planned
     for k in range(1, alternatives + 1):
         thetas = {i: [r[k]] for i, r in plan.theta_rankings.items() if len(r) > k}
         if not thetas:
             break
         try:
             alt = plan_fn(thetas=thetas)
-        except PlanningInfeasible as e:  # that θ does not plan with the other areas: the next
-            tried.append({"rank": k, "thetas": thetas, "error": str(e)})
+        except PlanningInfeasible:  # that θ does not plan with the other areas: the next
+            tried.append(k)
             continue
         alt_bad = list(check(alt))
-        tried.append({"rank": k, "thetas": thetas, "undrivable_legs": alt_bad})
+        tried.append(k)
         if len(alt_bad) < len(best_bad):
             best, best_bad = alt, alt_bad
         if not best_bad:
             break
-    best.metrics.extra["leg_feedback"] = {
-        "undrivable_legs_first": bad,
-        "undrivable_legs": best_bad,
-        "tried": tried,
-        "cpu_s": time.process_time() - c0,
-    }
+    best.metrics.extra.update(undrivable_legs_first=len(bad), undrivable_legs=len(best_bad), replans=len(tried), replan_cpu_s=time.process_time() - c0)
     if best_bad:
-        best.warnings.append(f"{len(best_bad)} leg(s) between base poses have no drivable path at any of the {len(tried) + 1} best orientations tried")
+        legs = ", ".join(f"{i} -> {i + 1}" for i in best_bad)
+        best.warnings.append(f"no drivable path for leg(s) {legs} at any of the {len(tried) + 1} best orientations tried")
     return best
 
 
