@@ -134,6 +134,30 @@ def test_planner_bench_journal_resumes_and_survives_a_cut_line(tmp_path):
     assert _read_journal(tmp_path / "missing.jsonl") == {}
 
 
+def test_an_interrupted_full_run_is_assembled_from_its_journal_and_can_resume(tmp_path):
+    """``--assemble`` plans nothing: the results hold exactly the journal's sites, say
+    which of how many, and the journal stays for the resumed run."""
+    from bench.bench_planner import _journal_writer, _sites
+    from bench.bench_planner import main as bench_main
+
+    ids = [s.id for s in _sites("foundations", None, None, True)[0]]
+    path = tmp_path / "run.journal.jsonl"
+    write = _journal_writer(path, "foundations", "full")
+    legs = [{"from": 0, "to": 1, "solved": True, "method": "direct", "time_s": 0.1, "cpu_s": 0.01, "length_m": 2.0, "reeds_shepp_m": 2.0}]
+    nav = {"legs": 1, "solved": 1, "invalid_states": 0, "checked_states": 9, "per_leg": legs}
+    for i in (4, 0):  # finished out of order (two workers)
+        write({"id": ids[i], "success": True, "plan_time_s": 1.0, "coverage": 1.0, "navigation": nav})
+    out = tmp_path / "planner_nav.json"
+    args = ["--assemble", "--full", "--paths", "--paths-only", "--datasets", "foundations", "--journal", str(path), "--out", str(out)]
+    assert bench_main([*args, "--md", str(tmp_path / "nav.md")]) == 0
+    doc = json.loads(out.read_text())
+    run = doc["runs"][0]
+    assert doc["partial"] is True and run["sites"] == 2 and run["sites_total"] == len(ids)
+    assert run["site_ids"] == [ids[0], ids[4]]  # in file order
+    assert run["navigation"]["legs"] == 2 and run["navigation"]["leg_success_rate"] == 1.0
+    assert path.exists()
+
+
 def test_planner_ratios_are_paired_over_the_sites_both_planned():
     """A baseline that succeeds only on a small site is compared with the full planner
     on every site both scored, not on its successes alone."""

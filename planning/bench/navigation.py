@@ -115,7 +115,31 @@ def summarize_navigation(results: list[dict[str, Any]]) -> dict[str, Any] | None
         "rrtstar_length_over_reeds_shepp": {
             "median": statistics.median([x["length_m"] / x["reeds_shepp_m"] for x in rrt if x["solved"]]) if any(x["solved"] for x in rrt) else None
         },
+        "rrtconnect_legs": sum(leg["method"] == "rrtconnect" for leg in legs),
+        "rrtconnect_length_over_reeds_shepp": {
+            "median": statistics.median([x["length_m"] / x["reeds_shepp_m"] for x in legs if x["method"] == "rrtconnect" and x["reeds_shepp_m"]])
+            if any(x["method"] == "rrtconnect" for x in legs)
+            else None
+        },
+        "leg_feedback": _feedback_summary(results),
         "failures": failures,
+    }
+
+
+def _count(v: Any) -> int:
+    return len(v) if isinstance(v, list) else int(v or 0)
+
+
+def _feedback_summary(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """The re-plans of sites whose first plan had undrivable legs (planning.coverage.leg_feedback)."""
+    fb = [r["leg_feedback"] for r in results if r.get("leg_feedback")]
+    cpu = [f.get("cpu_s_total", 0.0) for f in fb]
+    return {
+        "sites": len(fb),
+        "undrivable_legs_first": sum(_count(f.get("undrivable_legs_first")) for f in fb),
+        "undrivable_legs_shipped": sum(_count(f.get("undrivable_legs")) for f in fb),
+        "replans": sum(_count(f.get("replans", f.get("tried"))) for f in fb),
+        "cpu_s": {"total": sum(cpu), "median": statistics.median(cpu) if cpu else None, "max": max(cpu) if cpu else None},
     }
 
 
