@@ -84,6 +84,11 @@ def main(argv: list[str] | None = None) -> int:
         "--paths-reference", type=int, default=0, metavar="K", help="with --paths: re-plan K RRT* legs with one 20 s run each and record the length ratios"
     )
     ap.add_argument(
+        "--assemble",
+        action="store_true",
+        help="plan nothing: write the results and markdown from the sites in the journal (an interrupted --full run; the journal stays: a later run resumes)",
+    )
+    ap.add_argument(
         "--poses-cache", type=Path, default=None, metavar="DIR", help="keep the full planner's base poses here; later runs reuse them (navigation re-runs)"
     )
     args = ap.parse_args(argv)

@@ -69,7 +69,7 @@ def test_an_unsolved_leg_says_when_a_stand_is_flush_against_a_wall():
     # The goal's side along the wall: reachable only by driving straight along it.
     wall = box(-10.0, 3.537, 10.0, 12.0)
     nav = map_from_geometry((-20, -20, 20, 20), 0.1, obstacles=wall)
-    cfg = NavigationConfig(trials=1, max_iterations=50)
+    cfg = NavigationConfig(trials=1, max_iterations=50, connect_trials=0)  # the budget leaves it unsolved: the message is the test
     res = plan_leg(nav, (-4.0, -2.0, 0.5), (4.0, 3.537 - HW, 0.0), M, cfg)
     assert not res.solved and res.reason.endswith("(goal stand flush against an obstacle, dug ground or the map's edge)")
     res = plan_leg(nav, (-4.0, -2.0, 0.5), (4.0, 3.537 - HW - 0.05, 0.0), M, cfg)
@@ -200,7 +200,7 @@ def test_same_leg_same_path_whatever_ran_before():
 def test_the_safety_cap_is_reported_when_it_stops_a_trial():
     wall = box(-1.0, -8.0, 1.0, 30.0)
     nav = map_from_geometry((-25, -25, 25, 25), 0.1, obstacles=wall)
-    res = plan_leg(nav, (-10.0, 0.0, 0.0), (10.0, 0.0, 0.0), M, NavigationConfig(trials=2, time_budget_s=1e-4))
+    res = plan_leg(nav, (-10.0, 0.0, 0.0), (10.0, 0.0, 0.0), M, NavigationConfig(trials=2, time_budget_s=1e-4, connect_trials=0))
     assert not res.solved and res.time_capped == 2 and 0 < res.iterations < 2 * 1500
     assert "2 stopped by the 0.0001 s cap" in res.reason
 
@@ -227,8 +227,9 @@ def _run(args: list[str]):
     return CliRunner().invoke(app, args)
 
 
-# A bounded RRT* keeps the CLI tests quick; a leg it cannot solve is allowed (and checked below).
-NAV_YAML = "navigation:\n  trials: 2\n  max_iterations: 600\n"
+# A bounded RRT* keeps the CLI tests quick; a leg it cannot solve is allowed (and checked below),
+# without the RRT-Connect fallback and the re-plans (tests/test_navigation_boxed.py tests those).
+NAV_YAML = "navigation:\n  trials: 2\n  max_iterations: 600\n  connect_trials: 0\n  replan_alternatives: 0\n"
 
 
 def _config(d: Path) -> str:

@@ -63,6 +63,7 @@ def plan_areas(
     grid_shape: tuple[int, int] | None = None,
     objective: CoverageObjective | None = None,
     cut_depth_m: float | None = None,
+    thetas: dict[int, list[float]] | None = None,
 ) -> Plan:
     """Plan base poses covering ``dig``.
 
@@ -71,13 +72,15 @@ def plan_areas(
     ``no_drive``: extra regions where poses must not stand; ``objective``: eq. 3
     (None: the configuration's weights); ``cut_depth_m``: the mean design cut depth, for
     the warning on lanes whose soil exceeds the dump room of their last stand
-    (:mod:`planning.coverage.soil_room`; None = no check). Raises
+    (:mod:`planning.coverage.soil_room`; None = no check); ``thetas``: area index -> the
+    orientations to try for it (a re-plan at a next-ranked θ; the full search if none is
+    feasible). Raises
     :class:`planning.coverage.PlanningInfeasible` when an area has no feasible candidate.
     """
     t0 = time.perf_counter()
     objective = objective if objective is not None else CoverageObjective.of(machine, config)
     site = local_site(dig, machine, config, obstacles, dump, no_drive, cut_depth_m)
-    plans = plan_each_area(site, machine, config, objective)
+    plans = plan_each_area(site, machine, config, objective, thetas)
     stands: list = [stands_of(tp) if tp is not None else [] for tp in plans]
     planned = [i for i, tp in enumerate(plans) if tp is not None]
     entries = [(stands[i][0][0].x, stands[i][0][0].y) for i in planned]
@@ -88,17 +91,22 @@ def plan_areas(
     final = finish_sequence(machine, config, site.dig, plans, order, site.static)
     plan = assemble_plan(site, machine, config, final, stands, order, crs, grid_transform, grid_shape)
     plan.warnings.extend(soil_room_warnings(plan, dump, cut_depth_m, config.dump_room_height_m))
+    plan.theta_rankings = {i: tuple(tp.ranked_thetas) or (tp.theta,) for i, tp in enumerate(plans) if tp is not None}
     plan.metrics.plan_time_s = time.perf_counter() - t0
     return plan
 
 
-def plan_each_area(site: LocalSite, machine: MachineProfile, config: PlannerConfig, objective: CoverageObjective) -> list[ThetaPlan | None]:
-    """The θ plan of every dig area on its own (None for an area no stand fits in)."""
+def plan_each_area(
+    site: LocalSite, machine: MachineProfile, config: PlannerConfig, objective: CoverageObjective, thetas: dict[int, list[float]] | None = None
+) -> list[ThetaPlan | None]:
+    """The θ plan of every dig area on its own (None for an area no stand fits in);
+    ``thetas``: the orientations to try for some areas (else the full θ search)."""
     plans: list[ThetaPlan | None] = []
     errors: list[PlanningInfeasible] = []
     for i, poly in enumerate(site.areas):
         try:
-            plans.append(optimise_orientation(AreaContext(i, poly, machine, config, site.static, site.dump, objective=objective)))
+            ctx = AreaContext(i, poly, machine, config, site.static, site.dump, objective=objective)
+            plans.append(optimise_orientation(ctx, (thetas or {}).get(i)))
         except PlanningInfeasible as e:
             e.polygon = affinity.translate(poly, site.ox, site.oy)  # the area in site coordinates, for messages naming the placemark
             # An area where no stand fits at all and narrower than the footprint with
@@ -115,8 +123,9 @@ def plan_each_area(site: LocalSite, machine: MachineProfile, config: PlannerConf
     return plans
 
 
-def plan_site(site: SiteGrid, machine: MachineProfile, config: PlannerConfig) -> Plan:
-    """Plan from a site grid's bands (``excavation_mask``, ``occupancy``, optional ``traversable``)."""
+def plan_site(site: SiteGrid, machine: MachineProfile, config: PlannerConfig, thetas: dict[int, list[float]] | None = None) -> Plan:
+    """Plan from a site grid's bands (``excavation_mask``, ``occupancy``, optional ``traversable``);
+    ``thetas`` as :func:`plan_areas`'s."""
     # Region of interest: what any stand, its reach and its drive to a dump can touch.
     hl, hw = footprint_half_extents(machine, margin=True)
     margin = machine.r_max + math.hypot(hl, hw) + config.max_lane_extension_m + config.site_margin_m
@@ -135,6 +144,7 @@ def plan_site(site: SiteGrid, machine: MachineProfile, config: PlannerConfig) ->
             grid_transform=site.transform,
             grid_shape=tuple(site.shape),
             cut_depth_m=mean_cut_depth(site),
+            thetas=thetas,
         )
     except PlanningInfeasible as e:
         if e.constraint != "collision" or not regions.unknown_share:
