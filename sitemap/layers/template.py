@@ -4,8 +4,9 @@ One polygon of each role (dig with ``depth=1.0``, dump, neutral, nodump, nogo,
 obstacle), a fence line and a reference point, in folders named by role as Google
 Earth users organise them. The layout is placed on the largest square of drivable
 ground the terrain has (elevation data and, where the band exists, traversable):
-the dig square in its middle, the dump and the temporary dump 3 m to either side
-(within the machine's reach of the lanes beside them), no-dump beyond the north
+the dig square in its middle, the temporary dump 3 m to one side and the dump 8 m to
+the other (a lane ends at the dump: its last stand digs the pit's edge standing clear
+of the dump and reaches it with its back zones), no-dump beyond the north
 edge, no-go and the obstacle in the southern corners and the fence along the south,
 all at least 3 m from the dig area so the machine's footprint fits between them.
 (Placed by fractions of the map's extent instead, the dig area would land on the
@@ -33,10 +34,14 @@ HOW_TO = (
 )
 
 GAP_M = 3.0  # between the dig area and every other area: the footprint with margin (3.6 m wide) stands there
+# The dump: the lane's last stand (planning's dumping constraint) digs the pit's edge
+# with its front zone (r_min 4.5 m) and stands with its footprint and margin (2.8 m)
+# clear of the dump, whose near part its back zones (up to 7.5 m) still reach.
+DUMP_GAP_M = 8.0
 SIDE_M = 6.0  # depth of the areas beside the dig area
 DIG_MAX_M = 24.0  # a template pit, not a plan of the whole site
 DIG_MIN_M = 6.0
-AROUND_M = GAP_M + SIDE_M + 1.0  # what the layout needs beyond the dig area on every side
+AROUND_M = DUMP_GAP_M + SIDE_M + 1.0  # what the layout needs beyond the dig area on every side
 
 
 @dataclass(frozen=True)
@@ -78,6 +83,7 @@ def template_kml(terrain: SiteGrid, name: str = "sitemap design template", lay: 
     lay = lay or layout(terrain)
     h = lay.dig_m / 2
     near, far = h + GAP_M, h + GAP_M + SIDE_M
+    dump_near = h + DUMP_GAP_M
 
     def at(u: float, v: float) -> tuple[float, float]:
         lon, lat = to_wgs84.transform(lay.x + u, lay.y + v)
@@ -86,7 +92,7 @@ def template_kml(terrain: SiteGrid, name: str = "sitemap design template", lay: 
     # (folder, name, colour, (x0, y0, x1, y1) in metres from the layout's centre)
     areas = [
         ("dig", "dig depth=1.0", MaskCode.DIG, (-h, -h, h, h)),
-        ("dump", "dump (permanent)", MaskCode.DUMP, (near, -h, far, h)),
+        ("dump", "dump (permanent)", MaskCode.DUMP, (dump_near, -h, dump_near + SIDE_M, h)),
         ("neutral", "neutral (temporary dump)", MaskCode.NEUTRAL, (-far, -h, -near, h)),
         ("nodump", "nodump", MaskCode.NODUMP, (-h, near, h, near + SIDE_M * 2 / 3)),
         ("nogo", "nogo", MaskCode.NOGO, (near, -far, far, -near)),
