@@ -18,7 +18,7 @@ import time
 from typing import Any
 
 from planning.navigation.config import NavigationConfig
-from planning.navigation.rrtstar import Trial
+from planning.navigation.rrtstar import Trial, problem
 
 
 def connect_trial(setup: Any, cfg: NavigationConfig) -> Trial:
@@ -28,10 +28,7 @@ def connect_trial(setup: Any, cfg: NavigationConfig) -> Trial:
     from ompl import base as ob
     from ompl import geometric as og
 
-    pdef = ob.ProblemDefinition(setup.si)
-    pdef.setStartAndGoalStates(setup.start, setup.goal)
-    obj = setup.objective()
-    pdef.setOptimizationObjective(obj)
+    pdef, obj = problem(setup)
     planner = og.RRTConnect(setup.si)
     planner.setRange(cfg.connect_range_m)
     planner.setProblemDefinition(pdef)

@@ -23,6 +23,17 @@ class Trial:
     time_capped: bool
 
 
+def problem(setup: Any) -> tuple[Any, Any]:
+    """The leg's OMPL problem definition (start, goal, eq. 9 objective) and its objective."""
+    from ompl import base as ob
+
+    pdef = ob.ProblemDefinition(setup.si)
+    pdef.setStartAndGoalStates(setup.start, setup.goal)
+    obj = setup.objective()
+    pdef.setOptimizationObjective(obj)
+    return pdef, obj
+
+
 def rrtstar_trial(setup: Any, cfg: NavigationConfig) -> Trial:
     """One RRT* run under the trial's stop condition: ``max_iterations``, or cost
     convergence once an exact solution exists (both count iterations, so a run is the
@@ -30,10 +41,7 @@ def rrtstar_trial(setup: Any, cfg: NavigationConfig) -> Trial:
     from ompl import base as ob
     from ompl import geometric as og
 
-    pdef = ob.ProblemDefinition(setup.si)
-    pdef.setStartAndGoalStates(setup.start, setup.goal)
-    obj = setup.objective()
-    pdef.setOptimizationObjective(obj)
+    pdef, obj = problem(setup)
     planner = og.RRTstar(setup.si)
     planner.setRange(cfg.range_m)
     planner.setKNearest(cfg.k_nearest)
